@@ -54,6 +54,7 @@ from ..control.trial import TrialPlan, TrialResult, TrialTiming, run_trials
 from ..drivers.base import BACKENDS
 from ..errors import ConfigError, HardwareError, LongreachError
 from ..io import file_sha256, load_toml, provenance, save_toml
+from ..io.files import LOCK, MARKER, RunLock, dir_marker, is_own, mark_dir
 from ..physics.arm import Arm
 from ..physics.model import BoomModel, load_static_model
 from ..robot import Robot
@@ -66,6 +67,7 @@ ON_FAULT = ("continue", "stop")
 RUNNER_OPTIONS = {"batch", "design", "robot"}  # the runner sets these itself
 RUN_FILE = "run.toml"
 REFERENCE_ID = "square"
+MAX_TRIALS = 100_000  # 267× the paper's grid: beyond it a spec is a typo (repetitions = 1e9), not a plan
 
 
 @dataclass(frozen=True)
@@ -120,8 +122,11 @@ class GridSpec:
         if any(v <= 0 for v in axes["speed_mm_s"]):
             raise ConfigError(f"{source}: [grid] speed_mm_s must be > 0")
         reps = g.get("repetitions", 1)
-        if not isinstance(reps, int) or reps < 1:
-            raise ConfigError(f"{source}: [grid] repetitions must be an integer >= 1")
+        if not isinstance(reps, int) or isinstance(reps, bool) or reps < 1:
+            raise ConfigError(f"{source}: [grid] repetitions must be an integer >= 1, not {reps!r}")
+        for key, vals in axes.items():
+            if not all(math.isfinite(v) for v in vals):
+                raise ConfigError(f"{source}: [grid] {key} must hold finite numbers, not {vals!r}")
         design = {}
         for key in DESIGN_AXES:
             if key in g:
@@ -130,6 +135,10 @@ class GridSpec:
                     design[key] = [float(v) for v in vals]
                 except (TypeError, ValueError):
                     raise ConfigError(f"{source}: [grid] {key} must hold numbers") from None
+        n_trials = reps * math.prod(len(v) for v in axes.values()) * math.prod(len(v) for v in design.values())
+        if n_trials > MAX_TRIALS:
+            raise ConfigError(f"{source}: [grid] expands to {n_trials:,} trials (more than {MAX_TRIALS:,}); "
+                              "fewer values or repetitions, or split the grid into several specs")
         unknown = set(g) - {"name", "pitch_deg", "length_m", "speed_mm_s", "repetitions", *DESIGN_AXES}
         if unknown:
             raise ConfigError(f"{source}: [grid] has unknown key(s) {sorted(unknown)} "
@@ -137,9 +146,15 @@ class GridSpec:
         p = dict(data.get("path", {}))
         if p.get("kind", "square") != "square":
             raise ConfigError(f"{source}: [path] kind must be 'square'")
-        path = {"size_m": float(p.get("size_m", 0.1)), "standoff_m": float(p.get("standoff_m", 0.278)),
-                "wrist_deg": [float(x) for x in p.get("wrist_deg", [90.0, 120.0, 0.0])], "laps": int(p.get("laps", 1))}
-        if path["size_m"] <= 0 or path["laps"] < 1 or len(path["wrist_deg"]) != 3:
+        try:
+            path = {"size_m": float(p.get("size_m", 0.1)), "standoff_m": float(p.get("standoff_m", 0.278)),
+                    "wrist_deg": [float(x) for x in p.get("wrist_deg", [90.0, 120.0, 0.0])],
+                    "laps": _count(p.get("laps", 1))}
+        except (TypeError, ValueError):
+            raise ConfigError(f"{source}: [path] size_m, standoff_m must be numbers, wrist_deg three numbers, "
+                              "laps an integer") from None
+        if (not path["size_m"] > 0 or not math.isfinite(path["size_m"] + path["standoff_m"]) or path["laps"] < 1
+                or len(path["wrist_deg"]) != 3):
             raise ConfigError(f"{source}: [path] needs size_m > 0, laps >= 1 and three wrist_deg")
         t = data.get("trial", {})
         try:
@@ -149,9 +164,12 @@ class GridSpec:
         controller = dict(data.get("controller", {}))
         ControlGains().updated(**controller)  # validate now
         run = data.get("run", {})
-        batch = int(run.get("batch", 75))
+        try:
+            batch = _count(run.get("batch", 75))
+        except (TypeError, ValueError):
+            batch = 0
         if batch < 1:
-            raise ConfigError(f"{source}: [run] batch must be >= 1")
+            raise ConfigError(f"{source}: [run] batch must be an integer >= 1, not {run.get('batch')!r}")
         return cls(name=str(g.get("name", Path(source).stem)), axes=axes, repetitions=reps, design=design,
                    path=path, timing=timing, controller=controller, batch=batch, source=source, raw=data)
 
@@ -189,6 +207,22 @@ class GridSpec:
         trials = self.trials(0) if trials is None else trials
         per = 4 * self.path["size_m"] * self.path["laps"]
         return float(sum(per / (t.speed_mm_s / 1000) for t in trials))
+
+
+def _count(value) -> int:
+    """An integer setting: 3 or 3.0, not 2.5, True or "3"."""
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+            or value != int(value)):
+        raise ValueError(value)
+    return int(value)
+
+
+def check_runner_options(workers: int = 1, limit: int | None = None) -> None:
+    """The runner's own numbers (``--workers``, ``--limit``), refused with the option's name."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1 (local worker processes), not {workers!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
+        raise ConfigError(f"--limit must be an integer >= 0 (at most this many missing trials), not {limit!r}")
 
 
 def _short(key: str) -> str:
@@ -384,20 +418,49 @@ def _serial(ctx, chunks):
                 yield i, batch
 
 
+def _quiet_worker() -> None:
+    """Worker start-up: Ctrl-C is the parent's to handle (it cancels, keeps what finished
+    and ends the workers), so a worker neither dies of it nor prints a traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _processes(ctx, chunks, workers):
     import concurrent.futures as cf
     import multiprocessing as mp
+    import signal
 
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_quiet_worker)
+    # the workers are spawned by the submits below: with SIGINT blocked here they start with it
+    # blocked (the mask survives exec) until _quiet_worker ignores it, so a Ctrl-C while they
+    # import cannot kill them with a traceback; the parent sees it when the mask is restored
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
         futs = {pool.submit(run_chunk, ctx, ch): i for i, ch in enumerate(chunks)}
-        try:
-            for f in cf.as_completed(futs):
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+    seen = set()
+    try:
+        for f in cf.as_completed(futs):
+            seen.add(f)
+            yield futs[f], f.result()
+    except KeyboardInterrupt:
+        # chunks that finished while we were waiting are kept: hand them over before stopping
+        for f in futs:
+            if f not in seen and f.done() and not f.cancelled() and f.exception() is None:
+                seen.add(f)
                 yield futs[f], f.result()
-        except BaseException:
-            for f in futs:
-                f.cancel()
+        raise
+    finally:
+        if len(seen) == len(futs):
+            pool.shutdown(wait=True)
+        else:  # stopped early (Ctrl-C, --on-fault stop, an error): running chunks are abandoned
+            workers_alive = list((getattr(pool, "_processes", None) or {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
-            raise
+            for proc in workers_alive:
+                proc.terminate()
 
 
 def _dask(ctx, chunks, address):
@@ -467,6 +530,7 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
     out = Path(out)
     if on_fault not in ON_FAULT:
         raise ConfigError(f"on_fault must be one of {', '.join(ON_FAULT)}, not {on_fault!r}")
+    check_runner_options(workers, limit)
     _driver_class(backend)
     opts = dict(backend_options or {})
     if truth is not None:
@@ -477,29 +541,88 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
                      model_file=str(model_file) if model_file else None,
                      backend_options=tuple(sorted(opts.items())), on_fault=on_fault)
     cfg = _run_config(spec, ctx, seed)
-    cfg_path = out / RUN_FILE
-    done: set[str] = set()
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder (a RUN is a folder)")
+    if out.is_dir() and any(out.iterdir()):
         if not resume:
             raise ConfigError(f"{out}: already holds a run; pass --resume to finish it, or choose another --out")
+        if not _is_grid_run(out):
+            raise ConfigError(f"--out {out}: holds files but is not a run-grid RUN (no {MARKER} or {RUN_FILE}); "
+                              "nothing in it is touched: choose another --out")
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(out, "run-grid")
+    try:
+        lock.acquire()
+    except BaseException:
+        if created:
+            _rmdir_quietly(out)
+        raise
+    prov = provenance([p for p in (spec.source, robot_file, model_file, truth) if p and Path(str(p)).is_file()],
+                      seed=seed, backend=backend, grid=spec.name)
+    try:
+        return _run_locked(spec, out, ctx, cfg, seed, resume, created, workers, scheduler, progress, limit,
+                           on_fault, ignored, prov)
+    finally:
+        lock.release()
+        if created and out.is_dir() and not any(out.iterdir()):
+            _rmdir_quietly(out)  # a run that could not start leaves no folder behind
+
+
+def _is_grid_run(out: Path) -> bool:
+    """A folder run-grid made: its marker, or (a RUN of older versions) its own run.toml."""
+    marker = dir_marker(out)
+    if marker is not None:
+        return marker.get("kind") == "run-grid"
+    return is_own(out / RUN_FILE)
+
+
+def _rmdir_quietly(path: Path) -> None:
+    try:
+        path.rmdir()
+    except OSError:
+        pass
+
+
+def _undo_start(out: Path) -> None:
+    """Remove what a run that finished no trial wrote into ``out`` (its marker, run.toml,
+    the reference, empty folders), so the folder is as it was before: only those names,
+    never anything else in it."""
+    import shutil
+
+    for name in (RUN_FILE, MARKER):
+        (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / trials_io.REFERENCES_DIR, ignore_errors=True)
+    _rmdir_quietly(out / trials_io.SAMPLES_DIR)
+
+
+def _run_locked(spec, out, ctx, cfg, seed, resume, created, workers, scheduler, progress, limit, on_fault,
+                ignored, prov) -> GridRunResult:
+    cfg_path = out / RUN_FILE
+    done: set[str] = set()
+    fresh = not any(p.name != LOCK for p in out.iterdir())
+    if not fresh:
         if cfg_path.is_file():
             old = load_toml(cfg_path)
             for key in ("seed", "backend", "spec", "robot", "model", "truth", "backend_options"):
                 if old.get(key) != cfg.get(key):
                     raise ConfigError(f"{out}: --resume with a different {key} than the run was started with "
                                       f"(see {cfg_path}); use another --out")
-        # a killed writer leaves its temporary file (never a half-written trial): clear them
-        for stale in [*out.glob(".*.tmp"), *(out / trials_io.SAMPLES_DIR).glob(".*.tmp"),
-                      *(out / trials_io.REFERENCES_DIR).glob(".*.tmp")]:
+        # a killed writer leaves its temporary file (never a half-written trial): clear them;
+        # only run-grid's own folders, only the names its writer gives them (.<name>.<random>.tmp)
+        top = [f".{name}.*.tmp" for name in (trials_io.TRIALS_FILE, RUN_FILE, MARKER)]
+        for stale in [*(p for pat in top for p in out.glob(pat)), *(out / trials_io.SAMPLES_DIR).glob(".*.parquet.*.tmp"),
+                      *(out / trials_io.REFERENCES_DIR).glob(".*.parquet.*.tmp")]:
             stale.unlink(missing_ok=True)
         if (out / trials_io.SAMPLES_DIR).is_dir() or (out / trials_io.TRIALS_FILE).is_file():
+            # a kill between a samples file and the index: the index gets those rows back for good
+            trials_io.repair_index(out, provenance=prov)
             trials_df, _ = trials_io.read_run(out, columns=[])
             # a trial the devices faulted in (CAN, motor, mocap …) is run again once they are fixed;
             # a trial that failed on its own (diverged, start not reached) is a result and stays
             faulted = trials_df["fault"].fillna("").astype(str) != "" if "fault" in trials_df else False
             done = set(trials_df.loc[~faulted, "trial_id"].astype(str))
-    fresh = not out.exists() or not any(out.iterdir())
-    out.mkdir(parents=True, exist_ok=True)
+    mark_dir(out, "run-grid")
     save_toml(cfg_path, cfg, header="longreach run-grid: what this RUN was started with (checked by --resume)")
     if REFERENCE_ID not in trials_io.list_references(out):
         trials_io.write_reference(out, REFERENCE_ID, spec.reference_points())
@@ -509,9 +632,6 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
     if limit is not None:
         todo = todo[: int(limit)]
     chunks = spec.chunks(todo)
-    prov = provenance([p for p in (spec.source, robot_file, model_file, truth) if p and Path(str(p)).is_file()],
-                      seed=seed, backend=backend, grid=spec.name)
-    workers = max(1, int(workers))
     if scheduler:
         gen = _dask(ctx, chunks, scheduler)
     elif workers > 1 and len(chunks) > 1:
@@ -520,6 +640,8 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
         gen = _serial(ctx, chunks)
     t0 = time.perf_counter()
     counts = {"done": 0, "ok": 0, "failed": 0, "motion": 0.0}
+    if progress is not None:
+        progress(0, len(todo), 0.0)  # the total is known before the first trial ends
 
     def write(results):  # one writer thread, in submission order; each trial's write is atomic
         trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov)
@@ -548,13 +670,11 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
                 break
     except BaseException:
         # a run that could not start (no robot answering, bad backend option) leaves no RUN
-        # behind that a second try would have to --resume
+        # behind that a second try would have to --resume, and a folder that was there is as it was
         gen.close()
         writer.shutdown(wait=True)
         if fresh and counts["done"] == 0 and not any((out / trials_io.SAMPLES_DIR).glob("*.parquet")):
-            import shutil
-
-            shutil.rmtree(out, ignore_errors=True)
+            _undo_start(out)
         raise
     finally:
         gen.close()  # a stopped run cancels what is still queued (workers, Dask)

@@ -47,7 +47,6 @@ import logging
 import os
 import re
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +56,7 @@ import pyarrow.parquet as pq
 
 from ..errors import DataError
 from ..io import atomic_path, provenance as make_provenance, write_parquet
+from ..io.files import LOCK, MARKER, is_own, make_temp_dir, mark_dir
 
 log = logging.getLogger(__name__)
 
@@ -202,15 +202,26 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
 
 def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: pd.DataFrame,
               references: dict[str, np.ndarray] | None = None, provenance: dict | None = None,
-              overwrite: bool = False) -> Path:
+              overwrite: bool = False, kind: str = "import-trials") -> Path:
     """Write a whole dataset at once, all or nothing (built in a temporary directory
-    beside ``run_dir`` and renamed into place). Refuses an existing non-empty
-    ``run_dir`` unless ``overwrite``."""
+    beside ``run_dir`` and renamed into place), marked as the toolkit's own.
+
+    An existing non-empty ``run_dir`` is replaced only with ``overwrite`` and only when
+    it is a RUN the toolkit wrote (its marker file, ``io.files.is_own``): a folder of
+    the user's is never removed. Nothing outside ``run_dir`` is touched either (the old
+    RUN is moved aside under a fresh name, never onto a path that may exist).
+    """
     run_dir = Path(run_dir)
-    if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
-        raise DataError(f"{run_dir}: already exists and is not empty (choose another --out or pass --overwrite)")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise DataError(f"{run_dir}: exists and is not a folder (choose another --out)")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if not is_own(run_dir) and not _legacy_run(run_dir):
+            raise DataError(f"{run_dir}: exists, is not empty and is not a RUN longreach wrote; it is never "
+                            "replaced (choose another --out)")
+        if not overwrite:
+            raise DataError(f"{run_dir}: already exists and is not empty (choose another --out or pass --overwrite)")
     run_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", dir=run_dir.parent))
+    tmp = make_temp_dir(f".{run_dir.name}.", run_dir.parent)
     try:
         rows = [normalise_trial_row(r) for r in trials_df.to_dict("records")]
         if len({r["trial_id"] for r in rows}) != len(rows):
@@ -219,14 +230,14 @@ def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: p
         for row in rows:
             s = _check_samples(groups.get(row["trial_id"]), row["trial_id"])
             row["n_samples"] = int(len(s))
+            # plain writes inside the fresh hidden folder: it is renamed into place whole
             pq.write_table(_samples_table(s, row, provenance), _mkparent(tmp / SAMPLES_DIR / f"{row['trial_id']}.parquet"))
         for ref_id, pts in (references or {}).items():
             write_reference(tmp, ref_id, pts)
         write_parquet(pd.DataFrame(rows), tmp / TRIALS_FILE, provenance=provenance, units=UNITS)
+        mark_dir(tmp, kind)
         if run_dir.exists():
-            old = run_dir.with_name(f".{run_dir.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
+            old = make_temp_dir(f".{run_dir.name}.old.", run_dir.parent)  # fresh and empty: rename may replace it
             os.replace(run_dir, old)
             os.replace(tmp, run_dir)
             shutil.rmtree(old, ignore_errors=True)
@@ -236,6 +247,25 @@ def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: p
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return run_dir
+
+
+RUN_ENTRIES = {TRIALS_FILE, SAMPLES_DIR, REFERENCES_DIR, "run.toml", "tubes.parquet", "error_map.parquet",
+               MARKER, LOCK}
+
+
+def _legacy_run(run_dir: Path) -> bool:
+    """A RUN written before runs carried the marker: an index that names longreach as its
+    writer and nothing beside the RUN's own entries (or a file of the user's would go too)."""
+    index = run_dir / TRIALS_FILE
+    if not (index.is_file() and is_own(index)):
+        return False
+    return all(p.name in RUN_ENTRIES or p.name.startswith(".") and p.name.endswith(".tmp") for p in run_dir.iterdir())
+
+
+def is_run_dir(run_dir: str | os.PathLike) -> bool:
+    """Is ``run_dir`` a RUN the toolkit wrote (marker, or an unmarked RUN of older versions)?"""
+    run_dir = Path(run_dir)
+    return run_dir.is_dir() and (is_own(run_dir) or _legacy_run(run_dir))
 
 
 def _mkparent(path: Path) -> Path:
@@ -276,6 +306,35 @@ def _read_index(run_dir: Path) -> pd.DataFrame | None:
         raise DataError(f"{path}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
 
 
+def _unindexed_rows(trials: pd.DataFrame | None, files: dict) -> list[dict]:
+    """Rows of trials whose samples file exists but whose row never reached the index
+    (a crash between the two writes): each samples file carries its own row."""
+    known = set(trials["trial_id"].astype(str)) if trials is not None else set()
+    rows = []
+    for tid in sorted(set(files) - known):
+        meta = pq.read_schema(files[tid]).metadata or {}
+        if b"longreach_trial" in meta:
+            rows.append(normalise_trial_row(json.loads(meta[b"longreach_trial"])))
+    return rows
+
+
+def repair_index(run_dir: str | os.PathLike, provenance: dict | None = None) -> int:
+    """Write the rows of trials that have samples but no index row into ``trials.parquet``
+    (after a kill between a samples file and the index); returns how many were added."""
+    run_dir = Path(run_dir)
+    sdir = run_dir / SAMPLES_DIR
+    files = {p.stem: p for p in sdir.glob("*.parquet")} if sdir.is_dir() else {}
+    trials = _read_index(run_dir)
+    rows = _unindexed_rows(trials, files)
+    if not rows:
+        return 0
+    new = pd.DataFrame(rows)
+    trials = new if trials is None or not len(trials) else pd.concat([trials, new], ignore_index=True)
+    write_parquet(trials, run_dir / TRIALS_FILE, provenance=provenance, units=UNITS)
+    log.info("%s: %d trial(s) found in %s/ written back into %s", run_dir, len(rows), SAMPLES_DIR, TRIALS_FILE)
+    return len(rows)
+
+
 def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Read a RUN → ``(trials_df, samples_df)``; samples in trial order, then time order.
 
@@ -289,16 +348,11 @@ def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tu
     files = {p.stem: p for p in sdir.glob("*.parquet")} if sdir.is_dir() else {}
     if trials is None and not files:
         raise DataError(f"{run_dir}: not a trials dataset (no {TRIALS_FILE} and no {SAMPLES_DIR}/)")
-    known = set(trials["trial_id"].astype(str)) if trials is not None else set()
-    recovered = []
-    for tid in sorted(set(files) - known):
-        meta = pq.read_schema(files[tid]).metadata or {}
-        if b"longreach_trial" in meta:
-            recovered.append(json.loads(meta[b"longreach_trial"]))
+    recovered = _unindexed_rows(trials, files)
     if recovered:
-        log.warning("%s: %d trial(s) had samples but no row in %s; recovered from the samples files",
-                    run_dir, len(recovered), TRIALS_FILE)
-        rec = pd.DataFrame([normalise_trial_row(r) for r in recovered])
+        log.warning("%s: %d trial(s) had samples but no row in %s; recovered from the samples files "
+                    "(run-grid --resume writes them into the index)", run_dir, len(recovered), TRIALS_FILE)
+        rec = pd.DataFrame(recovered)
         trials = rec if trials is None else pd.concat([trials, rec], ignore_index=True)
     for col, default in TRIAL_COLUMNS.items():
         if col not in trials.columns:
