@@ -91,6 +91,23 @@ def _short(a) -> str:
     return text
 
 
+def _clear_own(path: Path, kind: str) -> None:
+    """Remove the previous demo's ``path`` — only if the toolkit made it (its marker)."""
+    import shutil
+
+    from longreach.experiments.trials import is_run_dir
+    from longreach.io.files import dir_marker
+
+    if not path.exists():
+        return
+    marker = dir_marker(path) if path.is_dir() else None
+    # an older demo's folder has no marker: its RUN (the loop's before/) tells
+    legacy = marker is None and path.is_dir() and is_run_dir(path if kind == "run-grid" else path / "before")
+    if not legacy and (marker is None or marker.get("kind") != kind):
+        raise SystemExit(f"demo: {path} is in the way and was not made by longreach {kind}; move it away")
+    shutil.rmtree(path)
+
+
 def mm(x) -> str:
     return f"{1e3 * float(x):.2f} mm"
 
@@ -149,10 +166,7 @@ def grid_story(s: Story) -> None:
     s.say("The simulator's default truth is the paper's robot as the authors' data describe it: its boom has "
           "the pre-curvature that the cantilever data revealed, which the controller's nominal model (EI only) lacks.")
     run = out / "run"
-    if run.exists():
-        import shutil
-
-        shutil.rmtree(run)
+    _clear_own(run, "run-grid")
     g = s.run("run-grid", "--out", run, "--json")
     s.say(f"{g['n_ok']} of {g['n_trials']} trials ok, {g['motion_s'] / 60:.0f} min of robot motion in "
           f"{g['wall_s']:.0f} s ({g['real_time_factor']:.0f}× real time)")
@@ -174,10 +188,7 @@ def loop_story(s: Story) -> None:
     s.say("The robot's shoulder is a torsional spring (k = 300 N·m/rad) that the controller's model "
           "does not know. The loop: run the grid with the nominal model → where is the task error large → "
           "measure static poses on the robot → diagnose → run the grid again with the corrected model.")
-    if out.exists():
-        import shutil
-
-        shutil.rmtree(out)
+    _clear_own(out, "loop")
     r = s.run("loop", "--truth", truth, "--out", out, "--json")
     d, a = r["diagnosis"], r["acceptance"]
     s.say(f"diagnose on {Path(r['poses']).name}: selected {', '.join(d['selected'])}; tip RMS "

@@ -46,6 +46,7 @@ from ..experiments.grid import GridSpec, controller_model, run_grid
 from ..experiments.poses import load_design as load_pose_design, poses_from_frame, simulate_poses, write_poses
 from ..experiments.tube import METRIC_TEXT, TubeReport, evaluate_run
 from ..io import provenance, write_parquet
+from ..io.files import MARKER, dir_marker, mark_dir
 from ..physics.arm import Arm
 from ..physics.model import BoomModel, load_static_model
 from ..robot import Robot
@@ -188,6 +189,25 @@ class LoopResult:
         }
 
 
+def claim_loop_folder(out, resume: bool = False) -> Path:
+    """Check that the loop may write ``out``: a new or empty folder, or (``resume``) a
+    folder a loop made (its marker; a loop of older versions: its before/ RUN). A folder
+    of the user's is never written into (a resume would replace its poses, maps …)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    if not out.is_dir() or not any(out.iterdir()):
+        return out
+    if not resume:
+        raise ConfigError(f"--out {out}: already holds files; pass --resume to finish that loop, or choose another")
+    marker = dir_marker(out)
+    legacy = marker is None and trials_io.is_run_dir(out / "before")
+    if not legacy and (marker is None or marker.get("kind") != "loop"):
+        raise ConfigError(f"--out {out}: holds files but is not a folder the loop made (no {MARKER}); "
+                          "nothing in it is touched: choose another --out")
+    return out
+
+
 def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0, pose_design=None,
              noise_mm: float = 0.5, pose_seed: int = 0, metric: str = "point95", workers: int = 1,
              region: Region = Region(), min_reduction: float = MIN_REDUCTION, candidates=None,
@@ -214,7 +234,9 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
     truth = Path(truth)
     true_robot = load_truth(truth)  # the sim's reading: missing tables are the default robot's
     design = load_pose_design(pose_design, robot)  # every input checked before anything is written
+    claim_loop_folder(out, resume)
     out.mkdir(parents=True, exist_ok=True)
+    mark_dir(out, "loop")
     wall = {}
 
     def step(name, fn):

@@ -19,7 +19,7 @@ from ..experiments.importers import FORMATS, import_files, load_mapping
 from ..experiments.speed import pick_speed, pick_speeds, read_hooks
 from ..experiments.tube import (DEFAULT_MIN_POINTS, METRIC_TEXT, METRICS, evaluate_run, load_reference,
                                 square_path)
-from ..io import provenance, write_parquet
+from ..io import claim_output, provenance, write_parquet
 from .app import command, console, emit_json, err_console
 from .options import JsonOpt
 
@@ -231,7 +231,7 @@ def tube_report(
     trials, samples = trials_io.read_run(run)
     trials, refs = _run_references(run, trials, samples, reference, square_m, plane, center_m)
     report = evaluate_run(trials, samples, refs, metric=metric, min_points=min_points, align=align)
-    out = out or (run / "tubes.parquet")
+    out = claim_output(out or (run / "tubes.parquet"), overwrite=True)  # replaces a tubes table, never a user's file
     table = report.table()
     write_parquet(table, out, provenance=provenance([run / trials_io.TRIALS_FILE] + ([reference] if reference else []),
                                                     run=str(run), metric=metric, align=align, square_m=square_m,
@@ -275,7 +275,7 @@ def build_map(
 ):
     """The trilinear error map e(θ2, d3, s) of paper eq. 11, saved with its grid and provenance."""
     emap = ErrorMap.from_tubes(tubes)
-    out = out or tubes.with_name("error_map.parquet")
+    out = claim_output(out or tubes.with_name("error_map.parquet"), overwrite=True)  # never a user's file
     queries = []  # answered before anything is written, so a refused query leaves no output
     for q in at or []:
         p, L, s = _floats(q, 3, "--at")
