@@ -59,12 +59,13 @@ def run_grid_cmd(
     """Run the trial grid on a backend, resumable, on local processes or a Dask cluster."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from ..experiments.grid import GridSpec, run_grid
+    from ..experiments.grid import GridSpec, check_runner_options, run_grid
 
     from ..errors import ConfigError
 
     if on_fault not in ("continue", "stop"):
         raise ConfigError(f"--on-fault must be 'continue' or 'stop', not '{on_fault}'")
+    check_runner_options(workers, limit)  # before the progress bar is drawn
     gs = GridSpec.load(spec)
     opts = _parse_options(option)
     t0 = time.perf_counter()

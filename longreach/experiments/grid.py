@@ -543,7 +543,10 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
     cfg = _run_config(spec, ctx, seed)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder (a RUN is a folder)")
-    if out.is_dir() and any(out.iterdir()):
+    lock = RunLock(out, "run-grid")
+    if out.is_dir():
+        lock.refuse_if_held()  # a run writing this folder right now comes first, whatever else it holds
+    if out.is_dir() and any(p.name != LOCK for p in out.iterdir()):
         if not resume:
             raise ConfigError(f"{out}: already holds a run; pass --resume to finish it, or choose another --out")
         if not _is_grid_run(out):
@@ -551,7 +554,6 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
                               "nothing in it is touched: choose another --out")
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    lock = RunLock(out, "run-grid")
     try:
         lock.acquire()
     except BaseException:

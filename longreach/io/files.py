@@ -249,6 +249,31 @@ class RunLock:
             self._fd = fd
             return self
 
+    def holder(self) -> int | None:
+        """The PID of a live run holding this lock (0 if it wrote none yet), else None; changes nothing."""
+        import fcntl
+
+        try:
+            fd = os.open(self.path, os.O_RDWR)
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return _read_pid(fd) or 0
+        else:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return None
+        finally:
+            os.close(fd)
+
+    def refuse_if_held(self) -> None:
+        pid = self.holder()
+        if pid is not None:
+            who = f" (PID {pid})" if pid else ""
+            raise ConfigError(f"{self.path.parent}: another {self.what}{who} is writing this folder; "
+                              f"wait for it to end, or choose another --out")
+
     def release(self) -> None:
         if self._fd is None:
             return
