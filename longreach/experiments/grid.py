@@ -35,6 +35,7 @@ trials that failed without a device fault as the results they are.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import inspect
 import itertools
@@ -427,22 +428,43 @@ def _quiet_worker() -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
+@contextlib.contextmanager
+def _ctrl_c_deferred():
+    """Hold a Ctrl-C back (yielded list: non-empty if one came) while worker processes start.
+
+    The main thread blocks SIGINT (its children inherit the block) and, because the
+    kernel then hands a Ctrl-C to another thread of the process (numpy's BLAS threads),
+    Python's handler is swapped for one that only notes it."""
+    import signal
+    import threading
+
+    interrupted: list = []
+    main = threading.current_thread() is threading.main_thread()
+    old_handler = signal.signal(signal.SIGINT, lambda *_: interrupted.append(1)) if main else None
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield interrupted
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        if main:
+            signal.signal(signal.SIGINT, old_handler)
+
+
 def _processes(ctx, chunks, workers):
     import concurrent.futures as cf
     import multiprocessing as mp
-    import signal
 
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_quiet_worker)
-    # the workers are spawned by the submits below: with SIGINT blocked here they start with it
-    # blocked (the mask survives exec) until _quiet_worker ignores it, so a Ctrl-C while they
-    # import cannot kill them with a traceback; the parent sees it when the mask is restored
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
+    with _ctrl_c_deferred() as interrupted:
+        # the workers are spawned here with SIGINT blocked: they start with it blocked (the mask
+        # survives exec) until _quiet_worker ignores it, so a Ctrl-C while they import cannot
+        # kill them with a traceback, nor interrupt a spawn before the child got its data
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                      initializer=_quiet_worker)
         futs = {pool.submit(run_chunk, ctx, ch): i for i, ch in enumerate(chunks)}
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
     seen = set()
     try:
+        if interrupted:
+            raise KeyboardInterrupt
         for f in cf.as_completed(futs):
             seen.add(f)
             yield futs[f], f.result()
