@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from longreach.io import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 GIRAF = Path(os.environ.get("LONGREACH_GIRAF", ROOT.parent / "shared" / "data" / "giraf"))
 
@@ -63,7 +65,7 @@ class Story:
         md = ["# longreach demo", "", f"Made by `make demo` in {time.time() - self.t0:.0f} s.", ""]
         for title, items in self.sections:
             md += [f"## {title}", ""] + [f"{i}\n" for i in items]
-        (self.out / "index.md").write_text("\n".join(md))
+        atomic_write_text(self.out / "index.md", "\n".join(md))
         body = []
         for title, items in self.sections:
             body.append(f"<h2>{html.escape(title)}</h2>")
@@ -75,7 +77,7 @@ class Story:
                     body.append(f"<pre>{html.escape(i.strip('`'))}</pre>")
                 else:
                     body.append(f"<p>{html.escape(i)}</p>")
-        (self.out / "index.html").write_text(
+        atomic_write_text(self.out / "index.html",
             "<!doctype html><meta charset='utf-8'><title>longreach demo</title>"
             "<body style='font-family:sans-serif;max-width:900px;margin:auto'><h1>longreach demo</h1>"
             + "\n".join(body) + "</body>")
