@@ -57,9 +57,7 @@ def run_grid_cmd(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Run the trial grid on a backend, resumable, on local processes or a Dask cluster."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-    from ..experiments.grid import GridSpec, check_runner_options, run_grid
+    from ..experiments.grid import GridInterrupted, GridSpec, check_runner_options
 
     from ..errors import ConfigError
 
@@ -69,22 +67,13 @@ def run_grid_cmd(
     gs = GridSpec.load(spec)
     opts = _parse_options(option)
     t0 = time.perf_counter()
-    if json_out:
-        res = run_grid(gs, out, seed=seed, backend=backend, robot_file=robot_file, model_file=model, truth=truth,
-                       resume=resume, workers=workers, scheduler=scheduler, backend_options=opts, limit=limit,
-                       on_fault=on_fault)
-    else:
-        cols = [TextColumn("[bold]run-grid"), BarColumn(), MofNCompleteColumn(), TextColumn("trials"),
-                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
-        with Progress(*cols, console=console, transient=False) as bar:
-            task = bar.add_task("trials", total=None)
-
-            def progress(done, total, motion):
-                bar.update(task, completed=done, total=total)
-
-            res = run_grid(gs, out, seed=seed, backend=backend, robot_file=robot_file, model_file=model, truth=truth,
-                           resume=resume, workers=workers, scheduler=scheduler, backend_options=opts,
-                           progress=progress, limit=limit, on_fault=on_fault)
+    try:
+        res = _run_with_bar(gs, out, json_out, seed=seed, backend=backend, robot_file=robot_file, model_file=model,
+                            truth=truth, resume=resume, workers=workers, scheduler=scheduler, backend_options=opts,
+                            limit=limit, on_fault=on_fault)
+    except GridInterrupted as exc:  # one line saying what was kept, exit 130 (as any Ctrl-C)
+        err_console.print(f"longreach run-grid: {exc.message()}", markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
     wall = time.perf_counter() - t0
     payload = {"run_dir": str(res.run_dir), "n_trials": res.n_trials, "n_run": res.n_run,
                "n_skipped": res.n_skipped, "n_ok": res.n_ok, "n_failed": res.n_failed,
@@ -108,6 +97,25 @@ def run_grid_cmd(
     if res.stopped:
         err_console.print(f"longreach run-grid: {stop_msg}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(EXIT_STOPPED)
+
+
+def _run_with_bar(gs, out, json_out: bool, **kwargs):
+    """run_grid, drawing a progress bar of finished trials unless the output is JSON."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from ..experiments.grid import run_grid
+
+    if json_out:
+        return run_grid(gs, out, **kwargs)
+    cols = [TextColumn("[bold]run-grid"), BarColumn(), MofNCompleteColumn(), TextColumn("trials"),
+            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
+    with Progress(*cols, console=console, transient=False) as bar:
+        task = bar.add_task("trials", total=None)
+
+        def progress(done, total, motion):
+            bar.update(task, completed=done, total=total)
+
+        return run_grid(gs, out, progress=progress, **kwargs)
 
 
 @command("boom-test")

@@ -508,6 +508,21 @@ def _dask(ctx, chunks, address):
         client.close()
 
 
+class GridInterrupted(KeyboardInterrupt):
+    """Ctrl-C ended a run: what was kept (every trial finished before it)."""
+
+    def __init__(self, run_dir: Path, n_run: int, n_skipped: int, kept: bool = True):
+        super().__init__(f"{n_run} trial(s) finished")
+        self.run_dir, self.n_run, self.n_skipped, self.kept = Path(run_dir), n_run, n_skipped, kept
+
+    def message(self) -> str:
+        if not self.kept:
+            return f"interrupted before any trial finished; nothing was written to {self.run_dir}"
+        before = f" (beside {self.n_skipped} from before)" if self.n_skipped else ""
+        return (f"interrupted: the {self.n_run} trial(s) this run finished are kept in {self.run_dir}{before}; "
+                "finish the grid with --resume")
+
+
 @dataclass
 class GridRunResult:
     run_dir: Path
@@ -692,13 +707,16 @@ def _run_locked(spec, out, ctx, cfg, seed, resume, created, workers, scheduler, 
                 stopped = {"trial_id": bad[0]["trial_id"], "reason": bad[0]["reason"]}
                 log.warning("run-grid: stopping after trial %s failed (%s)", stopped["trial_id"], stopped["reason"])
                 break
-    except BaseException:
+    except BaseException as exc:
         # a run that could not start (no robot answering, bad backend option) leaves no RUN
         # behind that a second try would have to --resume, and a folder that was there is as it was
         gen.close()
         writer.shutdown(wait=True)
-        if fresh and counts["done"] == 0 and not any((out / trials_io.SAMPLES_DIR).glob("*.parquet")):
+        undone = fresh and counts["done"] == 0 and not any((out / trials_io.SAMPLES_DIR).glob("*.parquet"))
+        if undone:
             _undo_start(out)
+        if isinstance(exc, KeyboardInterrupt):
+            raise GridInterrupted(out, counts["done"], n_skipped, kept=not undone) from None
         raise
     finally:
         gen.close()  # a stopped run cancels what is still queued (workers, Dask)

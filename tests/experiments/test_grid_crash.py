@@ -123,7 +123,8 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
     _, err = proc.communicate(timeout=120)
     stderr.append(err)
     assert proc.returncode == 130, err
-    assert err.strip().splitlines() == ["longreach run-grid: interrupted"], err  # one line, from the parent only
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("longreach run-grid: interrupted"), err  # the parent's only
     assert _n_samples(out) >= n_before  # nothing finished was lost
     t_end = time.time() + 60
     while _group_alive(proc.pid) and time.time() < t_end:  # the workers end with their parent
@@ -147,3 +148,26 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
     assert not list(out.rglob("*.tmp")) and not (out / LOCK).exists()
     for err in stderr:
         assert "Traceback" not in err, err
+
+
+def test_ctrl_c_in_a_serial_run_keeps_every_finished_trial_and_says_so(tmp_path):
+    spec = {k: dict(v) for k, v in TINY.items()}
+    spec["grid"]["speed_mm_s"] = [20, 30, 40, 60]  # slower laps: the run lasts well past its first chunk
+    spec_file = tmp_path / "slow.toml"
+    save_toml(spec_file, spec)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "longreach", "run-grid", "--spec", str(spec_file), "--out", str(out),
+                             "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            start_new_session=True)
+    t_end = time.time() + 120
+    while proc.poll() is None and time.time() < t_end and _n_samples(out) < 2:
+        time.sleep(0.005)
+    assert proc.poll() is None
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    kept = _n_samples(out)
+    assert 2 <= kept < 16
+    assert err.strip().splitlines() == [f"longreach run-grid: interrupted: the {kept} trial(s) this run finished are "
+                                        f"kept in {out}; finish the grid with --resume"], err
+    assert len(pd.read_parquet(out / trials_io.TRIALS_FILE)) == kept  # indexed, not only on disk
