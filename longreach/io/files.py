@@ -220,17 +220,24 @@ class RunLock:
         import fcntl
 
         while True:
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+            except OSError as exc:
+                raise ConfigError(f"{self.path.parent}: cannot write in this folder ({exc.strerror}); "
+                                  "choose another --out") from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
                 holder = _read_pid(fd)
+                if exc.errno not in (errno.EAGAIN, errno.EACCES):  # a filesystem without locks
+                    log.warning("%s: cannot lock (%s): nothing stops a second run from writing it too",
+                                self.path.parent, exc.strerror)
+                    self._fd = fd
+                    return self
                 os.close(fd)
-                if exc.errno in (errno.EAGAIN, errno.EACCES):
-                    who = f" (PID {holder})" if holder else ""
-                    raise ConfigError(f"{self.path.parent}: another {self.what}{who} is writing this folder; "
-                                      f"wait for it to end, or choose another --out") from None
-                raise
+                who = f" (PID {holder})" if holder else ""
+                raise ConfigError(f"{self.path.parent}: another {self.what}{who} is writing this folder; "
+                                  f"wait for it to end, or choose another --out") from None
             # the file may have been removed by the previous holder between our open and our
             # lock: a lock on an unlinked file locks nothing, so start again on the new one
             try:

@@ -302,3 +302,28 @@ def test_cli_refuses_bad_runner_numbers_in_one_line(tmp_path, args, match):
     assert not (tmp_path / "run").exists()
     with pytest.raises(ConfigError):
         run_grid(tiny_spec(), tmp_path / "run", workers=0)
+
+
+def test_a_run_of_an_older_version_without_the_marker_still_resumes(tmp_path):
+    out = tmp_path / "old"
+    run_grid(tiny_spec(), out, seed=1, limit=3)
+    (out / MARKER).unlink()  # as written before runs carried the marker: its run.toml tells
+    res = run_grid(tiny_spec(), out, seed=1, resume=True)
+    assert (res.n_skipped, res.n_run) == (3, 5)
+    assert (out / MARKER).is_file()
+
+
+def test_the_demo_clears_only_folders_the_toolkit_made(tmp_path):
+    from longreach.demo import _clear_own
+
+    mine = user_folder(tmp_path)
+    before = snapshot(mine)
+    with pytest.raises(SystemExit, match="not made by longreach run-grid"):
+        _clear_own(mine, "run-grid")
+    assert snapshot(mine) == before
+    run = tmp_path / "run"
+    run_grid(tiny_spec(), run, seed=1, limit=1)
+    with pytest.raises(SystemExit):
+        _clear_own(run, "loop")  # a RUN is not a loop's folder
+    _clear_own(run, "run-grid")
+    assert not run.exists()
