@@ -196,8 +196,10 @@ def test_loop_resume_refuses_a_folder_the_loop_did_not_make(tmp_path):
     with pytest.raises(ConfigError, match="already holds files"):
         claim_loop_folder(mine, resume=False)
     assert snapshot(mine) == before
-    res = CliRunner().invoke(app, ["loop", "--truth", str(tmp_path / "t.toml"), "--out", str(mine), "--resume"])
-    assert res.exit_code == 2 and snapshot(mine) == before
+    truth = Path(__file__).resolve().parents[2] / "experiments" / "hidden_shoulder.toml"
+    res = CliRunner().invoke(app, ["loop", "--truth", str(truth), "--out", str(mine), "--resume"])
+    assert res.exit_code == 2 and "not a folder the loop made" in res.stderr
+    assert snapshot(mine) == before
     (tmp_path / "theirs").mkdir()
     assert claim_loop_folder(tmp_path / "theirs", resume=True) == tmp_path / "theirs"  # empty: nothing to lose
 
