@@ -10,13 +10,23 @@ order, on how many workers, or how often the run was interrupted.
 
 ``run_grid`` writes finished trials atomically into the RUN directory
 (``experiments.trials.write_trials``: each trial's samples file, then the index once
-per batch), skips trials already there on ``resume``, and executes chunks of trials
-serially, on local processes (``workers``) or on a Dask cluster (``scheduler``). A
-chunk is trials of one speed and design: the simulator steps a chunk in lockstep (one
-batched plant, written as one batch), a backend without lockstep batches (the real
-robot) runs its trials one by one on one open driver, and each is written as soon as
-it is finished. The runner and the trial loop use capability flags
-(``supports_batch``, ``supports_design``), never backend names.
+per batch), skips trials already there on ``resume`` (and first writes back into the
+index the rows a kill between a samples file and the index left only in the samples
+files), and executes chunks of trials serially, on local processes (``workers``) or on
+a Dask cluster (``scheduler``). A chunk is trials of one speed and design: the
+simulator steps a chunk in lockstep (one batched plant; its trials start together and
+run paths of one duration, so they finish on the same tick and are written then, as
+one batch), a backend without lockstep batches (the real robot) runs its trials one by
+one on one open driver, and each is written as soon as it is finished. The runner and
+the trial loop use capability flags (``supports_batch``, ``supports_design``), never
+backend names.
+
+The RUN is the toolkit's own (``io.files``): it carries the marker ``.longreach-run``
+and ``resume`` writes only into a folder with it (or with run-grid's own ``run.toml``,
+a RUN of older versions); while a run writes RUN it holds ``RUN/.longreach-lock``, so
+a second run on the same RUN is refused; a run that could not start leaves the folder
+as it found it. Ctrl-C ends with ``GridInterrupted`` saying how many finished trials
+were kept; worker processes leave Ctrl-C to the parent.
 
 Backend options (``run-grid --option KEY=VALUE``, ``--truth``) go only to the backend
 that knows them (``option_names()`` of its class, else its constructor's arguments):
@@ -661,16 +671,16 @@ def _run_locked(spec, out, ctx, cfg, seed, resume, created, workers, scheduler, 
             # a trial that failed on its own (diverged, start not reached) is a result and stays
             faulted = trials_df["fault"].fillna("").astype(str) != "" if "fault" in trials_df else False
             done = set(trials_df.loc[~faulted, "trial_id"].astype(str))
-    mark_dir(out, "run-grid")
-    save_toml(cfg_path, cfg, header="longreach run-grid: what this RUN was started with (checked by --resume)")
-    if REFERENCE_ID not in trials_io.list_references(out):
-        trials_io.write_reference(out, REFERENCE_ID, spec.reference_points())
-    all_trials = spec.trials(seed)
+    all_trials = spec.trials(seed)  # (refused specs write nothing)
     todo = [t for t in all_trials if t.trial_id not in done]
     n_skipped = len(all_trials) - len(todo)
     if limit is not None:
         todo = todo[: int(limit)]
     chunks = spec.chunks(todo)
+    mark_dir(out, "run-grid")
+    save_toml(cfg_path, cfg, header="longreach run-grid: what this RUN was started with (checked by --resume)")
+    if REFERENCE_ID not in trials_io.list_references(out):
+        trials_io.write_reference(out, REFERENCE_ID, spec.reference_points())
     if scheduler:
         gen = _dask(ctx, chunks, scheduler)
     elif workers > 1 and len(chunks) > 1:
