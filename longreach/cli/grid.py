@@ -101,19 +101,20 @@ def run_grid_cmd(
 
 def _run_with_bar(gs, out, json_out: bool, **kwargs):
     """run_grid, drawing a progress bar of finished trials unless the output is JSON."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from ..experiments.grid import run_grid
 
     if json_out:
         return run_grid(gs, out, **kwargs)
-    cols = [TextColumn("[bold]run-grid"), BarColumn(), MofNCompleteColumn(), TextColumn("trials"),
+    # the bar follows robot motion (smooth between finished trials, a fair ETA), the text the trials
+    cols = [TextColumn("[bold]run-grid"), BarColumn(), TextColumn("{task.fields[trials]} trials"),
             TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
     with Progress(*cols, console=console, transient=False) as bar:
-        task = bar.add_task("trials", total=None)
+        task = bar.add_task("trials", total=None, trials="0/?")
 
-        def progress(done, total, motion):
-            bar.update(task, completed=done, total=total)
+        def progress(done, total, motion, motion_total):
+            bar.update(task, completed=motion, total=motion_total or None, trials=f"{done}/{total}")
 
         return run_grid(gs, out, progress=progress, **kwargs)
 

@@ -52,6 +52,7 @@ import itertools
 import logging
 import math
 import os
+import threading
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -355,10 +356,13 @@ def run_chunk(ctx: RunContext, trials: list[Trial]) -> list[tuple[dict, "object"
     return [item for batch in iter_chunk(ctx, trials) for item in batch]
 
 
-def iter_chunk(ctx: RunContext, trials: list[Trial]):
+def iter_chunk(ctx: RunContext, trials: list[Trial], on_motion=None):
     """Run one chunk, yielding lists of finished (trial row, samples) as they finish: the
-    whole chunk at once on a lockstep backend, one trial at a time on a one-robot backend
-    (so a crash or Ctrl-C there loses at most the trial that was running)."""
+    whole chunk at once on a lockstep backend (its trials finish on the same tick), one
+    trial at a time on a one-robot backend (so a crash or Ctrl-C there loses at most the
+    trial that was running). ``on_motion(trial_id, seconds)``, if given, hears once per
+    second of controller time how much lap motion the trials running with ``trial_id``
+    have done so far (for a progress bar between finished trials)."""
     from ..physics.fastarm import FastArm
 
     spec = GridSpec.from_dict(ctx.spec, ctx.spec_source)
@@ -386,7 +390,8 @@ def iter_chunk(ctx: RunContext, trials: list[Trial]):
 
     if getattr(cls, "supports_batch", False):  # B robots in lockstep: the whole chunk at once
         with cls(robot, batch=len(plans), **options) as driver:
-            results = run_trials(driver, plans, arm, gains, spec.timing)
+            results = run_trials(driver, plans, arm, gains, spec.timing,
+                                 progress=_motion_ticker(on_motion, trials, spec))
         yield [item(t, res) for t, res in zip(trials, results)]
         return
     # one robot: the chunk's trials one after the other on one open driver
@@ -401,7 +406,8 @@ def iter_chunk(ctx: RunContext, trials: list[Trial]):
                     if ctx.on_fault == "stop":
                         return
                     continue
-            res = run_trials(driver, [plan], arm, gains, spec.timing)[0]
+            res = run_trials(driver, [plan], arm, gains, spec.timing,
+                             progress=_motion_ticker(on_motion, [t], spec))[0]
             fault = driver.fault or ""  # what the devices reported, if anything
             if res.status == "failed" and not fault:
                 # a failed trial leaves the robot safe-stopped (zero velocity, motor mode left)
@@ -419,12 +425,20 @@ def _no_samples():
 
 # ---- executors ------------------------------------------------------------------------------
 
-def _serial(ctx, chunks):
-    import contextlib
+def _motion_ticker(on_motion, trials: list[Trial], spec: GridSpec):
+    """run_trials' once-a-second ``progress(t_s)`` → lap motion done by ``trials`` (running
+    together: one speed), counted from the end of the hold on the start corner."""
+    if on_motion is None:
+        return None
+    lap_s = 4 * spec.path["size_m"] * spec.path["laps"] / (trials[0].speed_mm_s / 1000)
+    key, n, hold = trials[0].trial_id, len(trials), spec.timing.hold_s
+    return lambda t_s: on_motion(key, n * min(max(t_s - hold, 0.0), lap_s))
 
+
+def _serial(ctx, chunks, on_motion=None):
     for i, ch in enumerate(chunks):
         # closed at once when the run stops early: the open driver shuts down there and then
-        with contextlib.closing(iter_chunk(ctx, ch)) as batches:
+        with contextlib.closing(iter_chunk(ctx, ch, on_motion)) as batches:
             for batch in batches:
                 yield i, batch
 
@@ -446,7 +460,6 @@ def _ctrl_c_deferred():
     kernel then hands a Ctrl-C to another thread of the process (numpy's BLAS threads),
     Python's handler is swapped for one that only notes it."""
     import signal
-    import threading
 
     interrupted: list = []
     main = threading.current_thread() is threading.main_thread()
@@ -570,7 +583,9 @@ def run_grid(spec: GridSpec, out, seed: int = 0, backend: str = "sim", robot_fil
              on_fault: str = "continue") -> GridRunResult:
     """Run (or resume) the grid into ``out``; see the module docstring.
 
-    ``progress(done, total, motion_done_s)`` is called after every written trial.
+    ``progress(done, total, motion_done_s, motion_total_s)`` is called at the start, after
+    every written trial and, in a serial run, once a second of controller time between
+    them (``motion_done_s`` then counts the lap motion of the running trials too).
     ``limit`` runs at most that many of the missing trials (for tests and trial runs).
     ``on_fault``: ``"continue"`` past failed trials, or ``"stop"`` at the first one.
     """
@@ -681,25 +696,45 @@ def _run_locked(spec, out, ctx, cfg, seed, resume, created, workers, scheduler, 
     save_toml(cfg_path, cfg, header="longreach run-grid: what this RUN was started with (checked by --resume)")
     if REFERENCE_ID not in trials_io.list_references(out):
         trials_io.write_reference(out, REFERENCE_ID, spec.reference_points())
+    t0 = time.perf_counter()
+    counts = {"done": 0, "ok": 0, "failed": 0, "motion": 0.0}
+    motion_total = spec.motion_time_s(todo)
+    in_flight: dict = {}  # lap motion of running trials (serial runs hear it once a controller second)
+    report_lock = threading.Lock()
+
+    def report():
+        if progress is not None:
+            with report_lock:
+                done, motion = counts["done"], counts["motion"] + sum(in_flight.values())
+            progress(done, len(todo), min(motion, motion_total), motion_total)
+
+    def on_motion(key, seconds):
+        with report_lock:
+            in_flight[key] = seconds
+        report()
+
     if scheduler:
         gen = _dask(ctx, chunks, scheduler)
     elif workers > 1 and len(chunks) > 1:
         gen = _processes(ctx, chunks, workers)
     else:
-        gen = _serial(ctx, chunks)
-    t0 = time.perf_counter()
-    counts = {"done": 0, "ok": 0, "failed": 0, "motion": 0.0}
-    if progress is not None:
-        progress(0, len(todo), 0.0)  # the total is known before the first trial ends
+        gen = _serial(ctx, chunks, on_motion if progress is not None else None)
+    report()  # the totals are known before the first trial ends
 
     def write(results):  # one writer thread, in submission order; each trial's write is atomic
         trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov)
+        keys = [row["trial_id"] for row, _ in results if row["trial_id"] in in_flight]
         for row, _ in results:
-            counts["done"] += 1
-            counts["ok" if row["status"] == "ok" else "failed"] += 1
-            counts["motion"] += float(row["duration_s"])
-            if progress is not None:
-                progress(counts["done"], len(todo), counts["motion"])
+            with report_lock:
+                counts["done"] += 1
+                counts["ok" if row["status"] == "ok" else "failed"] += 1
+                counts["motion"] += float(row["duration_s"])
+                for key in keys:  # the trial's motion moves from in flight to done: the bar never steps back
+                    in_flight[key] = max(0.0, in_flight[key] - float(row["duration_s"]))
+            report()
+        with report_lock:
+            for key in keys:
+                in_flight.pop(key, None)
 
     import concurrent.futures as cf
 

@@ -329,3 +329,19 @@ def test_the_demo_clears_only_folders_the_toolkit_made(tmp_path):
         _clear_own(run, "loop")  # a RUN is not a loop's folder
     _clear_own(run, "run-grid")
     assert not run.exists()
+
+
+def test_progress_knows_the_totals_at_once_and_moves_before_the_first_trial_ends(tmp_path):
+    spec = tiny_spec()
+    calls = []
+    run_grid(spec, tmp_path / "run", seed=1, progress=lambda *a: calls.append(a))
+    total = spec.motion_time_s(spec.trials(1))
+    assert calls[0] == (0, 8, 0.0, total)  # not "0/?": the bar has its totals before anything runs
+    # between finished trials (a lockstep chunk finishes all its trials on one tick) the lap
+    # motion of the running trials moves the bar, once a second of controller time
+    assert any(done == 0 and motion > 0 for done, _, motion, _ in calls)
+    motions = [m for _, _, m, _ in calls]
+    assert all(b >= a - 1e-9 for a, b in zip(motions, motions[1:]))  # never steps back
+    dones = [d for d, *_ in calls]
+    assert sorted(set(dones)) == list(range(9)) and dones == sorted(dones)  # each written trial counted, in turn
+    assert calls[-1][:2] == (8, 8) and calls[-1][2] == pytest.approx(total)
