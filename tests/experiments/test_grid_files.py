@@ -136,7 +136,7 @@ def test_run_grid_resume_on_a_foreign_folder_touches_nothing(tmp_path):
 
 
 def test_a_failed_start_leaves_a_folder_as_it_was(tmp_path, monkeypatch):
-    def no_robot(ctx, trials):
+    def no_robot(ctx, trials, *rest):
         raise HardwareError("hardware: no motor answered on can0")
         yield  # pragma: no cover
 
