@@ -37,7 +37,10 @@ samples file is renamed into place, then the index is rewritten atomically), or 
 batch with :func:`write_trials` (every samples file, then the index once: the same
 guarantees at a fraction of the cost for many trials), and may store its reference
 path once with :func:`write_reference`. Readers call
-:func:`read_run` → ``(trials_df, samples_df)``.
+:func:`read_run` → ``(trials_df, samples_df)``; :func:`repair_index` writes the rows
+that :func:`read_run` recovers back into ``trials.parquet`` for good (``run-grid
+--resume`` does). A RUN written whole (:func:`write_run`) or by ``run-grid`` carries the
+marker ``.longreach-run`` (``io.files``): only such a RUN is ever replaced.
 """
 
 from __future__ import annotations
@@ -312,7 +315,10 @@ def _unindexed_rows(trials: pd.DataFrame | None, files: dict) -> list[dict]:
     known = set(trials["trial_id"].astype(str)) if trials is not None else set()
     rows = []
     for tid in sorted(set(files) - known):
-        meta = pq.read_schema(files[tid]).metadata or {}
+        try:
+            meta = pq.read_schema(files[tid]).metadata or {}
+        except (pa.ArrowInvalid, OSError) as exc:  # not written by the atomic writer: cut or foreign
+            raise DataError(f"{files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
         if b"longreach_trial" in meta:
             rows.append(normalise_trial_row(json.loads(meta[b"longreach_trial"])))
     return rows
@@ -367,7 +373,10 @@ def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tu
     tables = []
     for tid in trials["trial_id"]:
         if tid in files:
-            t = pq.read_table(files[tid])
+            try:
+                t = pq.read_table(files[tid])
+            except (pa.ArrowInvalid, OSError) as exc:  # cut short or not parquet: not the atomic writer's
+                raise DataError(f"{files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
             if want is not None:
                 t = t.select([c for c in want if c in t.column_names])
             tables.append(t.replace_schema_metadata(None))

@@ -345,3 +345,12 @@ def test_progress_knows_the_totals_at_once_and_moves_before_the_first_trial_ends
     dones = [d for d, *_ in calls]
     assert sorted(set(dones)) == list(range(9)) and dones == sorted(dones)  # each written trial counted, in turn
     assert calls[-1][:2] == (8, 8) and calls[-1][2] == pytest.approx(total)
+
+
+@pytest.mark.parametrize("trial_id", ["p0_L0.6_s60_r1", "p0_L0.6_s80_r0"])  # in the index / not in it
+def test_resume_names_a_samples_file_that_is_not_parquet(tmp_path, trial_id):
+    out = tmp_path / "run"
+    run_grid(tiny_spec(), out, seed=1, limit=2)
+    (out / trials_io.SAMPLES_DIR / f"{trial_id}.parquet").write_bytes(b"PAR1 cut short")  # not the atomic writer's
+    with pytest.raises(DataError, match=rf"{trial_id}.parquet: cannot be read as parquet"):
+        run_grid(tiny_spec(), out, seed=1, resume=True)
