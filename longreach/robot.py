@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
-from .io import load_toml
+from .io.schema import load_checked
 
 DEFAULT_ROBOT_FILE = Path(__file__).resolve().parents[1] / "calibrations" / "giraf.toml"
 
@@ -78,7 +78,7 @@ class Robot:
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "Robot":
         path = Path(path) if path else DEFAULT_ROBOT_FILE
-        data = load_toml(path)
+        data = load_checked(path, "robot")
         try:
             kin, lim, boom = data["kinematics"], data["limits"], data["boom"]
             types = [t.upper() for t in kin["types"]]

@@ -45,7 +45,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ConfigError, DataError
-from ..io import load_toml, read_table
+from ..io import read_table
+from ..io.schema import load_checked
 from ..io.tables import write_table
 from ..physics.model import BoomModel
 
@@ -145,7 +146,7 @@ def load_design(path: str | os.PathLike | None, kind: str):
         return DeflectionDesign() if kind == "static" else VibrationDesign()
     path = Path(path)
     if path.suffix.lower() == ".toml":
-        data = load_toml(path)
+        data = load_checked(path, "design")
         section_name = "deflection" if kind == "static" else "vibration"
         sec = data.get(section_name)
         if sec is None:

@@ -175,7 +175,10 @@ def camera_from_dict(d: dict, where: str = "") -> CameraCalibration:
 
 
 def load_camera_calibration(path) -> CameraCalibration:
+    from ..io.schema import validate
+
     data = load_toml(path)
     if "camera" not in data:
         raise ConfigError(f"{path}: no [camera] table (write one with `longreach calibrate-camera --save`)")
+    validate("camera", data, path)
     return camera_from_dict(data["camera"], str(path))

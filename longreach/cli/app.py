@@ -51,6 +51,11 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
             except KeyboardInterrupt:
                 err_console.print(f"longreach {label}: interrupted", markup=False)
                 raise typer.Exit(130) from None
+            finally:
+                # the effects files one command was allowed to run are not the next one's
+                from ..physics.model import use_effects_files
+
+                use_effects_files()
 
         (parent or app).command(name, **kwargs)(wrapper)
         return wrapper

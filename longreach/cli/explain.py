@@ -20,11 +20,13 @@ from ..analysis.history import history_path, history_summary, read_history
 from ..analysis.measurements import Measurements, read_measurements
 from ..analysis.simulate import load_design, simulate_deflection, simulate_vibration, write_measurements
 from ..errors import ConfigError
-from ..io import file_sha256, load_toml, provenance
+from ..io import file_sha256, provenance
+from ..io.schema import load_checked
 from ..physics.model import BoomModel, load_model_file, make_registry
 from ..robot import Robot
 from .app import app, command, console, emit_json, split_names
-from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, static_model
+from .options import (EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, TrustEffectsOpt, start_model,
+                      use_effects)
 
 # ---- simulate: a sub-app other areas extend ----------------------------------------------
 
@@ -51,9 +53,8 @@ def _truth_path(arg: Optional[Path], opt: Optional[Path]) -> Path:
     return path
 
 
-def _truth(path: Path, kind: str, effects_files) -> BoomModel:
-    registry = make_registry([str(f) for f in effects_files or []])
-    model = load_model_file(path, registry)[kind]
+def _truth(path: Path, kind: str) -> BoomModel:
+    model = load_model_file(path)[kind]
     if model is None:
         table = "[static]" if kind == "static" else "[vibration]"
         raise ConfigError(f"{path}: has no {table} model table; a truth file for this simulation needs one")
@@ -79,12 +80,14 @@ def simulate_deflection_cmd(
     rotation_noise_mrad: Optional[float] = typer.Option(None, "--rotation-noise-mrad",
                                                         help="also measure tip rotation, with this noise"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     json_out: bool = JsonOpt,
 ):
     """Static deflection measurements of the truth model ([static] table) over a design, with noise."""
+    use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
     _check_out(out)
-    model = _truth(truth, "static", effects_file)
+    model = _truth(truth, "static")
     d = load_design(design, "static")
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
                              rotation_noise_rad=None if rotation_noise_mrad is None else rotation_noise_mrad * 1e-3,
@@ -114,12 +117,14 @@ def simulate_vibration_cmd(
     zeta: Optional[float] = typer.Option(None, "--zeta", help="damping ratio to write in the zeta column"),
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     json_out: bool = JsonOpt,
 ):
     """First-mode frequency measurements (SPEC §4 frequency columns) of the truth model ([vibration] table)."""
+    use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
     _check_out(out)
-    model = _truth(truth, "vibration", effects_file)
+    model = _truth(truth, "vibration")
     d = load_design(design, "vibration")
     df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta)
     write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_rel=noise_rel,
@@ -147,6 +152,7 @@ def simulate_poses_cmd(
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
     robot: Optional[Path] = RobotOpt,
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     json_out: bool = JsonOpt,
 ):
     """Static poses of the whole robot (joint readings + mocap tip, base frame) on the truth's boom.
@@ -157,14 +163,11 @@ def simulate_poses_cmd(
     from ..drivers.sim.truth import load_truth
     from ..experiments.poses import load_design as load_pose_design, simulate_poses, write_poses
 
+    use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
     _check_out(out)
     rob = Robot.load(robot)
-    if effects_file:
-        model = load_model_file(truth, make_registry([str(f) for f in effects_file]))["static"]
-        model = model if model is not None else load_truth(truth).static
-    else:
-        model = load_truth(truth).static
+    model = load_truth(truth).static
     d = load_pose_design(design, rob)
     df = simulate_poses(rob, model, d, noise_mm=noise_mm, seed=seed)
     write_poses(df, out, rob, provenance([truth] + ([design] if design else []) + ([robot] if robot else []),
@@ -184,17 +187,9 @@ def simulate_poses_cmd(
 # ---- models from the shared options --------------------------------------------------------
 
 def _base_model(kind: str, robot_file, effects, effects_files, tip_mass_kg, rho_kg_m) -> BoomModel:
-    if kind in ("static", "poses"):
-        return static_model(robot_file, effects, effects_files, tip_mass_kg, rho_kg_m)[1]
-    robot = Robot.load(robot_file)
-    files = [str(f) for f in effects_files or []]
-    model = BoomModel(kind="vibration", params={"cantilever": {"EI": robot.EI_Nm2}},
-                      rho=robot.rho_kg_m if rho_kg_m is None else rho_kg_m,
-                      end_mass=robot.end_mass_kg if tip_mass_kg is None else tip_mass_kg,
-                      g=robot.g, registry=make_registry(files), effects_files=files)
-    for name in split_names(effects):
-        model = model.with_effect(name)
-    return model
+    """The start model from the robot file (the one way: ``BoomModel.from_robot``)."""
+    return start_model(Robot.load(robot_file), "static" if kind in ("static", "poses") else "vibration", effects,
+                       effects_files, tip_mass_kg, rho_kg_m)
 
 
 def _model_from_file(path: Path, data: Measurements, effects_files, tip_mass_kg, rho_kg_m,
@@ -226,7 +221,7 @@ def _check_save(save: Optional[Path]) -> None:
     if save.suffix.lower() != ".toml":
         raise ConfigError(f"--save {save}: a calibration is a .toml file")
     if save.is_file():
-        load_toml(save)  # an unreadable existing calibration: fail before any work
+        load_checked(save, "model")  # an unreadable existing calibration: fail before any work
 
 
 def _mm(x: float | None, unit: str) -> str:
@@ -245,12 +240,14 @@ def compare_cmd(
     robot: Optional[Path] = RobotOpt,
     effects: Optional[str] = typer.Option(None, "--effects", help="with no --model: effects to add to the base"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     tip_mass_kg: Optional[float] = TipMassOpt,
     rho_kg_m: Optional[float] = RhoOpt,
     plot: Optional[Path] = typer.Option(None, "--plot", help="write residual plots into this folder"),
     json_out: bool = JsonOpt,
 ):
     """Residuals of one or more models on the same data: by condition, worst first, structure, plots."""
+    use_effects(effects_file, trust_effects)
     _check_dir_option(plot, "--plot")
     meas = read_measurements(data, robot=Robot.load(robot))
     if model:
@@ -331,6 +328,7 @@ def diagnose_cmd(
     robot: Optional[Path] = RobotOpt,
     effects: Optional[str] = EffectsOpt,
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     tip_mass_kg: Optional[float] = TipMassOpt,
     rho_kg_m: Optional[float] = RhoOpt,
     candidates: Optional[str] = typer.Option(None, "--candidates", help="only try these effects (comma-separated)"),
@@ -342,6 +340,7 @@ def diagnose_cmd(
     json_out: bool = JsonOpt,
 ):
     """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs."""
+    use_effects(effects_file, trust_effects)
     _check_dir_option(plot, "--plot")
     _check_save(save)
     if folds < 2:
@@ -473,12 +472,15 @@ def loop_cmd(
     min_length_m: float = typer.Option(1.5, "--min-length-m", help="where the effect matters: d3 at least"),
     workers: int = typer.Option(1, "--workers", help="local worker processes for run-grid"),
     resume: bool = typer.Option(False, "--resume", help="finish an interrupted loop in --out"),
+    effects_file: Optional[List[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     json_out: bool = JsonOpt,
 ):
     """run-grid → tube-report/build-map → simulate poses → diagnose → run-grid --model → compare-maps, and the
     acceptance: the median task error where the effect matters falls ≥ 1.5×, no condition worse than its spread."""
     from ..analysis.loop import Region, run_loop
 
+    use_effects(effects_file, trust_effects)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not resume:

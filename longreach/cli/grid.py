@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from .app import DEFAULT_ROBOT, app, command, console, emit_json, err_console  # noqa: F401
+from .options import EffectsFileOpt, TrustEffectsOpt, use_effects
 
 DEFAULT_GRID = Path(__file__).resolve().parents[2] / "experiments" / "grid_375.toml"
 EXIT_STOPPED = 1  # --on-fault stop ended the run early (bad input stays 2)
@@ -54,6 +55,8 @@ def run_grid_cmd(
     limit: Optional[int] = typer.Option(None, "--limit", help="run at most this many of the missing trials"),
     on_fault: str = typer.Option("continue", "--on-fault", help="after a failed trial (a fault): continue "
                                  "(default) or stop the run, keeping every finished trial"),
+    effects_file: Optional[list[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Run the trial grid on a backend, resumable, on local processes or a Dask cluster."""
@@ -63,6 +66,7 @@ def run_grid_cmd(
 
     from ..errors import ConfigError
 
+    use_effects(effects_file, trust_effects)
     if on_fault not in ("continue", "stop"):
         raise ConfigError(f"--on-fault must be 'continue' or 'stop', not '{on_fault}'")
     gs = GridSpec.load(spec)
@@ -124,12 +128,15 @@ def boom_test_cmd(
     plot: Optional[Path] = typer.Option(None, "--plot", help="directory for the commanded vs real boom figure"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the boom log (parquet: t_s, d3_pos, d3_real…)"),
     option: list[str] = typer.Option([], "--option", help="backend option KEY=VALUE, repeatable (as for run-grid)"),
+    effects_file: Optional[list[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """The blossoming experiment: commanded (spool) vs real (encoder wheel) boom during square cycles."""
     from ..errors import ConfigError
     from ..experiments.boomtest import boom_test
 
+    use_effects(effects_file, trust_effects)
     if pi not in ("on", "off"):
         raise ConfigError(f"--pi must be 'on' or 'off', not '{pi}'")
     res = boom_test(pi=pi == "on", backend=backend, truth=truth, model_file=model, robot_file=robot_file,

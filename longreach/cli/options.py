@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from ..physics.model import BASES, BoomModel, make_registry
+from ..physics.model import BoomModel, use_effects_files
 from ..robot import Robot
 from .app import split_names
 
@@ -19,19 +19,22 @@ RhoOpt = typer.Option(None, "--rho-kg-m", help="boom linear density (default: th
 JsonOpt = typer.Option(False, "--json", help="print one JSON object instead of the summary")
 
 
+TrustEffectsOpt = typer.Option(False, "--trust-effects", help="run the effects files (.py) that the model/truth "
+                               "TOMLs name; without it a data file never runs code (use --effects-file FILE)")
+
+
+def use_effects(effects_files: Optional[List[Path]], trust_effects: bool = False) -> None:
+    """This command may run the effects files the user named (and, with --trust-effects, the
+    files the TOMLs it reads name): every model loaded from here on sees them."""
+    use_effects_files([str(f) for f in effects_files or []], trust_named=trust_effects)
+
+
 def start_model(robot: Robot, kind: str, effects: Optional[str], effects_files: Optional[List[Path]],
                 tip_mass_kg: Optional[float], rho_kg_m: Optional[float]) -> BoomModel:
     """The start model of ``kind`` (static or vibration) from the shared model options:
     the robot file's boom, the user's effect files, the named effects added."""
-    files = [str(f) for f in effects_files or []]
-    model = BoomModel(kind=kind, params={BASES[kind]: {"EI": robot.EI_Nm2}},
-                      rho=robot.rho_kg_m if rho_kg_m is None else rho_kg_m,
-                      end_mass=robot.end_mass_kg if tip_mass_kg is None else tip_mass_kg,
-                      g=robot.g, registry=make_registry(files), effects_files=files)
-    for name in split_names(effects):
-        if name != BASES[kind]:  # naming the base is harmless
-            model = model.with_effect(name)
-    return model
+    return BoomModel.from_robot(robot, kind, split_names(effects), [str(f) for f in effects_files or []],
+                                end_mass_kg=tip_mass_kg, rho_kg_m=rho_kg_m)
 
 
 def static_model(robot_file: Optional[Path], effects: Optional[str], effects_files: Optional[List[Path]],

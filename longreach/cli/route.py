@@ -11,6 +11,7 @@ from rich.table import Table
 
 from ..errors import ConfigError
 from .app import DEFAULT_ROBOT, command, console, emit_json
+from .options import EffectsFileOpt, TrustEffectsOpt, use_effects
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_HOOKS = ROOT / "experiments" / "hooks_paper.toml"
@@ -36,6 +37,8 @@ def route_cmd(
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow hooks outside the map's grid"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the executed trajectories as a RUN dataset"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write one figure per hook here"),
+    effects_file: Optional[list[Path]] = EffectsFileOpt,
+    trust_effects: bool = TrustEffectsOpt,
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Route a cable through hooks: pick s* per hook from the error map, replay the primitive there."""
@@ -48,6 +51,7 @@ def route_cmd(
     from ..physics.fastarm import FastArm
     from ..robot import Robot
 
+    use_effects(effects_file, trust_effects)
     if not primitive.is_file():
         raise ConfigError(f"{primitive}: no such primitive file (give --primitive x,y,z CSV in the hook-tag frame)")
     robot = Robot.load(robot_file)

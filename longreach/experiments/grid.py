@@ -54,6 +54,7 @@ from ..control.trial import TrialPlan, TrialResult, TrialTiming, run_trials
 from ..drivers.base import BACKENDS
 from ..errors import ConfigError, HardwareError, LongreachError
 from ..io import file_sha256, load_toml, provenance, save_toml
+from ..io.schema import validate
 from ..physics.arm import Arm
 from ..physics.model import BoomModel, load_static_model
 from ..robot import Robot
@@ -105,6 +106,7 @@ class GridSpec:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "grid spec") -> "GridSpec":
+        validate("grid", data, source)  # longreach.io.schema: unknown keys, types, ranges
         g = data.get("grid")
         if not isinstance(g, dict):
             raise ConfigError(f"{source}: missing [grid] table (pitch_deg, length_m, speed_mm_s, repetitions)")

@@ -71,7 +71,7 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DataError
-from ..io import load_toml
+from ..io.schema import load_checked
 from ..io.tables import UNITS
 from .tube import DEFAULT_MIN_POINTS, check_reference, load_reference, path_frame, square_path
 
@@ -140,7 +140,7 @@ def compile_pattern(text: str, source: str) -> tuple[re.Pattern, list[str]]:
 def load_mapping(path) -> Mapping:
     """Read and check a mapping TOML (see the module docstring)."""
     path = Path(path)
-    doc = load_toml(path)
+    doc = load_checked(path, "mapping")
     src = str(path)
     raw_patterns = doc.get("patterns", [])
     if isinstance(raw_patterns, dict):

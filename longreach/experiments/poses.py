@@ -40,7 +40,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ConfigError, DataError
-from ..io import load_toml, read_table, require_columns
+from ..io import read_table, require_columns
+from ..io.schema import load_checked
 from ..io.tables import write_table
 from ..io.tables import canonical_column
 from ..kinematics import fk_frames
@@ -320,7 +321,7 @@ def load_design(path: str | os.PathLike | None, robot: Robot) -> pd.DataFrame:
         return pose_design(robot)
     path = Path(path)
     if path.suffix.lower() == ".toml":
-        data = load_toml(path)
+        data = load_checked(path, "design")
         sec = data.get("poses")
         if not isinstance(sec, dict):
             raise ConfigError(f"{path}: has no [poses] design table (pitches_deg, lengths_m, loads_n, wrists)")

@@ -22,7 +22,8 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DataError
-from ..io import load_toml, read_table
+from ..io import read_table
+from ..io.schema import load_checked
 from ..kinematics import resolved_rate
 from ..physics.arm import Arm
 
@@ -49,7 +50,7 @@ def load_hooks(path: str | os.PathLike) -> list[Hook]:
     """Hooks from TOML (``[[hook]]`` tables) or CSV (name, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)."""
     path = Path(path)
     if path.suffix.lower() == ".toml":
-        data = load_toml(path)
+        data = load_checked(path, "hooks")
         rows = data.get("hook")
         if not rows:
             raise ConfigError(f"{path}: no [[hook]] tables")

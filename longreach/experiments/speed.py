@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import DataError
-from ..io import load_toml, read_table
+from ..io import read_table
+from ..io.schema import load_checked
 from .error_map import ErrorMap
 
 
@@ -71,7 +72,7 @@ def read_hooks(path: str | Path) -> pd.DataFrame:
     (``[[hooks]]`` tables with ``name``, ``pitch_deg``, ``length_m``)."""
     path = Path(path)
     if path.suffix.lower() == ".toml":
-        doc = load_toml(path)
+        doc = load_checked(path, "speed_hooks")
         rows = doc.get("hooks")
         if not isinstance(rows, list) or not rows:
             raise DataError(f"{path}: expected [[hooks]] tables with name, pitch_deg, length_m")

@@ -185,11 +185,23 @@ class Registry:
         return Registry(dict(self.effects))
 
 
+_LOADED: dict[tuple, list[Effect]] = {}  # (resolved path, mtime, size) → its effects: a file runs once
+
+
 def load_effects_file(path: str | os.PathLike, registry: Registry) -> list[Effect]:
-    """Import a user's Python file and register every Effect defined in it."""
+    """Import a user's Python file and register every Effect defined in it.
+
+    This runs the file's code: call it only for files the user named (``--effects-file``,
+    ``--trust-effects``), never for a path read from a data file."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such effects file")
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key in _LOADED:
+        for eff in _LOADED[key]:
+            registry.register(eff)
+        return list(_LOADED[key])
     mod_name = f"longreach_user_effects_{abs(hash(str(path.resolve())))}"
     spec = importlib.util.spec_from_file_location(mod_name, path)
     module = importlib.util.module_from_spec(spec)
@@ -209,6 +221,7 @@ def load_effects_file(path: str | os.PathLike, registry: Registry) -> list[Effec
     for eff in found:
         object.__setattr__(eff, "source", str(path))
         registry.register(eff)
+    _LOADED[key] = list(found)
     return found
 
 

@@ -8,7 +8,8 @@ One schema serves calibrations (what the controller believes) and truth files
     rho_kg_m = 0.188
     end_mass_kg = 0.5
     g_m_s2 = 9.81
-    effects_files = []            # user effect files this model needs (relative to the TOML)
+    effects_files = []            # user effect files this model needs (relative to the TOML);
+                                  # named only: they run with --effects-file or --trust-effects
     [static.effects.gravity_bending]
     EI = 91.246                   # N*m^2
     [static.effects.shoulder_compliance]
@@ -50,6 +51,14 @@ class Conditions:
 
 _DEFAULT_REGISTRY: Registry | None = None
 
+# Which user code may run. A data file (calibration, truth) received from someone else must
+# never execute code on load, so effects files load only when the *user* names them: on the
+# command line (--effects-file FILE: `use_effects_files`), as an installed entry point, or
+# with --trust-effects (the files the TOMLs name). The CLI sets this once per command; the
+# environment variables carry it into the worker processes of run-grid.
+ENV_EFFECTS_FILES = "LONGREACH_EFFECTS_FILES"
+ENV_TRUST_EFFECTS = "LONGREACH_TRUST_EFFECTS"
+
 
 def default_registry() -> Registry:
     """Built-ins plus installed entry-point effects (loaded once)."""
@@ -61,12 +70,53 @@ def default_registry() -> Registry:
     return _DEFAULT_REGISTRY
 
 
+def use_effects_files(files=(), trust_named: bool = False) -> None:
+    """The user's choice for this process (and its workers): the effects files named on the
+    command line, and whether the files a model TOML names may run (``--trust-effects``).
+    Replaces any earlier choice; ``use_effects_files()`` returns to the safe default."""
+    files = [str(Path(f)) for f in files or []]
+    for f in files:  # fail now, with the option's file named, not inside a worker
+        load_effects_file(f, default_registry().copy())
+    if files:
+        os.environ[ENV_EFFECTS_FILES] = os.pathsep.join(str(Path(f).resolve()) for f in files)
+    else:
+        os.environ.pop(ENV_EFFECTS_FILES, None)
+    if trust_named:
+        os.environ[ENV_TRUST_EFFECTS] = "1"
+    else:
+        os.environ.pop(ENV_TRUST_EFFECTS, None)
+
+
+def session_effects_files() -> list[str]:
+    """The effects files the user named for this process (``use_effects_files``)."""
+    text = os.environ.get(ENV_EFFECTS_FILES, "")
+    return [f for f in text.split(os.pathsep) if f]
+
+
+def trusting_named_effects() -> bool:
+    return os.environ.get(ENV_TRUST_EFFECTS, "") == "1"
+
+
 def make_registry(effects_files: list | None = None) -> Registry:
-    """A registry with the built-ins, entry points and the given user effect files."""
+    """A registry with the built-ins, entry points, the files the user named for this
+    process and the given user effect files."""
     reg = default_registry().copy()
-    for f in effects_files or []:
-        load_effects_file(f, reg)
+    for f in [*session_effects_files(), *(effects_files or [])]:
+        if not _has_file(reg, f):
+            load_effects_file(f, reg)
     return reg
+
+
+def _has_file(reg: Registry, f) -> bool:
+    path = str(Path(f).resolve())
+    return any(e.source not in ("built-in",) and _resolved(e.source) == path for e in reg.effects.values())
+
+
+def _resolved(source: str) -> str:
+    try:
+        return str(Path(source).resolve())
+    except (OSError, ValueError):
+        return source
 
 
 @dataclass
@@ -221,43 +271,112 @@ class BoomModel:
 
     @classmethod
     def from_dict(cls, kind: str, data: dict, registry: Registry | None = None, where: str = "",
-                  base_dir: Path | None = None) -> "BoomModel":
-        files = [str((base_dir / f) if base_dir and not Path(f).is_absolute() else f)
+                  base_dir: Path | None = None, trust_effects: bool | None = None) -> "BoomModel":
+        """A model from its TOML table. The ``effects_files`` the table names are *not* run
+        unless ``trust_effects`` (default: the process's ``--trust-effects``); an effect that
+        is not registered is then an error that says which file to pass with --effects-file."""
+        named = [str((base_dir / f) if base_dir and not Path(f).is_absolute() else f)
                  for f in data.get("effects_files", [])]
         reg = registry if registry is not None else make_registry()
-        for f in files:
-            if not any(e.source == f for e in reg.effects.values()):
-                load_effects_file(f, reg)
+        trust = trusting_named_effects() if trust_effects is None else trust_effects
+        if trust:
+            reg = reg.copy()
+            for f in named:
+                if not _has_file(reg, f):
+                    load_effects_file(f, reg)
         base = data.get("base", BASES[kind])
         if base != BASES[kind]:
             raise ConfigError(f"{where}: [{kind}] base must be '{BASES[kind]}', not '{base}'")
         effects = data.get("effects", {})
         if not isinstance(effects, dict):
             raise ConfigError(f"{where}: [{kind}.effects] must be a table of effect tables")
+        for name in effects:
+            _check_registered(reg, kind, name, named, where)
         try:
             params = {name: {k: float(v) for k, v in (vals or {}).items()} for name, vals in effects.items()}
+            for name, vals in params.items():
+                _check_values(reg.get(name, kind), vals, f"{where}: [{kind}.effects.{name}]")
             return cls(kind=kind, params=params, rho=float(data.get("rho_kg_m", 0.188)),
                        end_mass=float(data.get("end_mass_kg", 0.5)), g=float(data.get("g_m_s2", 9.81)),
                        registry=reg, ci95={k: list(v) for k, v in data.get("ci95", {}).items()},
                        effects_files=list(data.get("effects_files", [])))
         except ConfigError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
+            text = str(exc)
+            raise ConfigError(text if where and text.startswith(f"{where}:") else f"{where}: {text}") from None
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"{where}: [{kind}] {exc}") from None
+
+    @classmethod
+    def from_robot(cls, robot, kind: str = "static", effects=(), effects_files=(), end_mass_kg: float | None = None,
+                   rho_kg_m: float | None = None) -> "BoomModel":
+        """The start model of ``kind`` from a robot description: its boom (EI, ρ, end mass, g)
+        and nothing else, the named ``effects`` added at their defaults (naming the base is
+        harmless: it keeps the robot's EI), user effects from ``effects_files``."""
+        if kind not in BASES:
+            raise ConfigError(f"model kind must be 'static' or 'vibration', not '{kind}'")
+        files = [str(f) for f in effects_files or []]
+        model = cls(kind=kind, params={BASES[kind]: {"EI": robot.EI_Nm2}},
+                    rho=robot.rho_kg_m if rho_kg_m is None else float(rho_kg_m),
+                    end_mass=robot.end_mass_kg if end_mass_kg is None else float(end_mass_kg),
+                    g=robot.g, registry=make_registry(files), effects_files=files)
+        for name in effects or ():
+            if name != BASES[kind] and name not in model.params:
+                model = model.with_effect(name)
+        return model
 
     def describe(self) -> dict:
         """{effect: {param: value}} for JSON."""
         return {k: dict(v) for k, v in self.params.items()}
 
 
-def load_model_file(path: str | os.PathLike, registry: Registry | None = None) -> dict:
-    """Read a calibration/truth TOML: {'static': BoomModel|None, 'vibration': …, 'raw': dict}."""
+def _check_registered(reg: Registry, kind: str, name: str, named: list[str], where: str) -> None:
+    if name in reg.names(kind):
+        return
+    if named:
+        files = " ".join(named)
+        raise ConfigError(f"{where}: [{kind}.effects] {name}: effect not registered; this file names the "
+                          f"effects file(s) {', '.join(named)}, which a data file never runs by itself: pass "
+                          f"--effects-file {files} (or --trust-effects to run the files it names)")
+    from ..io.schema import nearest
+
+    raise ConfigError(f"{where}: [{kind}.effects] {name}: unknown {kind} effect"
+                      f"{nearest(name, reg.names(kind))} (available: {', '.join(reg.names(kind))}); "
+                      "user effects come from --effects-file FILE.py")
+
+
+def _check_values(eff, values: dict, where: str) -> None:
+    """A parameter from a file must be a number the effect can use: not NaN, within its bounds,
+    a stiffness (fitted as a compliance) > 0 (∞ = no compliance is allowed)."""
+    import math
+
+    for key, v in values.items():
+        if key not in eff.param_names:
+            continue  # BoomModel names the unknown parameter with the list of known ones
+        p = eff.param(key)
+        inverse = p.scale == "inverse"
+        if math.isnan(v) or (math.isinf(v) and not (inverse and v > 0)):
+            raise ConfigError(f"{where} {key}: must be a finite number, not {v}")
+        if inverse and p.lower >= 0 and not v > 0:
+            raise ConfigError(f"{where} {key}: must be > 0 {p.unit}, not {v:g}")
+        if not p.lower <= v <= p.upper:
+            raise ConfigError(f"{where} {key}: must be within [{p.lower:g}, {p.upper:g}] {p.unit}, not {v:g}")
+
+
+def load_model_file(path: str | os.PathLike, registry: Registry | None = None,
+                    trust_effects: bool | None = None) -> dict:
+    """Read a calibration/truth TOML: {'static': BoomModel|None, 'vibration': …, 'raw': dict}.
+
+    The file is checked against its schema (``longreach.io.schema``, kind 'model'); the
+    effects files it names run only with ``trust_effects`` (see ``BoomModel.from_dict``)."""
+    from ..io.schema import load_checked
+
     path = Path(path)
-    data = load_toml(path)
+    data = load_checked(path, "model")
     out = {"raw": data, "static": None, "vibration": None}
     for kind in BASES:
         if kind in data:
-            out[kind] = BoomModel.from_dict(kind, data[kind], registry, where=str(path), base_dir=path.parent)
+            out[kind] = BoomModel.from_dict(kind, data[kind], registry, where=str(path), base_dir=path.parent,
+                                            trust_effects=trust_effects)
     if out["static"] is None and out["vibration"] is None:
         raise ConfigError(f"{path}: has neither a [static] nor a [vibration] model table")
     return out

@@ -89,7 +89,11 @@ def test_user_effect_file_is_first_class(tmp_path):
     assert reg.get("wrist_sag").param("k_w").unit == "N*m/rad"
     path = tmp_path / "cal.toml"
     save_model(path, m)
-    assert load_model_file(path)["static"].get("wrist_sag", "k_w") == 20.0  # reloads the file by itself
+    # a calibration names its effects file but never runs it by itself (it may come from anyone)
+    with pytest.raises(ConfigError, match=r"wrist_sag.*mine\.py.*--effects-file"):
+        load_model_file(path)
+    assert load_model_file(path, make_registry([str(f)]))["static"].get("wrist_sag", "k_w") == 20.0
+    assert load_model_file(path, trust_effects=True)["static"].get("wrist_sag", "k_w") == 20.0
 
 
 def test_bad_effects_are_config_errors(tmp_path):

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
-from ...io import load_toml
+from ...io.schema import load_checked
 from ...physics.model import BoomModel, load_model_file
 
 DEFAULT_TRUTH_FILE = Path(__file__).resolve().parent / "giraf_truth.toml"
@@ -154,7 +154,7 @@ def load_truth(source: "str | os.PathLike | Truth | BoomModel | None" = None) ->
 def _load_file(path: Path, default: Truth | None) -> Truth:
     if not Path(path).is_file():
         raise ConfigError(f"{path}: truth file not found (a calibration-schema TOML with [static]/[vibration]/[plant])")
-    raw = load_toml(path)
+    raw = load_checked(path, "model")
     models = load_model_file(path) if ("static" in raw or "vibration" in raw) else {"static": None, "vibration": None}
     plant_table = raw.get("plant", {})
     if not isinstance(plant_table, dict):

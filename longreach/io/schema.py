@@ -1,0 +1,644 @@
+"""The schema of every TOML file the toolkit reads, and one-line errors when a file breaks it.
+
+One module so that a reader never checks a file its own way: ``load_checked(path, kind)``
+reads the file (``load_toml``) and validates it against the schema of ``kind``; the
+reader then parses the (now well-formed) dict as before. Kinds:
+
+    robot     calibrations/giraf.toml: [robot] [kinematics] [limits] [boom] [hardware.*]
+    model     a calibration or truth file: [static] [vibration] [plant] [fit]
+    grid      a grid spec (experiments/grid_375.toml): [grid] [path] [trial] [controller] [run]
+    mapping   an import-trials mapping (experiments/giraf_grid.toml)
+    hooks     route's [[hook]] tables (experiments/hooks_paper.toml)
+    speed_hooks  pick-speed's [[hooks]] tables
+    design    a simulate design: [deflection] [vibration] [poses]
+    camera    camera intrinsics written by calibrate-camera: [camera]
+
+The schemas are pydantic models that forbid unknown keys, take TOML's types strictly (a
+string where a number belongs is an error, an integer is a number) and refuse nan/inf.
+A broken file gives one line (``ConfigError``)::
+
+    FILE: [section] key: what is wrong (did you mean …?)
+
+Tables whose fields are a dataclass elsewhere ([trial] ``TrialTiming``, [controller]
+``ControlGains``, [plant] ``PlantParams``) are built from that dataclass, so a field added
+there is accepted here without a second list.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+import typing
+from typing import Annotated, Any, Literal, Optional, Union
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, create_model
+
+from ..errors import ConfigError
+from .tomlio import load_toml
+
+
+class _Table(BaseModel):
+    """A TOML table: unknown keys refused, types strict, numbers finite."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+def _listify(v):
+    # a single number where a list of numbers is allowed (EI_scale = 2.0)
+    return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+
+Finite = float
+Positive = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+AnyFloat = Annotated[float, Field(allow_inf_nan=True)]  # a CI may honestly reach ∞
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
+NonNegInt = Annotated[int, Field(ge=0)]
+PosInt = Annotated[int, Field(ge=1)]
+Numbers = Annotated[list[float], Field(min_length=1)]
+PositiveNumbers = Annotated[list[Positive], Field(min_length=1)]
+NumbersOrOne = Annotated[list[float], BeforeValidator(_listify)]
+PositiveOrOne = Annotated[list[Positive], BeforeValidator(_listify)]
+
+
+# ---- robot description ---------------------------------------------------------------
+
+class RobotInfo(_Table):
+    name: str = ""
+    description: str = ""
+    g_m_s2: NonNeg = 9.81
+
+
+class Kinematics(_Table):
+    joints: list[str] = []
+    types: list[Literal["R", "P", "r", "p"]]
+    a_m: list[float]
+    alpha_deg: list[float]
+    d_m: list[float]
+    theta_deg: list[float]
+    offsets: list[float]
+    boom_length_offset_m: NonNeg = 0.0
+
+
+class Limits(_Table):
+    lower: list[float]
+    upper: list[float]
+    velocity: list[Positive]
+
+
+class Boom(_Table):
+    rho_kg_m: Positive
+    EI_Nm2: Positive
+    end_mass_kg: NonNeg
+    end_cap_mass_kg: NonNeg = 0.0
+
+
+class AKModelTable(_Table):
+    v_max_rad_s: Positive
+    t_max_nm: Positive
+    p_max_rad: Positive = 12.5
+    kp_max: Positive = 500.0
+    kd_max: Positive = 5.0
+
+
+class CanTable(_Table):
+    interface: str = "socketcan"
+    channel: Union[str, int] = "can0"
+    bitrate: PosInt = 1_000_000
+    protocol: Literal["legacy", "v3"] = "legacy"
+    timeout_ms: Positive = 20.0
+    models: dict[str, AKModelTable] = {}
+
+
+class JointTable(_Table):
+    device: Literal["ak", "dynamixel"]
+    id: NonNegInt
+    model: str = ""
+    mode: Literal["position", "velocity"] = "position"
+    kp: NonNeg = 0.0
+    kd: NonNeg = 0.0
+    sign: float = 1.0
+    ratio: float = 1.0
+    offset: float = 0.0
+    m_per_rad: NonNeg = 0.0
+    zero_ticks: NonNegInt = 2048
+
+
+class DynamixelTable(_Table):
+    port: str = "/dev/ttyUSB0"
+    baudrate: PosInt = 57600
+    retries: NonNegInt = 3
+    gripper_id: NonNegInt | None = None
+    profile_velocity: NonNegInt = 0
+
+
+class WheelTable(_Table):
+    id: NonNegInt | None = 10
+    m_per_rev: Positive = 0.1725
+    sign: float = 1.0
+
+
+class TagTable(_Table):
+    id: NonNegInt
+    size_mm: Positive | None = None
+    size_m: Positive | None = None
+    xyz_m: Vec3 = [0.0, 0.0, 0.0]
+    rpy_deg: Vec3 = [0.0, 0.0, 0.0]
+
+
+class CameraTable(_Table):
+    source: Union[int, str] = 0
+    width: NonNegInt = 0
+    height: NonNegInt = 0
+    K: Mat3 | None = None
+    dist: list[float] | None = None
+    rms_px: NonNeg | None = None
+    intrinsics: str = ""
+    ee_from_camera_xyz_m: Vec3 = [0.0, 0.0, 0.0]
+    ee_from_camera_rpy_deg: Vec3 = [0.0, 0.0, 0.0]
+    task_from_board_xyz_m: Vec3 = [0.0, 0.0, 0.0]
+    task_from_board_rpy_deg: Vec3 = [0.0, 0.0, 0.0]
+    required: bool = False
+    lost_timeout_s: Positive = 0.5
+    filter_tau_s: NonNeg = 0.05
+    dictionary: str = "DICT_APRILTAG_36h11"
+    tags: list[TagTable] = []
+    detector: dict[str, Any] = {}
+
+
+class MocapTable(_Table):
+    server: str = ""
+    local: str = "127.0.0.1"
+    multicast: bool = True
+    gripper_body: NonNegInt = 6
+    table_body: NonNegInt = 10
+    base_body: NonNegInt | None = None
+    task_from_table_rows: Mat3 | None = None
+    task_from_table_m: Vec3 | None = None
+    base_from_body_rows: Mat3 | None = None
+    base_from_body_m: Vec3 | None = None
+    dropout_s: Positive = 0.25
+    connect_timeout_s: Positive = 2.0
+
+
+class SafetyTable(_Table):
+    workspace_min_m: Vec3 | None = None
+    workspace_max_m: Vec3 | None = None
+    max_deflection_m: Positive | None = None
+    watchdog_periods: Positive = 2.0
+
+
+class HardwareTable(_Table):
+    period_s: Positive = 0.01
+    start_d3_m: float = 0.39
+    torque_policy: Literal["off", "hold"] = "off"
+    stop_hold_s: NonNeg = 0.1
+    max_lead_rad: Positive = 0.2
+    can: CanTable = CanTable()
+    joints: dict[str, JointTable] = {}
+    dynamixel: DynamixelTable = DynamixelTable()
+    encoder_wheel: WheelTable = WheelTable()
+    camera: CameraTable = CameraTable()
+    mocap: MocapTable = MocapTable()
+    safety: SafetyTable = SafetyTable()
+
+
+class RobotFile(_Table):
+    robot: RobotInfo = RobotInfo()
+    kinematics: Kinematics
+    limits: Limits
+    boom: Boom
+    pitch_joint: NonNegInt | None = None
+    hardware: HardwareTable | None = None
+
+
+# ---- calibration / truth ------------------------------------------------------------------
+
+class ModelTable(_Table):
+    base: str = ""
+    rho_kg_m: Positive = 0.188
+    end_mass_kg: NonNeg = 0.5
+    g_m_s2: NonNeg = 9.81
+    effects_files: list[str] = []
+    effects: dict[str, dict[str, float]] = {}
+    ci95: dict[str, list[AnyFloat]] = {}
+
+
+def _dataclass_table(cls, name: str, number=float) -> type[_Table]:
+    """A table schema from a dataclass's fields: bool stays bool, a tuple is a list of numbers
+    (or of lists of numbers), anything else a (finite) number."""
+    hints = typing.get_type_hints(cls)
+    spec = {}
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else None
+        hint = hints.get(f.name)
+        if hint is bool or isinstance(default, bool):
+            spec[f.name] = (bool, None)
+        elif isinstance(default, tuple):
+            nested = any(isinstance(v, tuple) for v in default)
+            spec[f.name] = (list[list[float]] if nested else list[float], None)
+        else:
+            spec[f.name] = (number, None)
+    return create_model(name, __base__=_Table, **spec)
+
+
+def _plant_table():
+    from ..drivers.sim.truth import PlantParams
+
+    return _dataclass_table(PlantParams, "PlantTable")
+
+
+def _model_file():
+    return create_model("ModelFile", __base__=_Table, static=(Optional[ModelTable], None),
+                        vibration=(Optional[ModelTable], None), plant=(Optional[_plant_table()], None),
+                        fit=(dict[str, Any], {}))
+
+
+# ---- grid spec ---------------------------------------------------------------------------
+
+class GridAxes(_Table):
+    name: str = ""
+    pitch_deg: Numbers
+    length_m: PositiveNumbers
+    speed_mm_s: PositiveNumbers
+    # 1e4 repetitions of one condition is already days of robot time; a typo (1e9) would hang
+    repetitions: Annotated[int, Field(ge=1, le=10_000)] = 1
+    g_m_s2: Annotated[list[NonNeg], BeforeValidator(_listify), Field(min_length=1)] | None = None
+    end_mass_kg: Annotated[list[NonNeg], BeforeValidator(_listify), Field(min_length=1)] | None = None
+    EI_scale: Annotated[PositiveOrOne, Field(min_length=1)] | None = None
+
+
+class PathTable(_Table):
+    kind: Literal["square"] = "square"
+    size_m: Positive = 0.1
+    standoff_m: Positive = 0.278
+    wrist_deg: Vec3 = [90.0, 120.0, 0.0]
+    laps: Annotated[int, Field(ge=1, le=1000)] = 1
+
+
+class RunTable(_Table):
+    batch: PosInt = 75
+
+
+def _grid_file():
+    from ..control.task import ControlGains
+    from ..control.trial import TrialTiming
+
+    return create_model("GridFile", __base__=_Table, grid=(GridAxes, ...), path=(PathTable, PathTable()),
+                        trial=(Optional[_dataclass_table(TrialTiming, "TrialTable", NonNeg)], None),
+                        controller=(Optional[_dataclass_table(ControlGains, "ControllerTable", NonNeg)], None),
+                        run=(RunTable, RunTable()))
+
+
+# ---- import mapping ------------------------------------------------------------------------
+
+class SquareReference(_Table):
+    square_m: Positive
+    center_m: Vec3
+    plane: Literal["xy", "xz", "yz"] = "xy"
+    n_points: Annotated[int, Field(ge=4)] = 200
+    id: str = ""
+
+
+Reference = Union[str, SquareReference]
+Text = Union[str, int, float]  # a case matches a field's text; 0722 may be written as a number
+
+
+class CaseTable(_Table):
+    match: dict[str, Text] = {}
+    pitch_deg: float | None = None
+    length_m: Positive | None = None
+    speed_mm_s: Positive | None = None
+    reference: Reference | None = None
+
+
+class PatternTable(_Table):
+    pattern: str
+    pitch_deg: float | None = None
+    length_m: Positive | None = None
+    speed_mm_s: Positive | None = None
+    reference: Reference | None = None
+    cases: list[CaseTable] = []
+
+
+class SpeedX(_Table):
+    mm_s: dict[str, Positive] = {}
+    mm_s_per_x: Positive | None = None
+
+
+class TransformTable(_Table):
+    rotation: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    translation_m: Vec3 = [0.0, 0.0, 0.0]
+
+
+class NatnetTable(_Table):
+    tool_id: NonNegInt | None = None
+    frame_id: NonNegInt | None = None
+
+
+class MotiveTable(_Table):
+    tool: Union[str, int, None] = None
+    frame: Union[str, int, None] = None
+
+
+class SnapTable(_Table):
+    pitch_deg: Numbers | None = None
+    length_m: PositiveNumbers | None = None
+    speed_mm_s: PositiveNumbers | None = None
+
+
+class MappingFile(_Table):
+    rate_hz: Positive = 120.0
+    split_laps: bool = True
+    strip_suffixes: list[str] = []
+    backend: str = "import"
+    speed_x: SpeedX = SpeedX()
+    patterns: Annotated[list[PatternTable], BeforeValidator(lambda v: [v] if isinstance(v, dict) else v),
+                        Field(min_length=1)]
+    transform: TransformTable = TransformTable()
+    natnet: NatnetTable = NatnetTable()
+    motive: MotiveTable = MotiveTable()
+    snap: SnapTable = SnapTable()
+
+
+# ---- hooks, designs, camera -----------------------------------------------------------
+
+class HookTable(_Table):
+    name: Union[str, int] = ""
+    position_m: Vec3 | None = None
+    x_m: float | None = None
+    y_m: float | None = None
+    z_m: float | None = None
+    rpy_deg: Vec3 | None = None
+    roll_deg: float | None = None
+    pitch_deg_tag: float | None = None
+    yaw_deg: float | None = None
+    capture_radius_mm: Positive = 25.0
+    clearance_mm: NonNeg = 40.0
+
+
+class HooksFile(_Table):
+    hook: Annotated[list[HookTable], Field(min_length=1)]
+
+
+class SpeedHookTable(_Table):
+    name: Union[str, int, None] = None
+    hook: Union[str, int, None] = None
+    pitch_deg: float
+    length_m: Positive
+
+
+class SpeedHooksFile(_Table):
+    hooks: Annotated[list[SpeedHookTable], Field(min_length=1)]
+
+
+class DeflectionDesignTable(_Table):
+    lengths_m: PositiveOrOne | None = None
+    loads_n: Annotated[list[NonNeg], BeforeValidator(_listify)] | None = None
+    pitches_deg: NumbersOrOne | None = None
+    repeats: PosInt = 1
+    load_fractions: Annotated[list[NonNeg], BeforeValidator(_listify)] | None = None
+    max_load_n: Annotated[list[Positive], BeforeValidator(_listify)] | None = None
+    max_deflection_ratio: Annotated[list[Positive], BeforeValidator(_listify)] | None = None
+
+
+class VibrationDesignTable(_Table):
+    lengths_m: PositiveOrOne | None = None
+    tip_mass_kg: Annotated[list[NonNeg], BeforeValidator(_listify)] | None = None
+    repeats: PosInt = 3
+
+
+class PoseDesignTable(_Table):
+    pitches_deg: NumbersOrOne | None = None
+    lengths_m: PositiveOrOne | None = None
+    loads_n: Annotated[list[NonNeg], BeforeValidator(_listify)] | None = None
+    wrists: PosInt = 3
+    seed: int = 0
+    yaw_deg: NumbersOrOne | None = None
+
+
+class DesignFile(_Table):
+    deflection: DeflectionDesignTable | None = None
+    vibration: VibrationDesignTable | None = None
+    poses: PoseDesignTable | None = None
+
+
+class BoardTable(_Table):
+    """How calibrate-camera got there (read back by people, not by the toolkit)."""
+
+    inner_corners: Annotated[list[PosInt], Field(min_length=2, max_length=2)] | None = None
+    square_mm: Positive | None = None
+    views_used: NonNegInt | None = None
+    views_rejected: list[str] = []
+
+
+class CameraIntrinsics(_Table):
+    K: Mat3
+    dist: list[float] = [0.0, 0.0, 0.0, 0.0, 0.0]
+    image_size: Annotated[list[NonNegInt], Field(min_length=2, max_length=2)] | None = None
+    rms_px: NonNeg | None = None
+    board: BoardTable | None = None
+
+
+class CameraFile(_Table):
+    camera: CameraIntrinsics
+
+
+_SCHEMAS = {
+    "robot": lambda: RobotFile, "model": _model_file, "grid": _grid_file, "mapping": lambda: MappingFile,
+    "hooks": lambda: HooksFile, "speed_hooks": lambda: SpeedHooksFile, "design": lambda: DesignFile,
+    "camera": lambda: CameraFile,
+}
+_CACHE: dict[str, type[BaseModel]] = {}
+
+
+def schema(kind: str) -> type[BaseModel]:
+    if kind not in _SCHEMAS:
+        raise KeyError(f"no TOML schema '{kind}' (known: {', '.join(_SCHEMAS)})")
+    if kind not in _CACHE:
+        _CACHE[kind] = _SCHEMAS[kind]()
+    return _CACHE[kind]
+
+
+def validate(kind: str, data: dict, source: str | os.PathLike = "") -> dict:
+    """Check ``data`` (a parsed TOML file) against the schema ``kind``; return it unchanged."""
+    try:
+        schema(kind).model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(describe_error(exc, data, schema(kind), str(source))) from None
+    return data
+
+
+def load_checked(path: str | os.PathLike, kind: str) -> dict:
+    """``load_toml(path)`` validated against the schema ``kind`` (the parsed dict, unchanged)."""
+    return validate(kind, load_toml(path), path)
+
+
+# ---- one line from a ValidationError ----------------------------------------------------------
+
+def _unwrap(tp):
+    """The model class (or None) a value of annotation ``tp`` is validated by."""
+    while True:
+        origin = typing.get_origin(tp)
+        if origin is Annotated:
+            tp = typing.get_args(tp)[0]
+        elif origin in (Union, getattr(__import__("types"), "UnionType", Union)):
+            models = [a for a in typing.get_args(tp) if isinstance(a, type) and issubclass(a, BaseModel)]
+            return models[0] if models else None
+        else:
+            return tp if isinstance(tp, type) and issubclass(tp, BaseModel) else None
+
+
+def _container(tp):
+    """For list[X] / dict[str, X] annotations: X (else None)."""
+    while typing.get_origin(tp) is Annotated:
+        tp = typing.get_args(tp)[0]
+    origin = typing.get_origin(tp)
+    if origin in (Union, getattr(__import__("types"), "UnionType", Union)):
+        for a in typing.get_args(tp):
+            inner = _container(a)
+            if inner is not None:
+                return inner
+        return None
+    if origin is list:
+        return typing.get_args(tp)[0]
+    if origin is dict:
+        return typing.get_args(tp)[1]
+    return None
+
+
+def _walk(err_loc, data, model):
+    """Follow ``err_loc`` through the data (dropping pydantic's union branch labels):
+    (path of keys/indices, the model of the parent of the last element)."""
+    path, cur, tp = [], data, model
+    parent_model = model
+    for i, part in enumerate(err_loc):
+        last = i == len(err_loc) - 1
+        if isinstance(cur, dict) and isinstance(part, str) and (part in cur or last):
+            path.append(part)
+            m = _unwrap(tp)
+            parent_model = m
+            if m is not None and part in m.model_fields:
+                tp = m.model_fields[part].annotation
+            else:
+                tp = _container(tp)
+            cur = cur.get(part)
+        elif isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur):
+            path.append(part)
+            tp = _container(tp)
+            cur = cur[part]
+        # else: a label pydantic adds for a branch of a union ('str', 'SquareReference', …)
+    return path, parent_model, cur
+
+
+def _section(path: list, data) -> tuple[str, str]:
+    """('[hardware.joints.theta1]', 'kp') from a path: the section is the deepest table on
+    the path, the key the rest (list items as #n, 1-based): ('[grid]', 'pitch_deg #1')."""
+    cut, cur = 0, data
+    for i, p in enumerate(path[:-1]):
+        try:
+            cur = cur[p]
+        except (KeyError, IndexError, TypeError):
+            break
+        if isinstance(cur, dict):
+            cut = i + 1
+
+    def join(parts):
+        text = ""
+        for p in parts:
+            text += f" #{p + 1}" if isinstance(p, int) else (("." if text else "") + str(p))
+        return text.strip()
+
+    section = f"[{join(path[:cut])}]" if cut else ""
+    return section, join(path[cut:])
+
+
+def _show(value) -> str:
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, (dict, list)):
+        text = repr(value)
+        return text if len(text) <= 40 else text[:37] + "…"
+    return repr(value)
+
+
+_TYPES = {
+    "float_type": "must be a number", "float_parsing": "must be a number", "int_type": "must be a whole number",
+    "int_from_float": "must be a whole number", "int_parsing": "must be a whole number",
+    "string_type": "must be text (in quotes)", "bool_type": "must be true or false", "list_type": "must be a list",
+    "dict_type": "must be a table", "model_type": "must be a table", "model_attributes_type": "must be a table",
+}
+
+
+def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], source: str) -> str:
+    errs = exc.errors()
+    # an unknown key is the likeliest cause of every other complaint about its table: report it first
+    # and of the branches of a union (a reference is a path or a square table) the deepest
+    errs.sort(key=lambda e: (e["type"] != "extra_forbidden", -len(e["loc"])))
+    err = errs[0]
+    path, parent, value = _walk(err["loc"], data, model)
+    section, key = _section(path, data)
+    where = f"{source}: " if source else ""
+    kind, ctx = err["type"], err.get("ctx", {}) or {}
+    if kind == "extra_forbidden":
+        valid = list(parent.model_fields) if parent is not None else []
+        near = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.6)
+        is_table = isinstance(value, dict)
+        name = f"[{'.'.join(str(p) for p in path)}]" if is_table and all(isinstance(p, str) for p in path) else key
+        if is_table and not section:
+            hint = f" (did you mean [{near[0]}]?)" if near else f" (tables here: {', '.join(f'[{v}]' for v in valid)})"
+            return f"{where}{name}: unknown table{hint}"
+        hint = f" (did you mean {near[0]}?)" if near else (f" (valid: {', '.join(valid)})" if valid else "")
+        return f"{where}{section + ' ' if section else ''}{key}: unknown key{hint}"
+    if kind == "missing":
+        what = "missing (required)"
+        label = f"[{key}]" if not section and _unwrap(_field_annotation(parent, key)) else key
+        return f"{where}{section + ' ' if section else ''}{label}: {what}"
+    if kind == "finite_number":
+        what = f"must be a finite number, not {_show(value)}"
+    elif kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+        op = {"greater_than": ">", "greater_than_equal": "≥", "less_than": "<", "less_than_equal": "≤"}[kind]
+        bound = next(iter(ctx.values())) if ctx else ""
+        what = f"must be {op} {bound:g}, not {_show(value)}" if isinstance(bound, (int, float)) else err["msg"]
+    elif kind in ("too_short", "too_long"):
+        n = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+        have = len(value) if hasattr(value, "__len__") else "?"
+        what = (f"must have {'at least' if kind == 'too_short' else 'at most'} {n} entr{'y' if n == 1 else 'ies'}, "
+                f"has {have}")
+    elif kind == "literal_error":
+        what = f"must be {ctx.get('expected', '')}, not {_show(value)}"
+    elif kind in _TYPES:
+        what = f"{_TYPES[kind]}, not {_show(value)}"
+    else:
+        what = err["msg"].rstrip(".")
+        what = what[0].lower() + what[1:] if what else what
+    if path and isinstance(path[-1], int) and not isinstance(value, (dict, list)) and " #" in key:
+        # an item of a list of numbers: name the list, then the item
+        key, _, item = key.rpartition(" #")
+        what = f"must be a list of {_ITEM_KIND.get(kind, 'valid values')} (item #{item} is {_show(value)})"
+    return f"{where}{section + ' ' if section else ''}{key}: {what}"
+
+
+_ITEM_KIND = {"float_type": "numbers", "float_parsing": "numbers", "finite_number": "finite numbers",
+              "greater_than": "numbers > 0", "greater_than_equal": "numbers ≥ 0", "int_type": "whole numbers",
+              "string_type": "texts", "int_from_float": "whole numbers"}
+
+
+def _field_annotation(model, key):
+    if model is None or key not in getattr(model, "model_fields", {}):
+        return None
+    return model.model_fields[key].annotation
+
+
+def nearest(name: str, valid) -> str:
+    """' (did you mean X?)' for the valid name nearest ``name``, or ''."""
+    near = difflib.get_close_matches(str(name), list(valid), n=1, cutoff=0.6)
+    return f" (did you mean {near[0]}?)" if near else ""
+
+
+__all__ = ["load_checked", "validate", "schema", "describe_error", "nearest"]
