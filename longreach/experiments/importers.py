@@ -28,8 +28,8 @@ The mapping (see ``experiments/giraf_grid.toml``)::
 
     [[patterns]]
     pattern = "{day}_length_{length_in}in_speed_{speed_x}X{suffix}"
-      [[patterns.cases]]             # optional: constants chosen by the other fields
-      match = { day = "0722", suffix = "" }
+      [[patterns.cases]]             # optional: constants chosen by the other fields;
+      match = { day = "0722", suffix = "" }   # cases must be disjoint (overlaps are an error)
       pitch_deg = 0.0
       reference = "goals/0722.csv"   # relative to the mapping file, or absolute;
                                      # or { square_m = 0.1, center_m = [x, y, z], plane = "xy" }
@@ -160,6 +160,7 @@ def load_mapping(path) -> Mapping:
             if unknown:
                 raise ConfigError(f"{src}: a case of pattern '{p['pattern']}' matches unknown field(s) "
                                   f"{', '.join(sorted(unknown))} (fields: {', '.join(fields)})")
+        _check_disjoint(cases, str(p["pattern"]), k, src)
         patterns.append(Pattern(text=str(p["pattern"]), regex=regex, fields=fields,
                                 constants={k2: p[k2] for k2 in CONSTANT_KEYS if k2 in p},
                                 reference=p.get("reference"), cases=cases))
@@ -181,6 +182,32 @@ def load_mapping(path) -> Mapping:
                    speed_x_table=table, speed_x_scale=scale, rotation=rot, translation_m=trans,
                    natnet=dict(doc.get("natnet", {})), motive=dict(doc.get("motive", {})),
                    backend=str(doc.get("backend", "import")), snap=_load_snap(doc.get("snap", {}), src))
+
+
+def _show_match(match: dict) -> str:
+    return "{ " + ", ".join(f"{k} = '{v}'" for k, v in match.items()) + " }" if match else "{ } (every name)"
+
+
+def _check_disjoint(cases: list[dict], pattern: str, index: int, src: str) -> None:
+    """Two cases of one pattern must never both match a name: the first would win and the
+    second's constants (pitch, the goal square) be silently lost — written in the other
+    order, the authors' 45°/90° files got the other day's square and 300 mm errors. Two
+    cases overlap unless some field they both name has different values in them."""
+    for i, a in enumerate(cases):
+        for j in range(i + 1, len(cases)):
+            b = cases[j]
+            ma = {k: str(v) for k, v in a.get("match", {}).items()}
+            mb = {k: str(v) for k, v in b.get("match", {}).items()}
+            if any(ma[k] != mb[k] for k in set(ma) & set(mb)):
+                continue
+            both = {**ma, **mb}
+            name = ", ".join(f"{k}='{v}'" for k, v in both.items()) or "any value"
+            free = sorted(set(mb) - set(ma)) or sorted(set(ma) - set(mb))
+            fix = (f"give case #{i + 1 if set(mb) - set(ma) else j + 1} its own {free[0]} so that they are disjoint"
+                   if free else "remove one of them")
+            raise ConfigError(f"{src}: [[patterns]] #{index + 1} ('{pattern}'): cases #{i + 1} (match "
+                              f"{_show_match(ma)}) and #{j + 1} (match {_show_match(mb)}) overlap: a name with "
+                              f"{name} matches both, and which applies would depend on their order; {fix}")
 
 
 def _load_snap(raw: dict, src: str) -> dict[str, list[float]]:

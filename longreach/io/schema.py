@@ -587,7 +587,7 @@ def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], sou
     kind, ctx = err["type"], err.get("ctx", {}) or {}
     if kind == "extra_forbidden":
         valid = list(parent.model_fields) if parent is not None else []
-        near = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.6)
+        near = _near(str(path[-1]) if path else str(key), valid)
         is_table = isinstance(value, dict)
         name = f"[{'.'.join(str(p) for p in path)}]" if is_table and all(isinstance(p, str) for p in path) else key
         if is_table and not section:
@@ -596,15 +596,18 @@ def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], sou
         hint = f" (did you mean {near[0]}?)" if near else (f" (valid: {', '.join(valid)})" if valid else "")
         return f"{where}{section + ' ' if section else ''}{key}: unknown key{hint}"
     if kind == "missing":
-        what = "missing (required)"
-        label = f"[{key}]" if not section and _unwrap(_field_annotation(parent, key)) else key
-        return f"{where}{section + ' ' if section else ''}{label}: {what}"
+        if _unwrap(_field_annotation(parent, key)) is not None:
+            table = ".".join(str(p) for p in path)
+            return f"{where}missing [{table}] table (required)"
+        return f"{where}{section + ' ' if section else ''}{key}: missing (required)"
     if kind == "finite_number":
         what = f"must be a finite number, not {_show(value)}"
     elif kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
         op = {"greater_than": ">", "greater_than_equal": "≥", "less_than": "<", "less_than_equal": "≤"}[kind]
         bound = next(iter(ctx.values())) if ctx else ""
         what = f"must be {op} {bound:g}, not {_show(value)}" if isinstance(bound, (int, float)) else err["msg"]
+    elif kind == "too_short" and ctx.get("min_length") == 1:
+        what = "must be a non-empty list"
     elif kind in ("too_short", "too_long"):
         n = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
         have = len(value) if hasattr(value, "__len__") else "?"
@@ -635,9 +638,20 @@ def _field_annotation(model, key):
     return model.model_fields[key].annotation
 
 
+def _near(name: str, valid) -> list[str]:
+    """The valid name a typo most likely meant: close spelling, else a shortened name (kp → kp_task)."""
+    valid = [str(v) for v in valid]
+    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.6)
+    if close:
+        return close
+    low = name.lower()
+    starts = [v for v in valid if len(low) >= 2 and (v.lower().startswith(low) or low.startswith(v.lower()))]
+    return starts[:1]
+
+
 def nearest(name: str, valid) -> str:
     """' (did you mean X?)' for the valid name nearest ``name``, or ''."""
-    near = difflib.get_close_matches(str(name), list(valid), n=1, cutoff=0.6)
+    near = _near(str(name), valid)
     return f" (did you mean {near[0]}?)" if near else ""
 
 

@@ -95,8 +95,9 @@ def test_design_axes_make_more_trials_with_their_own_ids():
 @pytest.mark.parametrize("text, match", [
     ("[path]\nsize_m = 0.1\n", r"missing \[grid\]"),
     ("[grid]\npitch_deg = [0]\nlength_m = [1]\nspeed_mm_s = [10]\nspeeds = [1]\n", "unknown key"),
-    ("[grid]\npitch_deg = [0]\nlength_m = []\nspeed_mm_s = [10]\n", "length_m must be a non-empty list"),
-    ("[grid]\npitch_deg = [0]\nlength_m = [1]\nspeed_mm_s = [10]\n[controller]\nkp = 1\n", "controller setting"),
+    ("[grid]\npitch_deg = [0]\nlength_m = []\nspeed_mm_s = [10]\n", r"\[grid\] length_m: must be a non-empty list"),
+    ("[grid]\npitch_deg = [0]\nlength_m = [1]\nspeed_mm_s = [10]\n[controller]\nkp = 1\n",
+     r"\[controller\] kp: unknown key \(did you mean kp_task\?\)"),
 ])
 def test_bad_specs_are_refused(tmp_path, text, match):
     p = tmp_path / "bad.toml"
