@@ -22,8 +22,8 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DataError
-from ..io import read_table
-from ..io.schema import load_checked
+from ..io import load_toml, read_table
+from ..io.schema import validate
 from ..kinematics import resolved_rate
 from ..physics.arm import Arm
 
@@ -50,10 +50,11 @@ def load_hooks(path: str | os.PathLike) -> list[Hook]:
     """Hooks from TOML (``[[hook]]`` tables) or CSV (name, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)."""
     path = Path(path)
     if path.suffix.lower() == ".toml":
-        data = load_checked(path, "hooks")
+        data = load_toml(path)
         rows = data.get("hook")
         if not rows:
             raise ConfigError(f"{path}: no [[hook]] tables")
+        validate("hooks", data, path)
     else:
         rows = read_table(path).to_dict(orient="records")
     hooks = []

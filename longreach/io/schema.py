@@ -223,7 +223,9 @@ class ModelTable(_Table):
     end_mass_kg: NonNeg = 0.5
     g_m_s2: NonNeg = 9.81
     effects_files: list[str] = []
-    effects: dict[str, dict[str, float]] = {}
+    # ∞ is a stiffness fitted as a compliance of 0 (rigid); the effect's own bounds are checked
+    # where the model is built (physics.model), which knows each parameter
+    effects: dict[str, dict[str, AnyFloat]] = {}
     ci95: dict[str, list[AnyFloat]] = {}
 
 
@@ -531,7 +533,14 @@ def _walk(err_loc, data, model):
             tp = _container(tp)
             cur = cur[part]
         # else: a label pydantic adds for a branch of a union ('str', 'SquareReference', …)
-    return path, parent_model, cur
+    return path, parent_model, cur, tp
+
+
+def _is_number_list(tp) -> bool:
+    inner = _container(tp)
+    while typing.get_origin(inner) is Annotated:
+        inner = typing.get_args(inner)[0]
+    return inner in (float, int)
 
 
 def _section(path: list, data) -> tuple[str, str]:
@@ -581,7 +590,7 @@ def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], sou
     # and of the branches of a union (a reference is a path or a square table) the deepest
     errs.sort(key=lambda e: (e["type"] != "extra_forbidden", -len(e["loc"])))
     err = errs[0]
-    path, parent, value = _walk(err["loc"], data, model)
+    path, parent, value, leaf = _walk(err["loc"], data, model)
     section, key = _section(path, data)
     where = f"{source}: " if source else ""
     kind, ctx = err["type"], err.get("ctx", {}) or {}
@@ -615,6 +624,8 @@ def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], sou
                 f"has {have}")
     elif kind == "literal_error":
         what = f"must be {ctx.get('expected', '')}, not {_show(value)}"
+    elif kind == "list_type" and _is_number_list(leaf):
+        what = f"must be a list of numbers, not {_show(value)}"
     elif kind in _TYPES:
         what = f"{_TYPES[kind]}, not {_show(value)}"
     else:
@@ -623,7 +634,8 @@ def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], sou
     if path and isinstance(path[-1], int) and not isinstance(value, (dict, list)) and " #" in key:
         # an item of a list of numbers: name the list, then the item
         key, _, item = key.rpartition(" #")
-        what = f"must be a list of {_ITEM_KIND.get(kind, 'valid values')} (item #{item} is {_show(value)})"
+        of = f"{ctx.get('expected')}" if kind == "literal_error" else _ITEM_KIND.get(kind, "valid values")
+        what = f"must be a list of {of} (item #{item} is {_show(value)})"
     return f"{where}{section + ' ' if section else ''}{key}: {what}"
 
 

@@ -349,9 +349,12 @@ def _check_values(eff, values: dict, where: str) -> None:
     a stiffness (fitted as a compliance) > 0 (∞ = no compliance is allowed)."""
     import math
 
+    from ..io.schema import nearest
+
     for key, v in values.items():
         if key not in eff.param_names:
-            continue  # BoomModel names the unknown parameter with the list of known ones
+            raise ConfigError(f"{where} {key}: unknown parameter of {eff.name}{nearest(key, eff.param_names)} "
+                              f"(it has: {', '.join(eff.param_names) or 'none'})")
         p = eff.param(key)
         inverse = p.scale == "inverse"
         if math.isnan(v) or (math.isinf(v) and not (inverse and v > 0)):

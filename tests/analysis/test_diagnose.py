@@ -194,13 +194,14 @@ def test_cli_user_effect_is_saved_with_its_file(tmp_path):
     truth_toml.write_text(f'[static]\nend_mass_kg = 0.5\neffects_files = ["{wrist}"]\n'
                           '[static.effects.gravity_bending]\nEI = 91.246\n[static.effects.wrist_sag]\nk_w = 25.0\n')
     data = tmp_path / "sim.csv"
-    res = runner.invoke(app, ["simulate", "deflection", str(truth_toml), "--out", str(data), "--seed", "5"])
+    res = runner.invoke(app, ["simulate", "deflection", str(truth_toml), "--out", str(data), "--seed", "5",
+                              "--trust-effects"])  # a data file runs no code unless asked
     assert res.exit_code == 0, res.output
     cal = tmp_path / "sub" / "cal.toml"
     res = runner.invoke(app, ["diagnose", str(data), "--effects-file", str(wrist), "--save", str(cal), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["selected"] == ["wrist_sag"]
-    model = load_model_file(cal)["static"]  # loads its effect file, relative to the calibration
+    model = load_model_file(cal, trust_effects=True)["static"]  # its effect file, relative to the calibration
     assert model.get("wrist_sag", "k_w") == pytest.approx(25.0, rel=0.05)
 
 

@@ -245,7 +245,7 @@ def test_pose_designs_from_toml_and_from_a_table(tmp_path):
 
 @pytest.mark.parametrize("text, message", [
     ("[poses]\npitches_deg = 'x'\n", "must be a list of numbers"),
-    ("[poses]\nwrists = 0\n", "'wrists' must be a whole number"),
+    ("[poses]\nwrists = 0\n", "[poses] wrists: must be ≥ 1"),
     ("[poses]\nlengths = [1.0]\n", "unknown key"),
     ("[deflection]\n", "no [poses] design table"),
     ("[poses]\nlengths_m = [9.0]\n", "outside"),
