@@ -59,7 +59,10 @@ class PlantParams:
         clean = {}
         for key, value in changes.items():
             if key not in names:
-                raise ConfigError(f"{where}: unknown plant parameter '{key}' (known: {', '.join(sorted(names))})")
+                from ...io.schema import nearest
+
+                raise ConfigError(f"{where}: unknown plant parameter '{key}'{nearest(key, names)} "
+                                  f"(known: {', '.join(sorted(names))})")
             default = getattr(self, key)
             try:
                 if isinstance(default, tuple):
@@ -70,6 +73,8 @@ class PlantParams:
             except (TypeError, ValueError):
                 raise ConfigError(f"{where}: plant parameter '{key}' = {value!r} is not a number "
                                   f"(or list of numbers)") from None
+            if not np.all(np.isfinite(np.asarray(value, dtype=float))):
+                raise ConfigError(f"{where}: plant parameter '{key}' = {value!r} must be finite")
             clean[key] = value
         new = replace(self, **clean)
         new.check(where)
