@@ -173,8 +173,11 @@ class Registry:
     def get(self, name: str, kind: str | None = None) -> Effect:
         eff = self.effects.get(name)
         if eff is None or (kind and kind not in eff.kinds):
+            from ..io.schema import nearest
+
             avail = ", ".join(self.names(kind))
-            raise ConfigError(f"unknown {kind + ' ' if kind else ''}effect '{name}' (available: {avail}); "
+            raise ConfigError(f"unknown {kind + ' ' if kind else ''}effect '{name}'{nearest(name, self.names(kind))} "
+                              f"(available: {avail}); "
                               "user effects come from --effects-file FILE.py")
         return eff
 
