@@ -471,7 +471,18 @@ def validate(kind: str, data: dict, source: str | os.PathLike = "") -> dict:
         schema(kind).model_validate(data)
     except ValidationError as exc:
         raise ConfigError(describe_error(exc, data, schema(kind), str(source))) from None
+    if kind == "robot":
+        _check_robot(data, f"{source}: " if source else "")
     return data
+
+
+def _check_robot(data: dict, where: str) -> None:
+    """What one table cannot know: [hardware.joints] names the joints of [kinematics]."""
+    joints = data["kinematics"].get("joints") or []
+    for name in (data.get("hardware") or {}).get("joints", {}):
+        if joints and name not in joints:
+            raise ConfigError(f"{where}[hardware.joints] {name}: not a joint of [kinematics] joints"
+                              f"{nearest(name, joints)} (joints: {', '.join(joints)})")
 
 
 def load_checked(path: str | os.PathLike, kind: str) -> dict:

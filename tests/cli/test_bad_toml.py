@@ -65,6 +65,8 @@ CASES = {
                          ["[hardware.mocap]", "dropout_s", "finite"]),
     "robot: torque policy": ("robot", edit(ROBOT, 'torque_policy = "off"', 'torque_policy = "limp"'),
                              ["[hardware]", "torque_policy", "'limp'"]),
+    "robot: joint table typo": ("robot", edit(ROBOT, "[hardware.joints.theta4]", "[hardware.joints.theta44]"),
+                                ["[hardware.joints]", "theta44", "did you mean theta4?"]),
     "robot: device": ("robot", edit(ROBOT, 'device = "ak"', 'device = "akk"'),
                       ["[hardware.joints.theta1]", "device", "'akk'"]),
     # -- calibration / truth files -------------------------------------------------------------
@@ -210,3 +212,22 @@ def test_the_shipped_files_pass_their_schemas():
                        ("experiments/grid_375.toml", "grid"), ("experiments/grid_375_fused.toml", "grid"),
                        ("experiments/giraf_grid.toml", "mapping"), ("experiments/hooks_paper.toml", "hooks")]:
         assert load_checked(ROOT / path, kind)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[camera]\nK = [[600.0, 0.0, 320.0], [0.0, 600.0, 240.0]]\n", ["[camera]", "K", "at least 3"]),
+    ("[camera]\nK = [[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]]\ndistortion = [0.1]\n",
+     ["[camera]", "distortion", "unknown key"]),
+    ("[camera]\nK = [[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]]\nrms_px = -0.2\n",
+     ["[camera]", "rms_px", "≥ 0"]),
+])
+def test_bad_camera_intrinsics_are_one_line(tmp_path, text, words):
+    from longreach.calibration.camera import load_camera_calibration
+    from longreach.errors import ConfigError
+
+    p = tmp_path / "cam.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_camera_calibration(p)
+    msg = str(info.value)
+    assert msg.startswith(f"{p}: ") and "\n" not in msg and all(w in msg for w in words), msg
