@@ -30,6 +30,7 @@ import dataclasses
 import difflib
 import math
 import os
+import types
 import typing
 from typing import Annotated, Any, Literal, Optional, Union
 
@@ -498,7 +499,7 @@ def _unwrap(tp):
         origin = typing.get_origin(tp)
         if origin is Annotated:
             tp = typing.get_args(tp)[0]
-        elif origin in (Union, getattr(__import__("types"), "UnionType", Union)):
+        elif origin in (Union, types.UnionType):
             models = [a for a in typing.get_args(tp) if isinstance(a, type) and issubclass(a, BaseModel)]
             return models[0] if models else None
         else:
@@ -510,7 +511,7 @@ def _container(tp):
     while typing.get_origin(tp) is Annotated:
         tp = typing.get_args(tp)[0]
     origin = typing.get_origin(tp)
-    if origin in (Union, getattr(__import__("types"), "UnionType", Union)):
+    if origin in (Union, types.UnionType):
         for a in typing.get_args(tp):
             inner = _container(a)
             if inner is not None:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..io import load_toml, save_toml
+from ..io import save_toml
 from .builtin import builtin_registry
 from .effects import Effect, Registry, load_effects_file, load_entry_points
 
@@ -394,8 +394,12 @@ def load_static_model(path, registry=None) -> BoomModel:
 
 def save_model(path: str | os.PathLike, model: BoomModel, extra: dict | None = None, header: str = "") -> None:
     """Write ``model`` into its [static]/[vibration] table, keeping the file's other tables."""
+    from ..io.schema import load_checked
+
     path = Path(path)
-    data = load_toml(path) if path.is_file() else {}
+    # an existing file is checked first: its other tables are kept, so a typo in them is named
+    # now rather than carried into the new calibration
+    data = load_checked(path, "model") if path.is_file() else {}
     data[model.kind] = model.to_dict()
     for k, v in (extra or {}).items():
         data[k] = v
