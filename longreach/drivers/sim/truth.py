@@ -73,7 +73,9 @@ class PlantParams:
             except (TypeError, ValueError):
                 raise ConfigError(f"{where}: plant parameter '{key}' = {value!r} is not a number "
                                   f"(or list of numbers)") from None
-            if not np.all(np.isfinite(np.asarray(value, dtype=float))):
+            flat = [x for v in value for x in (v if isinstance(v, tuple) else (v,))] if isinstance(value, tuple) \
+                else [value]
+            if not all(np.isfinite(x) for x in flat):
                 raise ConfigError(f"{where}: plant parameter '{key}' = {value!r} must be finite")
             clean[key] = value
         new = replace(self, **clean)
