@@ -94,8 +94,8 @@ class PlantParams:
             raise ConfigError(f"{where}: blossom_beta must be in [0, 1) (the spool's share lost to slack)")
         if not self.blossom_slack_m > 0:
             raise ConfigError(f"{where}: blossom_slack_m must be > 0 (use blossom_beta = 0 for no blossoming)")
-        if min(self.servo_tau_s) < 0:
-            raise ConfigError(f"{where}: servo_tau_s must be >= 0")
+        if len(self.servo_tau_s) < 1 or min(self.servo_tau_s) < 0:
+            raise ConfigError(f"{where}: servo_tau_s must be a list of lags >= 0, one per joint")
         if self.camera_latency_s < 0:
             raise ConfigError(f"{where}: camera_latency_s must be >= 0")
         if not (0 <= self.camera_occlusion_p <= 1 and 0 <= self.camera_recovery_p <= 1):
