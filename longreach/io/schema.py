@@ -478,8 +478,14 @@ def validate(kind: str, data: dict, source: str | os.PathLike = "") -> dict:
 
 
 def _check_robot(data: dict, where: str) -> None:
-    """What one table cannot know: [hardware.joints] names the joints of [kinematics]."""
+    """What one table cannot know: limits that enclose something, [hardware.joints] names
+    the joints of [kinematics]."""
     joints = data["kinematics"].get("joints") or []
+    lim = data["limits"]
+    for i, (lo, hi) in enumerate(zip(lim["lower"], lim["upper"])):
+        if not lo < hi:
+            name = joints[i] if i < len(joints) else f"#{i + 1}"
+            raise ConfigError(f"{where}[limits] lower/upper: joint {name} has lower {lo:g} ≥ upper {hi:g}")
     for name in (data.get("hardware") or {}).get("joints", {}):
         if joints and name not in joints:
             raise ConfigError(f"{where}[hardware.joints] {name}: not a joint of [kinematics] joints"

@@ -67,6 +67,8 @@ CASES = {
                              ["[hardware]", "torque_policy", "'limp'"]),
     "robot: joint table typo": ("robot", edit(ROBOT, "[hardware.joints.theta4]", "[hardware.joints.theta44]"),
                                 ["[hardware.joints]", "theta44", "did you mean theta4?"]),
+    "robot: empty limits": ("robot", edit(ROBOT, "upper = [180.0, 100.0,", "upper = [180.0, -40.0,"),
+                            ["[limits]", "lower/upper", "theta2"]),
     "robot: device": ("robot", edit(ROBOT, 'device = "ak"', 'device = "akk"'),
                       ["[hardware.joints.theta1]", "device", "'akk'"]),
     # -- calibration / truth files -------------------------------------------------------------
