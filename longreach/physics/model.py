@@ -107,6 +107,12 @@ def make_registry(effects_files: list | None = None) -> Registry:
     return reg
 
 
+def session_registry() -> Registry:
+    """The registry a model built without one uses: built-ins, entry points and the files the
+    user named for this process (so that e.g. loop's diagnose sees an --effects-file effect)."""
+    return make_registry() if session_effects_files() else default_registry()
+
+
 def _has_file(reg: Registry, f) -> bool:
     path = str(Path(f).resolve())
     return any(e.source not in ("built-in",) and _resolved(e.source) == path for e in reg.effects.values())
@@ -128,7 +134,7 @@ class BoomModel:
     rho: float = 0.188
     end_mass: float = 0.5
     g: float = 9.81
-    registry: Registry = field(default_factory=default_registry, repr=False)
+    registry: Registry = field(default_factory=session_registry, repr=False)
     ci95: dict[str, list[float]] = field(default_factory=dict)
     effects_files: list[str] = field(default_factory=list)
 

@@ -118,3 +118,15 @@ def test_a_missing_effects_file_given_on_the_command_line_is_one_line(tmp_path):
                               "--effects-file", str(tmp_path / "nope.py")])
     assert res.exit_code == 2
     assert len(res.stderr.strip().splitlines()) == 1 and "nope.py" in res.stderr
+
+
+def test_a_named_file_is_seen_by_every_model_of_the_command_and_forgotten_after(tmp_path):
+    from longreach.physics.model import BoomModel, use_effects_files
+
+    (tmp_path / "evil.py").write_text(EVIL)
+    try:
+        use_effects_files([tmp_path / "evil.py"])
+        assert "evil_sag" in BoomModel().registry.names("static")  # e.g. loop's start model, for diagnose
+    finally:
+        use_effects_files()
+    assert "evil_sag" not in BoomModel().registry.names("static")
