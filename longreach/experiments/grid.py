@@ -67,6 +67,7 @@ from ..drivers.base import BACKENDS
 from ..errors import ConfigError, HardwareError, LongreachError
 from ..io import file_sha256, load_toml, provenance, save_toml
 from ..io.files import LOCK, MARKER, RunLock, dir_marker, is_own, mark_dir
+from ..io.schema import validate
 from ..physics.arm import Arm
 from ..physics.model import BoomModel, load_static_model
 from ..robot import Robot
@@ -119,6 +120,7 @@ class GridSpec:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "grid spec") -> "GridSpec":
+        validate("grid", data, source)  # longreach.io.schema: unknown keys, types, ranges
         g = data.get("grid")
         if not isinstance(g, dict):
             raise ConfigError(f"{source}: missing [grid] table (pitch_deg, length_m, speed_mm_s, repetitions)")

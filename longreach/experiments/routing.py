@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DataError
 from ..io import load_toml, read_table
+from ..io.schema import validate
 from ..kinematics import resolved_rate
 from ..physics.arm import Arm
 
@@ -53,6 +54,7 @@ def load_hooks(path: str | os.PathLike) -> list[Hook]:
         rows = data.get("hook")
         if not rows:
             raise ConfigError(f"{path}: no [[hook]] tables")
+        validate("hooks", data, path)
     else:
         rows = read_table(path).to_dict(orient="records")
     hooks = []

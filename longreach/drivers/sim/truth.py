@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
-from ...io import load_toml
+from ...io.schema import load_checked
 from ...physics.model import BoomModel, load_model_file
 
 DEFAULT_TRUTH_FILE = Path(__file__).resolve().parent / "giraf_truth.toml"
@@ -59,7 +59,10 @@ class PlantParams:
         clean = {}
         for key, value in changes.items():
             if key not in names:
-                raise ConfigError(f"{where}: unknown plant parameter '{key}' (known: {', '.join(sorted(names))})")
+                from ...io.schema import nearest
+
+                raise ConfigError(f"{where}: unknown plant parameter '{key}'{nearest(key, names)} "
+                                  f"(known: {', '.join(sorted(names))})")
             default = getattr(self, key)
             try:
                 if isinstance(default, tuple):
@@ -70,6 +73,10 @@ class PlantParams:
             except (TypeError, ValueError):
                 raise ConfigError(f"{where}: plant parameter '{key}' = {value!r} is not a number "
                                   f"(or list of numbers)") from None
+            flat = [x for v in value for x in (v if isinstance(v, tuple) else (v,))] if isinstance(value, tuple) \
+                else [value]
+            if not all(np.isfinite(x) for x in flat):
+                raise ConfigError(f"{where}: plant parameter '{key}' = {value!r} must be finite")
             clean[key] = value
         new = replace(self, **clean)
         new.check(where)
@@ -87,8 +94,8 @@ class PlantParams:
             raise ConfigError(f"{where}: blossom_beta must be in [0, 1) (the spool's share lost to slack)")
         if not self.blossom_slack_m > 0:
             raise ConfigError(f"{where}: blossom_slack_m must be > 0 (use blossom_beta = 0 for no blossoming)")
-        if min(self.servo_tau_s) < 0:
-            raise ConfigError(f"{where}: servo_tau_s must be >= 0")
+        if len(self.servo_tau_s) < 1 or min(self.servo_tau_s) < 0:
+            raise ConfigError(f"{where}: servo_tau_s must be a list of lags >= 0, one per joint")
         if self.camera_latency_s < 0:
             raise ConfigError(f"{where}: camera_latency_s must be >= 0")
         if not (0 <= self.camera_occlusion_p <= 1 and 0 <= self.camera_recovery_p <= 1):
@@ -154,7 +161,7 @@ def load_truth(source: "str | os.PathLike | Truth | BoomModel | None" = None) ->
 def _load_file(path: Path, default: Truth | None) -> Truth:
     if not Path(path).is_file():
         raise ConfigError(f"{path}: truth file not found (a calibration-schema TOML with [static]/[vibration]/[plant])")
-    raw = load_toml(path)
+    raw = load_checked(path, "model")
     models = load_model_file(path) if ("static" in raw or "vibration" in raw) else {"static": None, "vibration": None}
     plant_table = raw.get("plant", {})
     if not isinstance(plant_table, dict):
