@@ -267,9 +267,11 @@ def test_resume_writes_trials_found_only_as_samples_back_into_the_index(tmp_path
 # ---- the runner's own numbers --------------------------------------------------------------------
 
 @pytest.mark.parametrize("change, match", [
-    ({"repetitions": 1e9}, "repetitions must be an integer"),
-    ({"repetitions": 1_000_000_000}, r"expands to 4,000,000,000 trials"),
-    ({"repetitions": True}, "repetitions must be an integer"),
+    ({"repetitions": 1e9}, r"\[grid\] repetitions: must be a whole number"),
+    ({"repetitions": 1_000_000_000}, r"\[grid\] repetitions: must be ≤ 10000"),
+    ({"repetitions": 10_000, "length_m": [0.6 + 0.01 * i for i in range(10)]},
+     r"expands to 400,000 trials"),
+    ({"repetitions": True}, r"\[grid\] repetitions: must be a whole number"),
     ({"pitch_deg": [0, float("nan")]}, "finite"),
 ])
 def test_specs_the_runner_cannot_run_are_refused_at_once(change, match):
@@ -280,8 +282,8 @@ def test_specs_the_runner_cannot_run_are_refused_at_once(change, match):
 
 
 @pytest.mark.parametrize("table, value, match", [
-    ("run", {"batch": "many"}, r"\[run\] batch must be an integer"),
-    ("run", {"batch": 2.5}, r"\[run\] batch must be an integer"),
+    ("run", {"batch": "many"}, r"\[run\] batch: must be a whole number"),
+    ("run", {"batch": 2.5}, r"\[run\] batch: must be a whole number"),
     ("path", {"size_m": "ten"}, r"\[path\] size_m"),
     ("path", {"laps": 1.5}, r"\[path\]"),
 ])
