@@ -16,11 +16,47 @@ from typing import Any, Callable
 
 import numpy as np
 import typer
+from typer._click import exceptions as click_errors  # typer vendors click: its exceptions are these
+from typer._click.utils import echo
 from rich.console import Console
+from typer.core import TyperGroup
 
 from ..errors import LongreachError
 
+
+class OneLineUsageError(click_errors.UsageError):
+    """A usage error (unknown option, bad value type, missing option) told the way every
+    other bad input is: one line naming the command and the option, exit 2."""
+
+    def show(self, file=None) -> None:
+        where = self.ctx.command_path if self.ctx is not None else "longreach"
+        echo(f"{where}: error: {self.format_message()}", file=file or sys.stderr)
+
+
+class Group(TyperGroup):
+    """The toolkit's command group: click's usage errors (several lines of usage and a
+    hint) become one line, as the promise for bad input is one line, exit 2."""
+
+    def _one_line(self, exc: click_errors.UsageError) -> click_errors.UsageError:
+        if isinstance(exc, (OneLineUsageError, click_errors.NoArgsIsHelpError)):
+            return exc
+        return OneLineUsageError(exc.format_message(), ctx=exc.ctx)
+
+    def make_context(self, *args, **kwargs):
+        try:
+            return super().make_context(*args, **kwargs)
+        except click_errors.UsageError as exc:
+            raise self._one_line(exc) from None
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except click_errors.UsageError as exc:
+            raise self._one_line(exc) from None
+
+
 app = typer.Typer(
+    cls=Group,
     name="longreach",
     help="Calibrate, run, evaluate and explain long-reach deployable-boom manipulators.",
     no_args_is_help=True,
@@ -46,8 +82,14 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
             try:
                 return fn(*args, **kw)
             except LongreachError as exc:
-                err_console.print(f"longreach {label}: error: {exc}", markup=False, highlight=False, soft_wrap=True)
+                _error_line(label, str(exc))
                 raise typer.Exit(exc.exit_code) from None
+            except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError,
+                    FileExistsError) as exc:
+                # a path the checks before the work did not foresee (a folder vanished, a
+                # read-only disk): still one line naming the path, never a traceback
+                _error_line(label, f"{exc.filename or ''}: {exc.strerror or exc}")
+                raise typer.Exit(2) from None
             except KeyboardInterrupt:
                 err_console.print(f"longreach {label}: interrupted", markup=False)
                 raise typer.Exit(130) from None
@@ -56,6 +98,11 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
         return wrapper
 
     return decorate
+
+
+def _error_line(label: str, text: str) -> None:
+    text = " ".join(str(text).split())  # one line, whatever the message held
+    err_console.print(f"longreach {label}: error: {text}", markup=False, highlight=False, soft_wrap=True)
 
 
 def _jsonable(obj: Any) -> Any:
