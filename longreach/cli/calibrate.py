@@ -12,6 +12,7 @@ from ..analysis.residuals import residual_table
 from ..calibration.deflection import fit_deflection, read_deflection
 from ..io import file_sha256
 from ..physics.model import save_model
+from . import checks
 from .app import command, console, emit_json
 from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, static_model
 
@@ -68,6 +69,11 @@ def calibrate_ei(
     json_out: bool = JsonOpt,
 ):
     """Fit EI (and the chosen effects) to static deflection data, with 95% CIs and residuals by condition."""
+    checks.model_options(tip_mass_kg, rho_kg_m)
+    checks.input_file("DATA", data, "deflection file")
+    checks.output_dir("--plot", plot)
+    if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):
+        raise checks.OptionError(f"--save {save}: a calibration is a .toml file")
     _, model = static_model(robot, effects, effects_file, tip_mass_kg, rho_kg_m)
     measurements = read_deflection(data)
     result = fit_deflection(measurements, model)

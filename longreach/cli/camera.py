@@ -11,6 +11,7 @@ from rich.table import Table
 
 from ..calibration.camera import calibrate_chessboard, parse_board, save_camera_calibration
 from ..errors import ConfigError
+from . import checks
 from .app import command, console, emit_json
 from .options import JsonOpt
 
@@ -26,6 +27,8 @@ def calibrate_camera(
 ) -> None:
     """Camera intrinsics (K, distortion) and the RMS reprojection error from chessboard images."""
     cols_rows = parse_board(board)
+    checks.positive("--square-mm", square_mm, "mm")
+    checks.input_files("IMAGES", images, "image")
     if save is not None and save.suffix.lower() != ".toml":
         raise ConfigError(f"{save}: --save writes a calibration TOML; give a .toml path")
     cal = calibrate_chessboard([str(p) for p in images], cols_rows, square_mm / 1e3,

@@ -20,6 +20,7 @@ from ..experiments.speed import pick_speed, pick_speeds, read_hooks
 from ..experiments.tube import (DEFAULT_MIN_POINTS, METRIC_TEXT, METRICS, evaluate_run, load_reference,
                                 square_path)
 from ..io import provenance, write_parquet
+from . import checks
 from .app import command, console, emit_json, err_console
 from .options import JsonOpt
 
@@ -36,6 +37,8 @@ def _floats(text: str, n: int, what: str) -> list[float]:
         raise DataError(f"{what} '{text}' must be {n} comma-separated numbers") from None
     if len(vals) != n:
         raise DataError(f"{what} '{text}' must be {n} comma-separated numbers")
+    if not all(np.isfinite(vals)):
+        raise DataError(f"{what} '{text}' must be {n} finite numbers")
     return vals
 
 
@@ -70,6 +73,10 @@ def import_trials(
     json_out: bool = JsonOpt,
 ):
     """External trajectory logs → the trials dataset (SPEC §4), laps split into repetitions."""
+    checks.choice("--format", fmt, list(FORMATS))
+    checks.number("--min-points", min_points, ge=1)
+    checks.input_files("FILES", files, "trajectory log")
+    checks.output_dir("--out", out)
     m = load_mapping(mapping)
     res = import_files(files, m, fmt=fmt, min_points=min_points, split=False if no_split else None)
     prov = provenance([mapping, *files], mapping=str(mapping), format=fmt, split=not no_split)
@@ -223,11 +230,25 @@ def tube_report(
     plot_condition: Optional[str] = typer.Option(None, "--plot-condition", help="pitch,length,speed of the Fig. 5A condition"),
     plot_pitch_deg: Optional[float] = typer.Option(None, "--plot-pitch-deg", help="pitch of the Fig. 5B grid (default: each)"),
     min_points: int = typer.Option(DEFAULT_MIN_POINTS, "--min-points", help="fewest points for a per-trial metric"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ):
     """Task tubes per condition (union of its repetitions) and per trial, and the task error e."""
     if metric not in METRICS:
         raise DataError(f"--metric '{metric}' must be one of {', '.join(METRICS)}")
+    checks.choice("--plane", plane, ["xy", "xz", "yz"])
+    checks.choice("--align", align, ["none", "fit", "fit-reference"])
+    checks.positive("--square-m", square_m, "m")
+    checks.number("--min-points", min_points, ge=1)
+    checks.number("--plot-pitch-deg", plot_pitch_deg, unit="°")
+    checks.input_file("--reference", reference, "goal file")
+    if center_m is not None:
+        _floats(center_m, 3, "--center-m")
+    if plot_condition is not None:
+        _floats(plot_condition, 3, "--plot-condition")
+    checks.output_file("--out", out or (run / "tubes.parquet"), overwrite, suffixes=(".parquet", ".pq"),
+                       default=out is None)
+    checks.output_dir("--plot", plot)
     trials, samples = trials_io.read_run(run)
     trials, refs = _run_references(run, trials, samples, reference, square_m, plane, center_m)
     report = evaluate_run(trials, samples, refs, metric=metric, min_points=min_points, align=align)
@@ -271,9 +292,17 @@ def build_map(
     hooks: Optional[Path] = typer.Option(None, "--hooks", help="hooks (CSV/TOML with pitch_deg, length_m) to mark on Fig. 5D"),
     at: Optional[List[str]] = typer.Option(None, "--at", help="also print e at pitch,length,speed (repeatable)"),
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow --at queries outside the measured grid"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ):
     """The trilinear error map e(θ2, d3, s) of paper eq. 11, saved with its grid and provenance."""
+    checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
+    for v in _floats(slice_speeds, len(slice_speeds.split(",")), "--slice-speeds"):
+        checks.positive("--slice-speeds", v, "mm/s")
+    checks.input_file("--hooks", hooks, "hooks file")
+    checks.output_file("--out", out or tubes.with_name("error_map.parquet"), overwrite, suffixes=(".parquet", ".pq"),
+                       default=out is None)
+    checks.output_dir("--plot", plot)
     emap = ErrorMap.from_tubes(tubes)
     out = out or tubes.with_name("error_map.parquet")
     queries = []  # answered before anything is written, so a refused query leaves no output
@@ -331,6 +360,10 @@ def pick_speed_cmd(
     json_out: bool = JsonOpt,
 ):
     """The largest speed s* with e ≤ ē at every speed up to it (paper eq. 12); exit 1 if no measured speed is safe."""
+    checks.positive("--max-error-mm", max_error_mm, "mm")
+    checks.number("--pitch-deg", pitch_deg, unit="°")
+    checks.positive("--length-m", length_m, "m")
+    checks.input_file("--hooks", hooks, "hooks file")
     emap = ErrorMap.load(map_file)
     e_bar = max_error_mm / 1000.0
     if hooks is not None:
@@ -380,6 +413,7 @@ def compare_maps_cmd(
     json_out: bool = JsonOpt,
 ):
     """Two error maps side by side per condition (BEFORE's grid) with the ratio after/before."""
+    checks.output_dir("--plot", plot)
     mb, ma = ErrorMap.load(before), ErrorMap.load(after)
     warnings = []
     if mb.metric != ma.metric:

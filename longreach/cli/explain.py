@@ -23,6 +23,7 @@ from ..errors import ConfigError
 from ..io import file_sha256, load_toml, provenance
 from ..physics.model import BoomModel, load_model_file, make_registry
 from ..robot import Robot
+from . import checks
 from .app import app, command, console, emit_json, split_names
 from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, static_model
 
@@ -60,9 +61,13 @@ def _truth(path: Path, kind: str, effects_files) -> BoomModel:
     return model
 
 
-def _check_out(out: Path) -> None:
+def _check_out(out: Path, overwrite: bool = False) -> None:
     if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
         raise ConfigError(f"{out}: unknown output format '{out.suffix}' (use .csv or .parquet)")
+    checks.output_file("--out", out, overwrite)
+
+
+OverwriteOpt = typer.Option(False, "--overwrite", help="replace an existing --out file")
 
 
 @simulate_command("deflection")
@@ -79,11 +84,16 @@ def simulate_deflection_cmd(
     rotation_noise_mrad: Optional[float] = typer.Option(None, "--rotation-noise-mrad",
                                                         help="also measure tip rotation, with this noise"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """Static deflection measurements of the truth model ([static] table) over a design, with noise."""
     truth = _truth_path(truth, truth_opt)
-    _check_out(out)
+    checks.nonnegative("--noise-mm", noise_mm, "mm")
+    checks.nonnegative("--resolution-mm", resolution_mm, "mm")
+    checks.nonnegative("--rotation-noise-mrad", rotation_noise_mrad, "mrad")
+    checks.input_file("TRUTH", truth, "truth file")
+    _check_out(out, overwrite)
     model = _truth(truth, "static", effects_file)
     d = load_design(design, "static")
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
@@ -114,11 +124,16 @@ def simulate_vibration_cmd(
     zeta: Optional[float] = typer.Option(None, "--zeta", help="damping ratio to write in the zeta column"),
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """First-mode frequency measurements (SPEC §4 frequency columns) of the truth model ([vibration] table)."""
     truth = _truth_path(truth, truth_opt)
-    _check_out(out)
+    checks.nonnegative("--noise-rel", noise_rel)
+    checks.nonnegative("--noise-hz", noise_hz, "Hz")
+    checks.number("--zeta", zeta, ge=0, lt=1, why="an underdamped boom rings: 0 ≤ ζ < 1")
+    checks.input_file("TRUTH", truth, "truth file")
+    _check_out(out, overwrite)
     model = _truth(truth, "vibration", effects_file)
     d = load_design(design, "vibration")
     df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta)
@@ -147,6 +162,7 @@ def simulate_poses_cmd(
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
     robot: Optional[Path] = RobotOpt,
     effects_file: Optional[List[Path]] = EffectsFileOpt,
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """Static poses of the whole robot (joint readings + mocap tip, base frame) on the truth's boom.
@@ -158,7 +174,9 @@ def simulate_poses_cmd(
     from ..experiments.poses import load_design as load_pose_design, simulate_poses, write_poses
 
     truth = _truth_path(truth, truth_opt)
-    _check_out(out)
+    checks.nonnegative("--noise-mm", noise_mm, "mm")
+    checks.input_file("TRUTH", truth, "truth file")
+    _check_out(out, overwrite)
     rob = Robot.load(robot)
     if effects_file:
         model = load_model_file(truth, make_registry([str(f) for f in effects_file]))["static"]
@@ -223,7 +241,7 @@ def _check_dir_option(path: Optional[Path], name: str) -> None:
 def _check_save(save: Optional[Path]) -> None:
     if save is None:
         return
-    if save.suffix.lower() != ".toml":
+    if save.suffix.lower() != ".toml" or save.is_dir():
         raise ConfigError(f"--save {save}: a calibration is a .toml file")
     if save.is_file():
         load_toml(save)  # an unreadable existing calibration: fail before any work
@@ -252,6 +270,10 @@ def compare_cmd(
 ):
     """Residuals of one or more models on the same data: by condition, worst first, structure, plots."""
     _check_dir_option(plot, "--plot")
+    checks.output_dir("--plot", plot)
+    checks.model_options(tip_mass_kg, rho_kg_m)
+    checks.input_file("DATA", data, "measurements file")
+    checks.input_files("--model", model or [], "calibration file")
     meas = read_measurements(data, robot=Robot.load(robot))
     if model:
         models = [(p.stem, _model_from_file(p, meas, effects_file, tip_mass_kg, rho_kg_m)) for p in model]
@@ -343,9 +365,14 @@ def diagnose_cmd(
 ):
     """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs."""
     _check_dir_option(plot, "--plot")
+    checks.output_dir("--plot", plot)
     _check_save(save)
     if folds < 2:
         raise ConfigError(f"--folds must be ≥ 2, not {folds}")
+    checks.model_options(tip_mass_kg, rho_kg_m)
+    checks.number("--min-delta-bic", threshold, ge=0)
+    checks.input_file("DATA", data, "measurements file")
+    checks.input_file("--model", model, "calibration file")
     meas = read_measurements(data, robot=Robot.load(robot))
     if model:
         start = _model_from_file(model, meas, effects_file, tip_mass_kg, rho_kg_m, effects)
@@ -478,6 +505,15 @@ def loop_cmd(
     """run-grid → tube-report/build-map → simulate poses → diagnose → run-grid --model → compare-maps, and the
     acceptance: the median task error where the effect matters falls ≥ 1.5×, no condition worse than its spread."""
     from ..analysis.loop import Region, run_loop
+
+    checks.nonnegative("--noise-mm", noise_mm, "mm")
+    checks.number("--max-pitch-deg", max_pitch_deg, unit="°")
+    checks.nonnegative("--min-length-m", min_length_m, "m")
+    checks.number("--workers", workers, ge=1)
+    checks.input_file("--truth", truth, "truth file")
+    checks.input_file("--spec", spec, "grid spec")
+    checks.input_file("--model", model, "calibration file")
+    checks.output_dir("--out", out)
 
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")

@@ -65,6 +65,15 @@ def run_grid_cmd(
 
     if on_fault not in ("continue", "stop"):
         raise ConfigError(f"--on-fault must be 'continue' or 'stop', not '{on_fault}'")
+    from . import checks
+
+    checks.number("--workers", workers, ge=1)
+    checks.number("--limit", limit, ge=1)
+    checks.input_file("--spec", spec, "grid spec")
+    checks.input_file("--model", model, "calibration file")
+    checks.input_file("--truth", truth, "truth file")
+    checks.input_file("--robot", robot_file, "robot description")
+    checks.output_dir("--out", out)
     gs = GridSpec.load(spec)
     opts = _parse_options(option)
     t0 = time.perf_counter()
@@ -124,6 +133,7 @@ def boom_test_cmd(
     plot: Optional[Path] = typer.Option(None, "--plot", help="directory for the commanded vs real boom figure"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the boom log (parquet: t_s, d3_pos, d3_real…)"),
     option: list[str] = typer.Option([], "--option", help="backend option KEY=VALUE, repeatable (as for run-grid)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """The blossoming experiment: commanded (spool) vs real (encoder wheel) boom during square cycles."""
@@ -132,6 +142,17 @@ def boom_test_cmd(
 
     if pi not in ("on", "off"):
         raise ConfigError(f"--pi must be 'on' or 'off', not '{pi}'")
+    from . import checks
+
+    checks.number("--pitch-deg", pitch_deg, unit="°")
+    checks.positive("--length-m", length_m, "m")
+    checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
+    checks.number("--laps", laps, ge=1)
+    checks.input_file("--truth", truth, "truth file")
+    checks.input_file("--model", model, "calibration file")
+    checks.input_file("--robot", robot_file, "robot description")
+    checks.output_file("--out", out, overwrite, suffixes=(".parquet", ".pq"))
+    checks.output_dir("--plot", plot)
     res = boom_test(pi=pi == "on", backend=backend, truth=truth, model_file=model, robot_file=robot_file,
                     pitch_deg=pitch_deg, length_m=length_m, speed_mm_s=speed_mm_s, laps=laps, seed=seed,
                     backend_options=_parse_options(option))

@@ -77,6 +77,7 @@ def measure_poses_cmd(
     settle_timeout_s: float = typer.Option(30.0, "--settle-timeout-s", help="give a pose up if the boom has not "
                                            "settled by then"),
     on_fault: str = typer.Option("continue", "--on-fault", help="after a pose that failed: continue or stop"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ) -> None:
     """Park the robot at static poses and record the joints and the mocap tip (robot base frame)."""
@@ -95,6 +96,13 @@ def measure_poses_cmd(
         raise ConfigError(f"{out}: unknown output format '{out.suffix}' (use .csv or .parquet)")
     if on_fault not in ("continue", "stop"):
         raise ConfigError(f"--on-fault must be 'continue' or 'stop', not '{on_fault}'")
+    from . import checks
+
+    checks.output_file("--out", out, overwrite)
+    checks.positive("--record-s", record_s, "s")
+    checks.positive("--settle-timeout-s", settle_timeout_s, "s")
+    checks.input_file("--design", design, "pose design")
+    checks.input_file("--truth", truth, "truth file")
     settings = MeasureSettings().updated(record_s=record_s, settle_timeout_s=settle_timeout_s)
     robot = Robot.load(robot_file)
     poses = load_design(design, robot)

@@ -50,6 +50,19 @@ def route_cmd(
 
     if not primitive.is_file():
         raise ConfigError(f"{primitive}: no such primitive file (give --primitive x,y,z CSV in the hook-tag frame)")
+    from . import checks
+
+    checks.positive("--max-error-mm", max_error_mm, "mm")
+    checks.input_file("--hooks", hooks, "hooks file")
+    checks.input_file("--map", error_map, "error map")
+    checks.input_file("--truth", truth, "truth file")
+    checks.input_file("--model", model, "calibration file")
+    checks.input_file("--robot", robot_file, "robot description")
+    checks.output_dir("--out", out)
+    checks.output_dir("--plot", plot)
+    if out is not None and out.is_dir() and any(out.iterdir()):
+        raise checks.OptionError(f"--out {out}: already holds files; route writes a new RUN dataset, choose "
+                                 "another folder")
     robot = Robot.load(robot_file)
     hook_list = load_hooks(hooks)
     prim = load_primitive(primitive)

@@ -17,19 +17,22 @@ from ..errors import ConfigError, DataError, FitError
 from ..io import file_sha256, load_toml, provenance
 from ..physics.model import save_model
 from ..robot import Robot
+from . import checks
 from .app import command, console, emit_json
 from .options import EffectsFileOpt, JsonOpt, RhoOpt, RobotOpt, start_model
 
 OUT_SUFFIXES = (".parquet", ".pq", ".csv")
 
 
-def _check_outputs(out: Optional[Path], save: Optional[Path], plot: Optional[Path]) -> None:
+def _check_outputs(out: Optional[Path], save: Optional[Path], plot: Optional[Path], overwrite: bool) -> None:
     if out is not None and out.suffix.lower() not in OUT_SUFFIXES:
         raise DataError(f"{out}: --out must end in .parquet or .csv")
-    if save is not None and save.suffix.lower() != ".toml":
+    checks.output_file("--out", out, overwrite, suffixes=OUT_SUFFIXES)
+    if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):
         raise ConfigError(f"{save}: --save writes a calibration TOML; give a .toml path")
     if plot is not None and plot.exists() and not plot.is_dir():
         raise DataError(f"{plot}: --plot needs a folder, and this is a file")
+    checks.output_dir("--plot", plot)
 
 
 def _fmt_ci(ci) -> str:
@@ -101,13 +104,20 @@ def fit_vibration(
     out: Optional[Path] = typer.Option(None, "--out", help="write the frequency measurements here (.parquet or .csv; SPEC §4)"),
     save: Optional[Path] = typer.Option(None, "--save", help="write the fitted f(L) model into this calibration TOML ([vibration] table)"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write each record's fit and f(L) with the models into this folder"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ):
     """Fit a damped sinusoid to each record (f_n, ζ with 95% CIs, chosen window, R²) and the f_n(L) model."""
-    parse_window(window)
-    _check_outputs(out, save, plot)
+    _, w0, w1 = parse_window(window)
+    for end in (w0, w1):
+        checks.nonnegative("--window", end, "s", why=f"'{window}' names times in the record")
+    _check_outputs(out, save, plot, overwrite)
     if tip_mass_kg is not None and not (math.isfinite(tip_mass_kg) and tip_mass_kg >= 0):
         raise ConfigError(f"--tip-mass-kg {tip_mass_kg:g}: a mass must be finite and not negative")
+    checks.model_options(tip_mass_kg, rho_kg_m)
+    checks.positive("--length-m", length_m, "m")
+    checks.number("--length-offset-m", length_offset_m, unit="m")
+    checks.input_files("RECORDS", records, "vibration record")
     rob = Robot.load(robot)
     model = start_model(rob, "vibration", effects, effects_file, tip_mass_kg, rho_kg_m)
     mass = model.end_mass

@@ -74,6 +74,9 @@ def boom_test(pi: bool = True, backend: str = "sim", truth=None, model_file=None
     tid = f"boomtest_p{pitch_deg:g}_L{length_m:g}_s{speed_mm_s:g}"
     trial = Trial(tid, pitch_deg, length_m, speed_mm_s, 0, trial_seed(seed, tid))
     plan = plans_for(spec, arm, [trial])[0]
+    from .speed import check_path_speed  # a speed the joints cannot reach would be a standstill, not a test
+
+    check_path_speed(arm, plan.q_start, plan.task_frame, plan.path.points[0], speed_mm_s, where="--speed-mm-s: ")
     g = ControlGains().updated(**(gains or {}), boom_pi=pi)
     opts = dict(backend_options or {})
     if truth is not None:

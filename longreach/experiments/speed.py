@@ -100,3 +100,50 @@ def pick_speeds(emap: ErrorMap, hooks: pd.DataFrame, max_error_m: float, extrapo
         pick = pick_speed(emap, h["pitch_deg"], h["length_m"], max_error_m, extrapolate=extrapolate)
         rows.append({"hook": h["hook"], **pick.as_dict()})
     return pd.DataFrame(rows)
+
+
+def path_speed_limit(arm, q: np.ndarray, task_frame: np.ndarray, points: np.ndarray) -> tuple[float, int]:
+    """The fastest speed (mm/s) at which the tip can follow ``points`` (a polyline in the
+    task frame) from configuration ``q`` within the robot's joint velocity limits, and
+    the joint that sets it.
+
+    The tip moves at speed s along each side with the end-effector orientation held, so
+    the joint rates solve J(q) q̇ = (s·û, 0) (resolved rate, paper eq. 2); q̇ scales
+    with s, so the limit is s = min over sides and joints of v_max,j / |q̇_j(û)|. A
+    task speed beyond it cannot be commanded (the spool and the joints saturate and
+    the trial would be a standstill, not a measurement).
+    """
+    robot = arm.robot
+    q = np.atleast_2d(np.asarray(q, float))
+    _, J = arm.fk_and_jacobian(q)
+    J = J[0]
+    pts = np.asarray(points, float)
+    sides = np.diff(pts, axis=0)
+    norms = np.linalg.norm(sides, axis=1)
+    sides = sides[norms > 1e-12] / norms[norms > 1e-12, None]
+    best, joint = np.inf, -1
+    R = np.asarray(task_frame, float)[:3, :3]
+    for u in np.unique(np.round(sides, 9), axis=0):
+        twist = np.r_[R @ u, 0.0, 0.0, 0.0]          # 1 m/s along the side, no rotation
+        qdot = np.linalg.lstsq(J, twist, rcond=None)[0]
+        with np.errstate(divide="ignore"):
+            ratio = np.where(np.abs(qdot) > 1e-12, robot.velocity / np.abs(qdot), np.inf)
+        j = int(np.argmin(ratio))
+        if ratio[j] < best:
+            best, joint = float(ratio[j]), j
+    return best * 1000.0, joint
+
+
+def check_path_speed(arm, q: np.ndarray, task_frame: np.ndarray, points: np.ndarray, speed_mm_s: float,
+                     where: str = "") -> None:
+    """Refuse a task speed that needs a joint faster than its velocity limit (names the joint and the limit)."""
+    from ..errors import ConfigError
+
+    limit, j = path_speed_limit(arm, q, task_frame, points)
+    if speed_mm_s > limit:
+        robot = arm.robot
+        unit, scale = ("m/s", 1.0) if robot.prismatic[j] else ("deg/s", 180 / np.pi)
+        raise ConfigError(f"{where}speed {speed_mm_s:g} mm/s is beyond what the robot can do here: it needs joint "
+                          f"{robot.joint_names[j]} faster than its velocity limit {robot.velocity[j] * scale:g} {unit} "
+                          f"([limits] velocity in {robot.source or 'the robot description'}); the fastest this "
+                          f"path allows is {limit:.0f} mm/s")

@@ -1,0 +1,141 @@
+"""Checks of command-line values before any work starts: numbers, choices, paths.
+
+Every check raises :class:`OptionError` (a ``LongreachError``: one line, exit 2) that
+names the option and says what it must be, so a command refuses bad input before it
+reads a file or writes one. Commands call these first; nothing is half-done after.
+
+Outputs: an existing file at an output path is replaced only with ``--overwrite``,
+except a command's *default* output (not named by the user) that the toolkit itself
+wrote before (a parquet file carrying longreach metadata): re-running a command over
+its own result is normal, replacing a user's file silently is not.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Iterable, Optional, Sequence
+
+from ..errors import ConfigError
+
+
+class OptionError(ConfigError):
+    """A command-line value is unusable (not finite, out of range, wrong kind of path)."""
+
+
+def _fmt(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def number(option: str, value, *, gt: float | None = None, ge: float | None = None, lt: float | None = None,
+           le: float | None = None, unit: str = "", why: str = ""):
+    """``value`` (or None) if finite and inside the bounds, else an OptionError naming ``option``."""
+    if value is None:
+        return None
+    u = f" {unit}" if unit else ""
+    tail = f" ({why})" if why else ""
+    if not math.isfinite(float(value)):
+        raise OptionError(f"{option} {_fmt(value)}: must be a finite number{u}{tail}")
+    for bound, ok, word in ((gt, lambda v, b: v > b, ">"), (ge, lambda v, b: v >= b, "≥"),
+                            (lt, lambda v, b: v < b, "<"), (le, lambda v, b: v <= b, "≤")):
+        if bound is not None and not ok(value, bound):
+            raise OptionError(f"{option} {_fmt(value)}: must be {word} {_fmt(bound)}{u}{tail}")
+    return value
+
+
+def positive(option: str, value, unit: str = "", why: str = ""):
+    return number(option, value, gt=0, unit=unit, why=why)
+
+
+def nonnegative(option: str, value, unit: str = "", why: str = ""):
+    return number(option, value, ge=0, unit=unit, why=why)
+
+
+def choice(option: str, value: Optional[str], choices: Sequence[str]) -> Optional[str]:
+    if value is not None and value not in choices:
+        raise OptionError(f"{option} '{value}': must be one of {', '.join(choices)}")
+    return value
+
+
+def model_options(tip_mass_kg: float | None, rho_kg_m: float | None) -> None:
+    """The shared boom options: a tip mass is ≥ 0 kg, a linear density > 0 kg/m."""
+    nonnegative("--tip-mass-kg", tip_mass_kg, "kg")
+    positive("--rho-kg-m", rho_kg_m, "kg/m")
+
+
+# ------------------------------------------------------------------------------ paths
+
+def _file_ancestor(path: Path) -> Path | None:
+    """The first existing ancestor of ``path`` that is a file (so nothing can go under it)."""
+    for parent in path.parents:
+        if parent.exists():
+            return parent if not parent.is_dir() else None
+    return None
+
+
+def input_file(option: str, path: Optional[Path], what: str = "file") -> Optional[Path]:
+    if path is None:
+        return None
+    if path.is_dir():
+        raise OptionError(f"{option} {path}: is a folder; give the {what}")
+    if not path.is_file():
+        raise OptionError(f"{option} {path}: no such {what}")
+    return path
+
+
+def input_files(option: str, paths: Iterable[Path], what: str = "file") -> None:
+    for p in paths or []:
+        input_file(option, p, what)
+
+
+def input_dir(option: str, path: Optional[Path], what: str = "folder") -> Optional[Path]:
+    if path is None:
+        return None
+    if path.exists() and not path.is_dir():
+        raise OptionError(f"{option} {path}: is a file; give the {what}")
+    if not path.is_dir():
+        raise OptionError(f"{option} {path}: no such {what}")
+    return path
+
+
+def output_dir(option: str, path: Optional[Path]) -> Optional[Path]:
+    """A folder to write into (made when absent): neither a file nor under one."""
+    if path is None:
+        return None
+    if path.exists() and not path.is_dir():
+        raise OptionError(f"{option} {path}: exists and is a file; give a folder")
+    anc = _file_ancestor(path)
+    if anc is not None:
+        raise OptionError(f"{option} {path}: {anc} is a file, so no folder can be made under it")
+    return path
+
+
+def is_own_output(path: Path) -> bool:
+    """Whether ``path`` is a file this toolkit wrote (parquet with longreach metadata)."""
+    if path.suffix.lower() not in (".parquet", ".pq"):
+        return False
+    try:
+        import pyarrow.parquet as pq
+
+        return b"longreach" in (pq.read_schema(path).metadata or {})
+    except Exception:  # not parquet, truncated, unreadable: not ours
+        return False
+
+
+def output_file(option: str, path: Optional[Path], overwrite: bool, suffixes: Sequence[str] | None = None,
+                default: bool = False) -> Optional[Path]:
+    """A file to write: not a folder, not under a file, of a known suffix, and not an
+    existing file unless ``overwrite`` (or ``default`` and the toolkit's own output)."""
+    if path is None:
+        return None
+    if path.is_dir():
+        raise OptionError(f"{option} {path}: is a folder; give a file path")
+    anc = _file_ancestor(path)
+    if anc is not None:
+        raise OptionError(f"{option} {path}: {anc} is a file, so nothing can be written under it")
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise OptionError(f"{option} {path}: unknown output format '{path.suffix}' "
+                          f"(use {' or '.join(sorted(set(suffixes)))})")
+    if path.exists() and not overwrite and not (default and is_own_output(path)):
+        raise OptionError(f"{option} {path}: exists; pass --overwrite to replace it, or choose another path")
+    return path
