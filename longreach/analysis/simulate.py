@@ -179,9 +179,31 @@ def load_design(path: str | os.PathLike | None, kind: str):
     return VibrationDesign(rows=df, repeats=1)
 
 
+def check_physical(model: BoomModel, source: str = "") -> None:
+    """Refuse a model no boom can be: a parameter outside the bounds its effect declares
+    (a negative EI bends the boom upward and 'simulates' nonsense), a non-finite value, a
+    linear density ≤ 0 or a negative end mass. Names the table and the parameter."""
+    where = f"{source}: " if source else ""
+    table = f"[{model.kind}]"
+    for eff, values in model.params.items():
+        params = {p.name: p for p in model.effect(eff).params}
+        for name, value in values.items():
+            v = float(value)
+            p = params.get(name)
+            lo, hi = (p.lower, p.upper) if p is not None else (-np.inf, np.inf)
+            unit = f" {p.unit}" if p is not None and p.unit else ""
+            if np.isnan(v) or not (lo <= v <= hi):  # ∞ passes where the bound is ∞ (a rigid joint)
+                raise ConfigError(f"{where}{table} effect {eff}: {name} = {v:g}{unit} is not physical "
+                                  f"(allowed {lo:g} … {hi:g}{unit})")
+    if not (np.isfinite(model.rho) and model.rho > 0):
+        raise ConfigError(f"{where}{table} rho_kg_m = {model.rho:g}: a boom's linear density must be > 0 kg/m")
+    if not (np.isfinite(model.end_mass) and model.end_mass >= 0):
+        raise ConfigError(f"{where}{table} end_mass_kg = {model.end_mass:g}: a mass must be ≥ 0 kg")
+
+
 def simulate_deflection(truth: BoomModel, design: DeflectionDesign | None = None, noise_m: float = 0.5e-3,
                         seed: int = 0, rotation_noise_rad: float | None = None,
-                        resolution_m: float = 0.0) -> pd.DataFrame:
+                        resolution_m: float = 0.0, source: str = "") -> pd.DataFrame:
     """Static deflection measurements (SPEC §4 columns) of ``truth`` over ``design``, with noise.
 
     ``rotation_noise_rad`` given: a ``rotation_rad`` column is measured too.
@@ -189,6 +211,7 @@ def simulate_deflection(truth: BoomModel, design: DeflectionDesign | None = None
     """
     if truth.kind != "static":
         raise ConfigError("simulate deflection needs a [static] truth model")
+    check_physical(truth, source)
     if noise_m < 0:
         raise ConfigError(f"noise must be ≥ 0, not {noise_m}")
     cond = (design or DeflectionDesign()).conditions(truth)
@@ -211,13 +234,15 @@ def simulate_deflection(truth: BoomModel, design: DeflectionDesign | None = None
 
 
 def simulate_vibration(truth: BoomModel, design: VibrationDesign | None = None, noise_rel: float = 0.005,
-                       noise_hz: float = 0.0, seed: int = 0, zeta: float | None = None) -> pd.DataFrame:
+                       noise_hz: float = 0.0, seed: int = 0, zeta: float | None = None,
+                       source: str = "") -> pd.DataFrame:
     """Natural-frequency measurements (SPEC §4 frequency columns) of ``truth`` over ``design``.
 
     Noise: relative (``noise_rel``·f) plus absolute (``noise_hz``), Gaussian, seeded.
     """
     if truth.kind != "vibration":
         raise ConfigError("simulate vibration needs a [vibration] truth model")
+    check_physical(truth, source)
     if noise_rel < 0 or noise_hz < 0:
         raise ConfigError("noise must be ≥ 0")
     cond = (design or VibrationDesign()).conditions(truth.end_mass)

@@ -18,7 +18,7 @@ from ..analysis.compare import cell_label, compare, plot_comparison
 from ..analysis.diagnose import DELTA_BIC, CV_FOLDS, diagnose, plot_diagnosis, save_calibration
 from ..analysis.history import history_path, history_summary, read_history
 from ..analysis.measurements import Measurements, read_measurements
-from ..analysis.simulate import load_design, simulate_deflection, simulate_vibration, write_measurements
+from ..analysis.simulate import check_physical, load_design, simulate_deflection, simulate_vibration, write_measurements
 from ..errors import ConfigError
 from ..io import file_sha256, load_toml, provenance
 from ..physics.model import BoomModel, load_model_file, make_registry
@@ -98,7 +98,7 @@ def simulate_deflection_cmd(
     d = load_design(design, "static")
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
                              rotation_noise_rad=None if rotation_noise_mrad is None else rotation_noise_mrad * 1e-3,
-                             resolution_m=resolution_mm * 1e-3)
+                             resolution_m=resolution_mm * 1e-3, source=str(truth))
     write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_mm=noise_mm,
                                            resolution_mm=resolution_mm))
     summary = {"out": str(out), "n": len(df), "seed": seed, "noise_m": noise_mm * 1e-3,
@@ -136,7 +136,7 @@ def simulate_vibration_cmd(
     _check_out(out, overwrite)
     model = _truth(truth, "vibration", effects_file)
     d = load_design(design, "vibration")
-    df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta)
+    df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta, source=str(truth))
     write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_rel=noise_rel,
                                            noise_hz=noise_hz))
     summary = {"out": str(out), "n": len(df), "seed": seed, "noise_rel": noise_rel, "noise_hz": noise_hz,
@@ -183,6 +183,7 @@ def simulate_poses_cmd(
         model = model if model is not None else load_truth(truth).static
     else:
         model = load_truth(truth).static
+    check_physical(model, str(truth))
     d = load_pose_design(design, rob)
     df = simulate_poses(rob, model, d, noise_mm=noise_mm, seed=seed)
     write_poses(df, out, rob, provenance([truth] + ([design] if design else []) + ([robot] if robot else []),

@@ -78,6 +78,7 @@ class ErrorMap:
         """From one row per condition: ``pitch_deg, length_m, speed_mm_s`` and ``e_m``
         (or ``e_mm``); the conditions must fill a full grid."""
         df = df.copy()
+        e_col = "e_m" if "e_m" in df.columns else "e_mm"
         if "e_m" not in df.columns and "e_mm" in df.columns:
             df["e_m"] = df["e_mm"].astype(float) / 1000.0
         missing = [c for c in (*AXES, "e_m") if c not in df.columns]
@@ -95,6 +96,14 @@ class ErrorMap:
             r = df[bad].iloc[0]
             raise DataError(f"{source or 'table'}: condition pitch {r.pitch_deg:g}°, length {r.length_m:g} m, speed "
                             f"{r.speed_mm_s:g} mm/s has no task error (too few points?); re-run it or drop it")
+        # e is a distance (a percentile of point-to-path distances): below zero it is a
+        # sign slip or a column of something else, and a map built on it picks nonsense speeds
+        neg = df["e_m"].astype(float) < 0
+        if neg.any():
+            r = df[neg].iloc[0]
+            raise DataError(f"{source or 'table'}: column '{e_col}': condition pitch {r.pitch_deg:g}°, length "
+                            f"{r.length_m:g} m, speed {r.speed_mm_s:g} mm/s has a negative task error "
+                            f"({r.e_m * 1000:g} mm); a task error is a distance, ≥ 0")
         axes = [np.unique(df[c].to_numpy()) for c in AXES]
         full = pd.MultiIndex.from_product(axes, names=list(AXES))
         ind = df.set_index(list(AXES))

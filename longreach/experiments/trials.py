@@ -276,6 +276,15 @@ def _read_index(run_dir: Path) -> pd.DataFrame | None:
         raise DataError(f"{path}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
 
 
+def _samples_file(path: Path, read):
+    """``read(path)`` of one samples file; a truncated or foreign file is a DataError naming it."""
+    try:
+        return read(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DataError(f"{path}: cannot be read as parquet ({str(exc).splitlines()[0].split(': ')[-1]}); "
+                        "the file is damaged: re-run or re-import that trial") from None
+
+
 def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Read a RUN → ``(trials_df, samples_df)``; samples in trial order, then time order.
 
@@ -292,7 +301,7 @@ def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tu
     known = set(trials["trial_id"].astype(str)) if trials is not None else set()
     recovered = []
     for tid in sorted(set(files) - known):
-        meta = pq.read_schema(files[tid]).metadata or {}
+        meta = _samples_file(files[tid], pq.read_schema).metadata or {}
         if b"longreach_trial" in meta:
             recovered.append(json.loads(meta[b"longreach_trial"]))
     if recovered:
@@ -313,7 +322,7 @@ def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tu
     tables = []
     for tid in trials["trial_id"]:
         if tid in files:
-            t = pq.read_table(files[tid])
+            t = _samples_file(files[tid], pq.read_table)
             if want is not None:
                 t = t.select([c for c in want if c in t.column_names])
             tables.append(t.replace_schema_metadata(None))
