@@ -260,13 +260,15 @@ def tube_report(
                   units={"e_m": "m", "point95_m": "m", "tube95_m": "m", "radii_m": "m", "spread_m": "m"})
     plots = _tube_plots(plot, report, samples, plot_condition, plot_pitch_deg) if plot else []
     cond_cols = ["pitch_deg", "length_m", "speed_mm_s", "e_m", "n_trials", "n_full_trials", "point95_m", "tube95_m",
-                 "max_m", "spread_m", "n_points", "n_nan_dropped", "status", "offset_x_m", "offset_y_m", "offset_z_m"]
+                 "max_m", "spread_m", "n_points", "n_nan_dropped", "status", "offset_x_m", "offset_y_m", "offset_z_m",
+                 "suspect"]
     trial_cols = ["trial_id", "pitch_deg", "length_m", "speed_mm_s", "rep", "status", "reason", "e_m", "point95_m",
-                  "tube95_m", "n_points"]
+                  "tube95_m", "n_points", "suspect"]
     summary = {
         "run": str(run), "out": str(out), "metric": metric, "metric_description": METRIC_TEXT[metric],
         "align": align, "conditions": report.conditions[cond_cols].to_dict("records"),
         "trials": report.trials[trial_cols].to_dict("records"), "warnings": report.warnings, "plots": plots,
+        "n_suspect": int(report.conditions["suspect"].sum()),
     }
     _warn("tube-report", report.warnings)
     if json_out:
@@ -329,6 +331,8 @@ def build_map(
             plots.append(str(figures.fig5e(emap, speeds, plot / "fig5e.png")))
         else:
             warnings.append("Fig. 5D/5E need at least two pitches and two lengths in the map; not drawn")
+    if emap.suspect:
+        warnings.append(_suspect_text(emap, "built from"))
     summary = {"map": str(out), "tubes": str(tubes), "metric": emap.metric, "axes": emap.axes,
                "n_conditions": int(emap.e_m.size), "e_min_m": float(emap.e_m.min()), "e_max_m": float(emap.e_m.max()),
                "queries": queries, "plots": plots, "warnings": warnings}
@@ -347,6 +351,23 @@ def build_map(
 
 
 # --------------------------------------------------------------------------- pick-speed
+
+def _suspect_text(emap: ErrorMap, verb: str) -> str:
+    c = emap.suspect[0]
+    return (f"the map is {verb} {len(emap.suspect)} condition(s) whose e tube-report flagged as not a task error "
+            f"(e.g. pitch {c['pitch_deg']:g}°, length {c['length_m']:g} m, speed {c['speed_mm_s']:g} mm/s: "
+            "points that do not follow their reference); fix the run before trusting speeds from it")
+
+
+def _pick_warnings(emap: ErrorMap, picks: list) -> list[str]:
+    warnings = [_suspect_text(emap, "built on")] if emap.suspect else []
+    fast = [p for p in picks if p.limited_by == "grid"]
+    if fast:
+        warnings.append(f"s* = {emap.speed_mm_s.max():g} mm/s is the fastest measured speed at "
+                        f"{len(fast)} configuration(s): e stays below ē there, but the map does not say whether a "
+                        "faster speed is safe (it is not extrapolated in speed)")
+    return warnings
+
 
 @command("pick-speed")
 def pick_speed_cmd(
@@ -369,8 +390,11 @@ def pick_speed_cmd(
     if hooks is not None:
         table = pick_speeds(emap, read_hooks(hooks), e_bar, extrapolate=extrapolate)
         unsafe = table[~table["safe"]]
+        warnings = _pick_warnings(emap, [p for p in table.itertuples()])
+        _warn("pick-speed", warnings[:1] if emap.suspect else [])  # the grid note is in the summary already
         if json_out:
-            emit_json({"map": str(map_file), "max_error_m": e_bar, "hooks": table.to_dict("records")})
+            emit_json({"map": str(map_file), "max_error_m": e_bar, "hooks": table.to_dict("records"),
+                       "warnings": warnings})
         else:
             t = Table(title=f"speed per hook for ē = {max_error_mm:g} mm ({emap.metric} map)")
             for col in ("hook", "θ2 (°)", "d3 (m)", "s* (mm/s)", "e (mm)", "limited by"):
@@ -389,8 +413,10 @@ def pick_speed_cmd(
     if pitch_deg is None or length_m is None:
         raise DataError("give --pitch-deg and --length-m (or --hooks FILE)")
     pick = pick_speed(emap, pitch_deg, length_m, e_bar, extrapolate=extrapolate)
+    warnings = _pick_warnings(emap, [pick])
+    _warn("pick-speed", warnings[:1] if emap.suspect else [])  # the grid note is in the summary already
     if json_out:
-        emit_json({"map": str(map_file), **pick.as_dict()})
+        emit_json({"map": str(map_file), **pick.as_dict(), "warnings": warnings})
     elif pick.safe:
         why = "e reaches ē" if pick.limited_by == "error" else "the fastest measured speed (e stays below ē)"
         console.print(f"s* = {pick.speed_mm_s:.1f} mm/s at θ2 = {pitch_deg:g}°, d3 = {length_m:g} m: predicted "

@@ -49,6 +49,7 @@ class ErrorMap:
     n_points: np.ndarray | None = None
     provenance: dict = field(default_factory=dict)
     source: str = ""
+    suspect: list = field(default_factory=list)      # conditions whose e tube-report flagged as absurd
 
     def __post_init__(self):
         self.pitch_deg = np.asarray(self.pitch_deg, float)
@@ -140,7 +141,11 @@ class ErrorMap:
         if df.empty:
             raise DataError(f"{path}: no condition rows (is it a tube-report output?)")
         metric = str(df["metric"].iloc[0]) if "metric" in df.columns else "point95"
-        return cls.from_table(df, metric=metric, source=str(path))
+        m = cls.from_table(df, metric=metric, source=str(path))
+        if "suspect" in df.columns:  # tube-report flagged these e as not a task error
+            bad = df[df["suspect"].fillna(False).astype(bool)]
+            m.suspect = [{c: float(r[c]) for c in AXES} for _, r in bad.iterrows()]
+        return m
 
     # ------------------------------------------------------------------ query
     def check_in_grid(self, pitch_deg, length_m, speed_mm_s) -> None:
@@ -184,7 +189,8 @@ class ErrorMap:
 
     def save(self, path: str | os.PathLike, provenance: dict | None = None) -> None:
         prov = dict(provenance or self.provenance or {})
-        prov["error_map"] = {"kind": KIND, "metric": self.metric, "axes": self.axes, "interpolation": "trilinear"}
+        prov["error_map"] = {"kind": KIND, "metric": self.metric, "axes": self.axes, "interpolation": "trilinear",
+                             "suspect_conditions": list(self.suspect)}
         write_parquet(self.table(), path, provenance=prov,
                       units={"pitch_deg": "deg", "length_m": "m", "speed_mm_s": "mm/s", "e_m": "m", "spread_m": "m"})
 
@@ -206,6 +212,7 @@ class ErrorMap:
         df = pd.read_parquet(path)
         m = cls.from_table(df, metric=info.get("metric", "point95"), source=str(path))
         m.provenance = meta.get("provenance", {})
+        m.suspect = list(info.get("suspect_conditions", []))
         return m
 
 

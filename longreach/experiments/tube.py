@@ -38,6 +38,11 @@ METRIC_TEXT = {
     "tube95": "95th percentile of task-tube radii (the paper's text)",
 }
 DEFAULT_MIN_POINTS = 20
+# A task error above this fraction of the reference path's size is not a tracking error:
+# points that followed the path at all lie within a fraction of its size of it (the
+# authors' 0.1 m square gives e of 3-30 mm). Above it the points follow something else:
+# the wrong goal square, laps not found, another frame or unit.
+SUSPECT_FRACTION = 0.5
 
 
 # --------------------------------------------------------------------------- paths
@@ -75,6 +80,18 @@ def check_reference(points, source: str = "reference") -> np.ndarray:
     if not np.isfinite(pts).all():
         raise DataError(f"{source}: the reference has NaN/inf values (row {int(np.flatnonzero(~np.isfinite(pts).all(1))[0]) + 1})")
     return pts
+
+
+def path_size(reference: np.ndarray) -> float:
+    """The size of a reference path (m): the longest side of its bounding box."""
+    return float(np.ptp(np.asarray(reference, float), axis=0).max())
+
+
+def suspect_text(rec: dict, size_m: float) -> str:
+    return (f"condition pitch {rec['pitch_deg']:g}°, length {rec['length_m']:g} m, speed {rec['speed_mm_s']:g} mm/s: "
+            f"e = {rec['e_m'] * 1000:.1f} mm is more than {SUSPECT_FRACTION:g}× the size of its reference path "
+            f"'{rec['reference_id']}' ({size_m * 1000:.0f} mm): the points do not follow this reference (wrong goal "
+            "path in the mapping, laps not found, another frame or unit?); this e is not a task error")
 
 
 def load_reference(path) -> np.ndarray:
@@ -407,6 +424,15 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
     cond_df = pd.DataFrame(cond_rows)
     if not np.isfinite(cond_df["e_m"]).any():
         raise DataError(f"no condition has at least {min_points} points; nothing to report")
+    sizes = {rid: path_size(references[rid]) for rid in trials["reference_id"].unique()}
+    for df in (cond_df, trial_df):
+        limit = df["reference_id"].map(sizes).to_numpy(float) * SUSPECT_FRACTION
+        df["suspect"] = np.isfinite(df["e_m"].to_numpy(float)) & (df["e_m"].to_numpy(float) > limit)
+    bad = cond_df[cond_df["suspect"]]
+    for rec in bad.head(5).to_dict("records"):
+        warnings.append(suspect_text(rec, sizes[rec["reference_id"]]))
+    if len(bad) > 5:
+        warnings.append(f"… and {len(bad) - 5} more condition(s) with a suspect e (the 'suspect' column)")
     for w in warnings:  # returned to the caller (the CLI prints them); logged for library users
         log.info(w)
     return TubeReport(metric=metric, conditions=cond_df, trials=trial_df, condition_radii=cond_radii,
