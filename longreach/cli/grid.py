@@ -75,6 +75,9 @@ def run_grid_cmd(
     checks.input_file("--robot", robot_file, "robot description")
     checks.output_dir("--out", out)
     gs = GridSpec.load(spec)
+    from ..experiments.speed import check_grid_speeds
+
+    check_grid_speeds(gs, robot_file, model)  # a speed the joints cannot reach would record a standstill
     opts = _parse_options(option)
     t0 = time.perf_counter()
     if json_out:

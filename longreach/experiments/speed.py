@@ -147,3 +147,21 @@ def check_path_speed(arm, q: np.ndarray, task_frame: np.ndarray, points: np.ndar
                           f"{robot.joint_names[j]} faster than its velocity limit {robot.velocity[j] * scale:g} {unit} "
                           f"([limits] velocity in {robot.source or 'the robot description'}); the fastest this "
                           f"path allows is {limit:.0f} mm/s")
+
+
+def check_grid_speeds(spec, robot_file=None, model_file=None) -> None:
+    """Refuse a grid whose fastest speed needs a joint beyond its velocity limit at any
+    of its configurations (checked before any trial runs, with what the controller believes)."""
+    from ..physics.arm import Arm
+    from ..physics.fastarm import FastArm
+    from ..robot import Robot
+    from .grid import Trial, controller_model, plans_for
+
+    robot = Robot.load(robot_file)
+    arm = FastArm(Arm(robot, controller_model(robot, str(model_file) if model_file else None)))
+    fastest = max(spec.axes["speed_mm_s"])
+    trials = [Trial(f"speed_check_{i}", p, L, fastest, 0, 0)
+              for i, (p, L) in enumerate((p, L) for p in spec.axes["pitch_deg"] for L in spec.axes["length_m"])]
+    for t, plan in zip(trials, plans_for(spec, arm, trials)):
+        check_path_speed(arm, plan.q_start, plan.task_frame, plan.path.points[0], fastest,
+                         where=f"{spec.source}: [grid] speed_mm_s at pitch {t.pitch_deg:g}°, length {t.length_m:g} m: ")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -73,6 +74,9 @@ def D(giraf, tmp_path_factory) -> Path:
     grid.drop(columns=["e_mm"]).to_csv(d / "noe_tubes.csv", index=False)
     grid.to_csv(d / "tubes.csv", index=False)
     (d / "hooks_bad.csv").write_text("hook,pitch_deg,length_m\n1,abc,1.2\n")
+    spec = (X / "grid_375.toml").read_text()
+    (d / "fast_grid.toml").write_text(re.sub(r"(?m)^speed_mm_s = \[[^\]]*\]", "speed_mm_s = [17.0, 1e9]", spec))
+    assert "1e9" in (d / "fast_grid.toml").read_text()
     truth = (X / "hidden_shoulder.toml").read_text()
     (d / "negEI.toml").write_text(truth.replace("EI = 107.554", "EI = -107.554").replace("EI = 108.78", "EI = -108.78"))
     assert invoke(["simulate", "poses", X / "hidden_shoulder.toml", "--out", d / "poses.csv"]).exit_code == 0
@@ -300,6 +304,7 @@ CASES = [
     ("grid-on-fault", ["run-grid", "--out", "{T}/R", "--on-fault", "retry"], "--on-fault", []),
     ("grid-option-form", ["run-grid", "--out", "{T}/R", "--option", "novalue"], "--option", []),
     ("grid-seed-type", ["run-grid", "--out", "{T}/R", "--seed", "x"], "--seed", []),
+    ("grid-speed-huge", ["run-grid", "--out", "{T}/R", "--spec", "{D}/fast_grid.toml"], "velocity limit", []),
     # ---- boom-test
     ("boom-speed-huge", ["boom-test", "--speed-mm-s", "1e9"], "velocity limit", []),
     ("boom-speed-zero", ["boom-test", "--speed-mm-s", "0"], "--speed-mm-s", []),
