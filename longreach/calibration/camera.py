@@ -159,7 +159,11 @@ def calibrate_chessboard(images, board=(8, 5), square_m: float = 9.56e-3, reject
 
 
 def save_camera_calibration(path, cal: CameraCalibration, header: str = "") -> None:
-    save_toml(path, {"camera": cal.to_dict()}, header=header or "Camera intrinsics (longreach calibrate-camera)")
+    """Write the intrinsics into the [camera] table of ``path``, keeping the file's other
+    tables (a robot or calibration file saved into is updated, not replaced)."""
+    data = load_toml(path) if Path(path).is_file() else {}
+    data["camera"] = cal.to_dict()
+    save_toml(path, data, header=header or "Camera intrinsics (longreach calibrate-camera)")
 
 
 def camera_from_dict(d: dict, where: str = "") -> CameraCalibration:

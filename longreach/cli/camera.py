@@ -11,6 +11,7 @@ from rich.table import Table
 
 from ..calibration.camera import calibrate_chessboard, parse_board, save_camera_calibration
 from ..errors import ConfigError
+from ..io import load_toml
 from . import checks
 from .app import command, console, emit_json
 from .options import JsonOpt
@@ -29,8 +30,10 @@ def calibrate_camera(
     cols_rows = parse_board(board)
     checks.positive("--square-mm", square_mm, "mm")
     checks.input_files("IMAGES", images, "image")
-    if save is not None and save.suffix.lower() != ".toml":
+    if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):
         raise ConfigError(f"{save}: --save writes a calibration TOML; give a .toml path")
+    if save is not None and save.is_file():
+        load_toml(save)  # --save updates its [camera] table: an unreadable file fails before the work
     cal = calibrate_chessboard([str(p) for p in images], cols_rows, square_mm / 1e3,
                                reject_factor=0.0 if keep_all else 3.0)
     if save is not None:

@@ -148,6 +148,10 @@ CASES = [
     ("cam-board", ["calibrate-camera", IMG, "--board", "8"], "--board", []),
     ("cam-save-not-toml", ["calibrate-camera", IMG, "--save", "{T}/cam.txt"], "--save", []),
     ("cam-not-image", ["calibrate-camera", "{D}/text.png"], "text.png", []),
+    ("cam-save-is-dir", ["calibrate-camera", IMG, "--save", "{D}/adir.toml"], "--save", []),
+    ("cam-save-unreadable", ["calibrate-camera", IMG, "--save", "{T}/precious.toml"], "precious.toml",
+     ["precious.toml"]),
+    ("dia-save-unreadable", ["diagnose", DEFL, "--save", "{T}/precious.toml"], "precious.toml", ["precious.toml"]),
     # ---- compare
     ("cmp-missing", ["compare", "{T}/nope.csv"], "nope.csv", []),
     ("cmp-empty", ["compare", "{D}/empty.csv"], "empty.csv", []),

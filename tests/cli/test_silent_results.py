@@ -158,3 +158,19 @@ def test_default_output_of_the_toolkit_is_replaced_on_rerun(runs, tmp_path):
     assert json.loads(res.stdout)["metric"] == "tube95"
     res = invoke("tube-report", run, "--json")
     assert res.exit_code == 0 and json.loads(res.stdout)["metric"] == "point95"
+
+
+def test_camera_save_into_a_robot_file_keeps_its_tables(robot_file, tmp_path):
+    """calibrate-camera --save ROBOT.toml updates its [camera] table; before, the file was
+    replaced by the [camera] table alone (the robot description lost)."""
+    from longreach.calibration.camera import CameraCalibration, load_camera_calibration, save_camera_calibration
+    from longreach.io import load_toml
+    from longreach.robot import Robot
+
+    path = tmp_path / "robot.toml"
+    path.write_bytes(robot_file.read_bytes())
+    K = np.array([[900.0, 0, 320], [0, 905.0, 240], [0, 0, 1]])
+    save_camera_calibration(path, CameraCalibration(K=K, dist=np.zeros(5), image_size=(640, 480), rms_px=0.2))
+    assert set(load_toml(robot_file)) <= set(load_toml(path))
+    assert Robot.load(path).EI_Nm2 == Robot.load(robot_file).EI_Nm2
+    assert np.allclose(load_camera_calibration(path).K, K)
