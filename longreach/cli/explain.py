@@ -234,11 +234,6 @@ def _model_from_file(path: Path, data: Measurements, effects_files, tip_mass_kg,
     return model
 
 
-def _check_dir_option(path: Optional[Path], name: str) -> None:
-    if path is not None and path.exists() and not path.is_dir():
-        raise ConfigError(f"{name} {path}: exists and is not a folder")
-
-
 def _check_save(save: Optional[Path]) -> None:
     if save is None:
         return
@@ -270,7 +265,6 @@ def compare_cmd(
     json_out: bool = JsonOpt,
 ):
     """Residuals of one or more models on the same data: by condition, worst first, structure, plots."""
-    _check_dir_option(plot, "--plot")
     checks.output_dir("--plot", plot)
     checks.model_options(tip_mass_kg, rho_kg_m)
     checks.input_file("DATA", data, "measurements file")
@@ -365,7 +359,6 @@ def diagnose_cmd(
     json_out: bool = JsonOpt,
 ):
     """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs."""
-    _check_dir_option(plot, "--plot")
     checks.output_dir("--plot", plot)
     _check_save(save)
     if folds < 2:

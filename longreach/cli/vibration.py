@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import List, Optional
 
@@ -112,8 +111,6 @@ def fit_vibration(
     for end in (w0, w1):
         checks.nonnegative("--window", end, "s", why=f"'{window}' names times in the record")
     _check_outputs(out, save, plot, overwrite)
-    if tip_mass_kg is not None and not (math.isfinite(tip_mass_kg) and tip_mass_kg >= 0):
-        raise ConfigError(f"--tip-mass-kg {tip_mass_kg:g}: a mass must be finite and not negative")
     checks.model_options(tip_mass_kg, rho_kg_m)
     checks.positive("--length-m", length_m, "m")
     checks.number("--length-offset-m", length_offset_m, unit="m")
