@@ -79,7 +79,7 @@ def input_file(option: str, path: Optional[Path], what: str = "file") -> Optiona
     if path.is_dir():
         raise OptionError(f"{option} {path}: is a folder; give the {what}")
     if not path.is_file():
-        raise OptionError(f"{option} {path}: no such {what}")
+        raise OptionError(f"{option} {path}: no such file (the {what})")
     return path
 
 
@@ -94,7 +94,7 @@ def input_dir(option: str, path: Optional[Path], what: str = "folder") -> Option
     if path.exists() and not path.is_dir():
         raise OptionError(f"{option} {path}: is a file; give the {what}")
     if not path.is_dir():
-        raise OptionError(f"{option} {path}: no such {what}")
+        raise OptionError(f"{option} {path}: no such folder (the {what})")
     return path
 
 
@@ -103,7 +103,7 @@ def output_dir(option: str, path: Optional[Path]) -> Optional[Path]:
     if path is None:
         return None
     if path.exists() and not path.is_dir():
-        raise OptionError(f"{option} {path}: exists and is a file; give a folder")
+        raise OptionError(f"{option} {path}: exists and is not a folder (a file); give a folder")
     anc = _file_ancestor(path)
     if anc is not None:
         raise OptionError(f"{option} {path}: {anc} is a file, so no folder can be made under it")

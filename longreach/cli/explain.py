@@ -504,9 +504,7 @@ def loop_cmd(
     checks.number("--max-pitch-deg", max_pitch_deg, unit="°")
     checks.nonnegative("--min-length-m", min_length_m, "m")
     checks.number("--workers", workers, ge=1)
-    checks.input_file("--truth", truth, "truth file")
-    checks.input_file("--spec", spec, "grid spec")
-    checks.input_file("--model", model, "calibration file")
+    checks.input_file("--model", model, "calibration file")  # --truth and --spec: run_loop names them
     checks.output_dir("--out", out)
 
     if out.exists() and not out.is_dir():

@@ -99,8 +99,8 @@ def measure_poses_cmd(
     from . import checks
 
     checks.output_file("--out", out, overwrite)
-    checks.positive("--record-s", record_s, "s")
-    checks.positive("--settle-timeout-s", settle_timeout_s, "s")
+    checks.number("--record-s", record_s, unit="s")  # finite here; MeasureSettings wants > 0
+    checks.number("--settle-timeout-s", settle_timeout_s, unit="s")
     checks.input_file("--design", design, "pose design")
     checks.input_file("--truth", truth, "truth file")
     settings = MeasureSettings().updated(record_s=record_s, settle_timeout_s=settle_timeout_s)

@@ -178,12 +178,13 @@ CASES = [
     ("hist-missing", ["history", "{T}/nope.toml"], "nope.toml", []),
     ("hist-none", ["history", "{T}/precious.toml"], "precious.toml", ["precious.toml"]),
     # ---- loop
-    ("loop-truth-missing", ["loop", "--truth", "{T}/nope.toml", "--out", "{T}/L"], "--truth", []),
+    ("loop-truth-missing", ["loop", "--truth", "{T}/nope.toml", "--out", "{T}/L"], "nope.toml", []),
     ("loop-out-is-file", ["loop", "--truth", TRUTH, "--out", "{D}/afile.txt"], "--out", []),
     ("loop-out-not-empty", ["loop", "--truth", TRUTH, "--out", "{T}/L"], "--out", ["L/precious.txt"]),
     ("loop-workers-zero", ["loop", "--truth", TRUTH, "--out", "{T}/L", "--workers", "0"], "--workers", []),
     ("loop-noise-neg", ["loop", "--truth", TRUTH, "--out", "{T}/L", "--noise-mm", "-1"], "--noise-mm", []),
-    ("loop-spec-missing", ["loop", "--truth", TRUTH, "--out", "{T}/L", "--spec", "{T}/nope.toml"], "--spec", []),
+    ("loop-spec-missing", ["loop", "--truth", TRUTH, "--out", "{T}/L", "--spec", "{T}/nope.toml"], "nope.toml", []),
+    ("loop-model-missing", ["loop", "--truth", TRUTH, "--out", "{T}/L", "--model", "{T}/nope.toml"], "--model", []),
     # ---- import-trials
     ("imp-missing", ["import-trials", "{T}/nope.csv", "--mapping", "{X}/giraf_grid.toml", "--out", "{T}/R"],
      "nope.csv", []),
@@ -335,7 +336,9 @@ CASES = [
     ("mp-out-exists", ["measure-poses", "--out", "{T}/precious.csv"], "--overwrite", ["precious.csv"]),
     ("mp-out-is-dir", ["measure-poses", "--out", "{D}/adir.csv"], "--out", []),
     ("mp-on-fault", ["measure-poses", "--out", "{T}/p.csv", "--on-fault", "retry"], "--on-fault", []),
-    ("mp-record-zero", ["measure-poses", "--out", "{T}/p.csv", "--record-s", "0"], "--record-s", []),
+    ("mp-record-zero", ["measure-poses", "--out", "{T}/p.csv", "--record-s", "0"], "record_s", []),
+    ("mp-record-inf", ["measure-poses", "--out", "{T}/p.csv", "--record-s", "inf"], "--record-s", []),
+    ("mp-settle-nan", ["measure-poses", "--out", "{T}/p.csv", "--settle-timeout-s", "nan"], "--settle-timeout-s", []),
     ("mp-design-missing", ["measure-poses", "--out", "{T}/p.csv", "--design", "{T}/nope.toml"], "--design", []),
     # ---- simulate deflection / vibration / poses
     ("simd-truth-missing", ["simulate", "deflection", "{T}/nope.toml", "--out", "{T}/s.csv"], "nope.toml", []),
