@@ -35,7 +35,7 @@ def number(option: str, value, *, gt: float | None = None, ge: float | None = No
     u = f" {unit}" if unit else ""
     tail = f" ({why})" if why else ""
     if not math.isfinite(float(value)):
-        raise OptionError(f"{option} {_fmt(value)}: must be a finite number{u}{tail}")
+        raise OptionError(f"{option} {_fmt(value)}: must be a finite number{f' ({unit})' if unit else ''}{tail}")
     for bound, ok, word in ((gt, lambda v, b: v > b, ">"), (ge, lambda v, b: v >= b, "≥"),
                             (lt, lambda v, b: v < b, "<"), (le, lambda v, b: v <= b, "≤")):
         if bound is not None and not ok(value, bound):

@@ -236,6 +236,8 @@ def tube_report(
     """Task tubes per condition (union of its repetitions) and per trial, and the task error e."""
     if metric not in METRICS:
         raise DataError(f"--metric '{metric}' must be one of {', '.join(METRICS)}")
+    if run.exists() and not run.is_dir():
+        raise checks.OptionError(f"RUN {run}: is a file; give the RUN directory (from import-trials or run-grid)")
     checks.choice("--plane", plane, ["xy", "xz", "yz"])
     checks.choice("--align", align, ["none", "fit", "fit-reference"])
     checks.positive("--square-m", square_m, "m")

@@ -107,7 +107,13 @@ def load_reference(path) -> np.ndarray:
             cols = [c for c in ("x_m", "y_m", "z_m") if c in df.columns]
             arr = df[cols].to_numpy(float) if len(cols) == 3 else df.to_numpy(float)
         else:
-            arr = np.genfromtxt(path, delimiter=",", dtype=float)
+            if path.stat().st_size == 0:
+                raise DataError(f"{path}: the reference file is empty (a goal path is N rows of x,y,z in metres)")
+            import warnings
+
+            with warnings.catch_warnings():  # genfromtxt warns on odd input; the checks below say what is wrong
+                warnings.simplefilter("ignore")
+                arr = np.genfromtxt(path, delimiter=",", dtype=float)
             if arr.ndim == 2 and len(arr) and np.isnan(arr[0]).all():
                 arr = arr[1:]  # a header line
             if arr.ndim == 1:

@@ -13,6 +13,7 @@ import hashlib
 import os
 import re
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -387,7 +388,11 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, D, giraf, tmp_path):
         else:
             p.write_text(USER)
     before_t, before_d = snapshot(T), snapshot(D)
-    res = runner.invoke(app, [a.format(**subst) for a in argv])
+    with warnings.catch_warnings(record=True) as caught:  # a warning would be more lines on a real stderr
+        warnings.simplefilter("always")
+        res = runner.invoke(app, [a.format(**subst) for a in argv])
+    shown = [w for w in caught if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning))]
+    assert not shown, [str(w.message) for w in shown]
     err = res.stderr.strip()
     assert "Traceback" not in res.output and not (res.exception and not isinstance(res.exception, SystemExit)), \
         f"{res.exception!r}\n{res.output}"
