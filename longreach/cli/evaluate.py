@@ -14,7 +14,7 @@ from rich.table import Table
 
 from ..errors import DataError
 from ..experiments import trials as trials_io
-from ..experiments.error_map import AXES, ErrorMap, compare_maps
+from ..experiments.error_map import AXES, ErrorMap, OutOfGrid, compare_maps
 from ..experiments.importers import FORMATS, import_files, load_mapping
 from ..experiments.speed import pick_speed, pick_speeds, read_hooks
 from ..experiments.tube import (DEFAULT_MIN_POINTS, METRIC_TEXT, METRICS, evaluate_run, load_reference,
@@ -363,6 +363,16 @@ def _suspect_text(emap: ErrorMap, verb: str) -> str:
 
 def _pick_warnings(emap: ErrorMap, picks: list) -> list[str]:
     warnings = [_suspect_text(emap, "built on")] if emap.suspect else []
+    outside = []
+    for p in picks:
+        try:
+            emap.check_in_grid(p.pitch_deg, p.length_m, emap.speed_mm_s.min())
+        except OutOfGrid:
+            outside.append(p)
+    if outside:
+        p = outside[0]
+        warnings.append(f"{len(outside)} configuration(s) lie outside the measured grid (e.g. pitch {p.pitch_deg:g}°, "
+                        f"length {p.length_m:g} m): their e and s* are extrapolated, not measured")
     fast = [p for p in picks if p.limited_by == "grid"]
     if fast:
         warnings.append(f"s* = {emap.speed_mm_s.max():g} mm/s is the fastest measured speed at "
@@ -393,7 +403,7 @@ def pick_speed_cmd(
         table = pick_speeds(emap, read_hooks(hooks), e_bar, extrapolate=extrapolate)
         unsafe = table[~table["safe"]]
         warnings = _pick_warnings(emap, [p for p in table.itertuples()])
-        _warn("pick-speed", warnings[:1] if emap.suspect else [])  # the grid note is in the summary already
+        _warn("pick-speed", [w for w in warnings if "fastest measured" not in w])  # that one the table shows
         if json_out:
             emit_json({"map": str(map_file), "max_error_m": e_bar, "hooks": table.to_dict("records"),
                        "warnings": warnings})
@@ -416,7 +426,7 @@ def pick_speed_cmd(
         raise DataError("give --pitch-deg and --length-m (or --hooks FILE)")
     pick = pick_speed(emap, pitch_deg, length_m, e_bar, extrapolate=extrapolate)
     warnings = _pick_warnings(emap, [pick])
-    _warn("pick-speed", warnings[:1] if emap.suspect else [])  # the grid note is in the summary already
+    _warn("pick-speed", [w for w in warnings if "fastest measured" not in w])  # that one the summary says
     if json_out:
         emit_json({"map": str(map_file), **pick.as_dict(), "warnings": warnings})
     elif pick.safe:

@@ -174,3 +174,18 @@ def test_camera_save_into_a_robot_file_keeps_its_tables(robot_file, tmp_path):
     assert set(load_toml(robot_file)) <= set(load_toml(path))
     assert Robot.load(path).EI_Nm2 == Robot.load(robot_file).EI_Nm2
     assert np.allclose(load_camera_calibration(path).K, K)
+
+
+def test_an_extrapolated_speed_pick_says_so(tmp_path):
+    """The published grid (0.6-1.8 m): a hook at 2.0 m is extrapolated, one at 1.2 m is not."""
+    hooks = tmp_path / "hooks.csv"
+    hooks.write_text("hook,pitch_deg,length_m\ninside,45,1.2\nfar,45,2.0\n")
+    res = invoke("pick-speed", "--map", X / "giraf_published_errors.csv", "--max-error-mm", "30", "--hooks", hooks,
+                 "--extrapolate", "--json")
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    flagged = [w for w in out["warnings"] if "outside the measured grid" in w]
+    assert len(flagged) == 1 and "1 configuration(s)" in flagged[0] and "length 2 m" in flagged[0]
+    res = invoke("pick-speed", "--map", X / "giraf_published_errors.csv", "--max-error-mm", "15", "--pitch-deg", "45",
+                 "--length-m", "1.2", "--json")
+    assert res.exit_code == 0 and not any("outside the measured grid" in w for w in json.loads(res.stdout)["warnings"])
