@@ -2,7 +2,9 @@
 
 Commands live in the sibling modules (one per area) and only parse, call the
 library and print. ``command`` wraps each so that a ``LongreachError`` becomes one
-line on stderr and exit code 2, and Ctrl-C exits 130 without a traceback.
+line on stderr and exit code 2, and Ctrl-C exits 130 without a traceback; the
+``Group`` does the same for click's usage errors (a bad value type, an unknown or
+missing option). Values are checked before any work in :mod:`longreach.cli.checks`.
 """
 
 from __future__ import annotations
@@ -16,10 +18,15 @@ from typing import Any, Callable
 
 import numpy as np
 import typer
-from typer._click import exceptions as click_errors  # typer vendors click: its exceptions are these
-from typer._click.utils import echo
 from rich.console import Console
 from typer.core import TyperGroup
+
+try:  # newer typer vendors click: its usage errors are then typer's own copies of click's
+    from typer._click import exceptions as click_errors
+    from typer._click.utils import echo
+except ImportError:  # pragma: no cover - typer on the public click
+    from click import exceptions as click_errors
+    from click.utils import echo
 
 from ..errors import LongreachError
 
