@@ -29,7 +29,6 @@ def calibrate_camera(
     """Camera intrinsics (K, distortion) and the RMS reprojection error from chessboard images."""
     cols_rows = parse_board(board)
     checks.positive("--square-mm", square_mm, "mm")
-    checks.input_files("IMAGES", images, "image")
     if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):
         raise ConfigError(f"{save}: --save writes a calibration TOML; give a .toml path")
     if save is not None and save.is_file():

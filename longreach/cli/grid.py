@@ -34,6 +34,16 @@ def _parse_options(items: list[str]) -> dict:
     return out
 
 
+def _check_truth(backend: str, truth: Optional[Path]) -> None:
+    """--truth must exist for a backend that reads it (the sim); another backend ignores it."""
+    from ..experiments.grid import backend_option_names
+    from . import checks
+
+    known = backend_option_names(backend)
+    if truth is not None and (known is None or "truth" in known):
+        checks.input_file("--truth", truth, "truth file")
+
+
 @command("run-grid")
 def run_grid_cmd(
     spec: Path = typer.Option(DEFAULT_GRID, "--spec", help="grid spec TOML (default experiments/grid_375.toml)"),
@@ -71,7 +81,7 @@ def run_grid_cmd(
     checks.number("--limit", limit, ge=1)
     checks.input_file("--spec", spec, "grid spec")
     checks.input_file("--model", model, "calibration file")
-    checks.input_file("--truth", truth, "truth file")
+    _check_truth(backend, truth)
     checks.input_file("--robot", robot_file, "robot description")
     checks.output_dir("--out", out)
     gs = GridSpec.load(spec)
@@ -151,7 +161,7 @@ def boom_test_cmd(
     checks.positive("--length-m", length_m, "m")
     checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
     checks.number("--laps", laps, ge=1)
-    checks.input_file("--truth", truth, "truth file")
+    _check_truth(backend, truth)
     checks.input_file("--model", model, "calibration file")
     checks.input_file("--robot", robot_file, "robot description")
     checks.output_file("--out", out, overwrite, suffixes=(".parquet", ".pq"))
