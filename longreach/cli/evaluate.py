@@ -14,12 +14,13 @@ from rich.table import Table
 
 from ..errors import DataError
 from ..experiments import trials as trials_io
-from ..experiments.error_map import AXES, ErrorMap, compare_maps
+from ..experiments.error_map import AXES, ErrorMap, OutOfGrid, compare_maps
 from ..experiments.importers import FORMATS, import_files, load_mapping
 from ..experiments.speed import pick_speed, pick_speeds, read_hooks
 from ..experiments.tube import (DEFAULT_MIN_POINTS, METRIC_TEXT, METRICS, evaluate_run, load_reference,
                                 square_path)
 from ..io import claim_output, provenance, write_parquet
+from . import checks
 from .app import command, console, emit_json, err_console
 from .options import JsonOpt
 
@@ -36,6 +37,8 @@ def _floats(text: str, n: int, what: str) -> list[float]:
         raise DataError(f"{what} '{text}' must be {n} comma-separated numbers") from None
     if len(vals) != n:
         raise DataError(f"{what} '{text}' must be {n} comma-separated numbers")
+    if not all(np.isfinite(vals)):
+        raise DataError(f"{what} '{text}' must be {n} finite numbers")
     return vals
 
 
@@ -70,6 +73,10 @@ def import_trials(
     json_out: bool = JsonOpt,
 ):
     """External trajectory logs → the trials dataset (SPEC §4), laps split into repetitions."""
+    checks.choice("--format", fmt, list(FORMATS))
+    checks.number("--min-points", min_points, ge=1)
+    checks.input_files("FILES", files, "trajectory log")
+    checks.output_dir("--out", out)
     m = load_mapping(mapping)
     res = import_files(files, m, fmt=fmt, min_points=min_points, split=False if no_split else None)
     prov = provenance([mapping, *files], mapping=str(mapping), format=fmt, split=not no_split)
@@ -223,11 +230,27 @@ def tube_report(
     plot_condition: Optional[str] = typer.Option(None, "--plot-condition", help="pitch,length,speed of the Fig. 5A condition"),
     plot_pitch_deg: Optional[float] = typer.Option(None, "--plot-pitch-deg", help="pitch of the Fig. 5B grid (default: each)"),
     min_points: int = typer.Option(DEFAULT_MIN_POINTS, "--min-points", help="fewest points for a per-trial metric"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ):
     """Task tubes per condition (union of its repetitions) and per trial, and the task error e."""
     if metric not in METRICS:
         raise DataError(f"--metric '{metric}' must be one of {', '.join(METRICS)}")
+    if run.exists() and not run.is_dir():
+        raise checks.OptionError(f"RUN {run}: is a file; give the RUN directory (from import-trials or run-grid)")
+    checks.choice("--plane", plane, ["xy", "xz", "yz"])
+    checks.choice("--align", align, ["none", "fit", "fit-reference"])
+    checks.positive("--square-m", square_m, "m")
+    checks.number("--min-points", min_points, ge=1)
+    checks.number("--plot-pitch-deg", plot_pitch_deg, unit="°")
+    checks.input_file("--reference", reference, "goal file")
+    if center_m is not None:
+        _floats(center_m, 3, "--center-m")
+    if plot_condition is not None:
+        _floats(plot_condition, 3, "--plot-condition")
+    checks.output_file("--out", out or (run / "tubes.parquet"), overwrite, suffixes=(".parquet", ".pq"),
+                       default=out is None)
+    checks.output_dir("--plot", plot)
     trials, samples = trials_io.read_run(run)
     trials, refs = _run_references(run, trials, samples, reference, square_m, plane, center_m)
     report = evaluate_run(trials, samples, refs, metric=metric, min_points=min_points, align=align)
@@ -239,13 +262,15 @@ def tube_report(
                   units={"e_m": "m", "point95_m": "m", "tube95_m": "m", "radii_m": "m", "spread_m": "m"})
     plots = _tube_plots(plot, report, samples, plot_condition, plot_pitch_deg) if plot else []
     cond_cols = ["pitch_deg", "length_m", "speed_mm_s", "e_m", "n_trials", "n_full_trials", "point95_m", "tube95_m",
-                 "max_m", "spread_m", "n_points", "n_nan_dropped", "status", "offset_x_m", "offset_y_m", "offset_z_m"]
+                 "max_m", "spread_m", "n_points", "n_nan_dropped", "status", "offset_x_m", "offset_y_m", "offset_z_m",
+                 "suspect"]
     trial_cols = ["trial_id", "pitch_deg", "length_m", "speed_mm_s", "rep", "status", "reason", "e_m", "point95_m",
-                  "tube95_m", "n_points"]
+                  "tube95_m", "n_points", "suspect"]
     summary = {
         "run": str(run), "out": str(out), "metric": metric, "metric_description": METRIC_TEXT[metric],
         "align": align, "conditions": report.conditions[cond_cols].to_dict("records"),
         "trials": report.trials[trial_cols].to_dict("records"), "warnings": report.warnings, "plots": plots,
+        "n_suspect": int(report.conditions["suspect"].sum()),
     }
     _warn("tube-report", report.warnings)
     if json_out:
@@ -271,9 +296,17 @@ def build_map(
     hooks: Optional[Path] = typer.Option(None, "--hooks", help="hooks (CSV/TOML with pitch_deg, length_m) to mark on Fig. 5D"),
     at: Optional[List[str]] = typer.Option(None, "--at", help="also print e at pitch,length,speed (repeatable)"),
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow --at queries outside the measured grid"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ):
     """The trilinear error map e(θ2, d3, s) of paper eq. 11, saved with its grid and provenance."""
+    checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
+    for v in _floats(slice_speeds, len(slice_speeds.split(",")), "--slice-speeds"):
+        checks.positive("--slice-speeds", v, "mm/s")
+    checks.input_file("--hooks", hooks, "hooks file")
+    checks.output_file("--out", out or tubes.with_name("error_map.parquet"), overwrite, suffixes=(".parquet", ".pq"),
+                       default=out is None)
+    checks.output_dir("--plot", plot)
     emap = ErrorMap.from_tubes(tubes)
     out = claim_output(out or tubes.with_name("error_map.parquet"), overwrite=True)  # never a user's file
     queries = []  # answered before anything is written, so a refused query leaves no output
@@ -300,6 +333,8 @@ def build_map(
             plots.append(str(figures.fig5e(emap, speeds, plot / "fig5e.png")))
         else:
             warnings.append("Fig. 5D/5E need at least two pitches and two lengths in the map; not drawn")
+    if emap.suspect:
+        warnings.append(_suspect_text(emap, "built from"))
     summary = {"map": str(out), "tubes": str(tubes), "metric": emap.metric, "axes": emap.axes,
                "n_conditions": int(emap.e_m.size), "e_min_m": float(emap.e_m.min()), "e_max_m": float(emap.e_m.max()),
                "queries": queries, "plots": plots, "warnings": warnings}
@@ -319,6 +354,33 @@ def build_map(
 
 # --------------------------------------------------------------------------- pick-speed
 
+def _suspect_text(emap: ErrorMap, verb: str) -> str:
+    c = emap.suspect[0]
+    return (f"the map is {verb} {len(emap.suspect)} condition(s) whose e tube-report flagged as not a task error "
+            f"(e.g. pitch {c['pitch_deg']:g}°, length {c['length_m']:g} m, speed {c['speed_mm_s']:g} mm/s: "
+            "points that do not follow their reference); fix the run before trusting speeds from it")
+
+
+def _pick_warnings(emap: ErrorMap, picks: list) -> list[str]:
+    warnings = [_suspect_text(emap, "built on")] if emap.suspect else []
+    outside = []
+    for p in picks:
+        try:
+            emap.check_in_grid(p.pitch_deg, p.length_m, emap.speed_mm_s.min())
+        except OutOfGrid:
+            outside.append(p)
+    if outside:
+        p = outside[0]
+        warnings.append(f"{len(outside)} configuration(s) lie outside the measured grid (e.g. pitch {p.pitch_deg:g}°, "
+                        f"length {p.length_m:g} m): their e and s* are extrapolated, not measured")
+    fast = [p for p in picks if p.limited_by == "grid"]
+    if fast:
+        warnings.append(f"s* = {emap.speed_mm_s.max():g} mm/s is the fastest measured speed at "
+                        f"{len(fast)} configuration(s): e stays below ē there, but the map does not say whether a "
+                        "faster speed is safe (it is not extrapolated in speed)")
+    return warnings
+
+
 @command("pick-speed")
 def pick_speed_cmd(
     map_file: Path = typer.Option(..., "--map", help="error map from build-map (or a tubes.parquet)"),
@@ -331,13 +393,20 @@ def pick_speed_cmd(
     json_out: bool = JsonOpt,
 ):
     """The largest speed s* with e ≤ ē at every speed up to it (paper eq. 12); exit 1 if no measured speed is safe."""
+    checks.positive("--max-error-mm", max_error_mm, "mm")
+    checks.number("--pitch-deg", pitch_deg, unit="°")
+    checks.positive("--length-m", length_m, "m")
+    checks.input_file("--hooks", hooks, "hooks file")
     emap = ErrorMap.load(map_file)
     e_bar = max_error_mm / 1000.0
     if hooks is not None:
         table = pick_speeds(emap, read_hooks(hooks), e_bar, extrapolate=extrapolate)
         unsafe = table[~table["safe"]]
+        warnings = _pick_warnings(emap, [p for p in table.itertuples()])
+        _warn("pick-speed", [w for w in warnings if "fastest measured" not in w])  # that one the table shows
         if json_out:
-            emit_json({"map": str(map_file), "max_error_m": e_bar, "hooks": table.to_dict("records")})
+            emit_json({"map": str(map_file), "max_error_m": e_bar, "hooks": table.to_dict("records"),
+                       "warnings": warnings})
         else:
             t = Table(title=f"speed per hook for ē = {max_error_mm:g} mm ({emap.metric} map)")
             for col in ("hook", "θ2 (°)", "d3 (m)", "s* (mm/s)", "e (mm)", "limited by"):
@@ -356,8 +425,10 @@ def pick_speed_cmd(
     if pitch_deg is None or length_m is None:
         raise DataError("give --pitch-deg and --length-m (or --hooks FILE)")
     pick = pick_speed(emap, pitch_deg, length_m, e_bar, extrapolate=extrapolate)
+    warnings = _pick_warnings(emap, [pick])
+    _warn("pick-speed", [w for w in warnings if "fastest measured" not in w])  # that one the summary says
     if json_out:
-        emit_json({"map": str(map_file), **pick.as_dict()})
+        emit_json({"map": str(map_file), **pick.as_dict(), "warnings": warnings})
     elif pick.safe:
         why = "e reaches ē" if pick.limited_by == "error" else "the fastest measured speed (e stays below ē)"
         console.print(f"s* = {pick.speed_mm_s:.1f} mm/s at θ2 = {pitch_deg:g}°, d3 = {length_m:g} m: predicted "
@@ -380,6 +451,7 @@ def compare_maps_cmd(
     json_out: bool = JsonOpt,
 ):
     """Two error maps side by side per condition (BEFORE's grid) with the ratio after/before."""
+    checks.output_dir("--plot", plot)
     mb, ma = ErrorMap.load(before), ErrorMap.load(after)
     warnings = []
     if mb.metric != ma.metric:

@@ -18,12 +18,13 @@ from ..analysis.compare import cell_label, compare, plot_comparison
 from ..analysis.diagnose import DELTA_BIC, CV_FOLDS, diagnose, plot_diagnosis, save_calibration
 from ..analysis.history import history_path, history_summary, read_history
 from ..analysis.measurements import Measurements, read_measurements
-from ..analysis.simulate import load_design, simulate_deflection, simulate_vibration, write_measurements
+from ..analysis.simulate import check_physical, load_design, simulate_deflection, simulate_vibration, write_measurements
 from ..errors import ConfigError
 from ..io import file_sha256, provenance
 from ..io.schema import load_checked
 from ..physics.model import BoomModel, load_model_file, make_registry
 from ..robot import Robot
+from . import checks
 from .app import app, command, console, emit_json, split_names
 from .options import (EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, TrustEffectsOpt, start_model,
                       use_effects)
@@ -61,9 +62,13 @@ def _truth(path: Path, kind: str) -> BoomModel:
     return model
 
 
-def _check_out(out: Path) -> None:
+def _check_out(out: Path, overwrite: bool = False) -> None:
     if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
         raise ConfigError(f"{out}: unknown output format '{out.suffix}' (use .csv or .parquet)")
+    checks.output_file("--out", out, overwrite)
+
+
+OverwriteOpt = typer.Option(False, "--overwrite", help="replace an existing --out file")
 
 
 @simulate_command("deflection")
@@ -81,17 +86,22 @@ def simulate_deflection_cmd(
                                                         help="also measure tip rotation, with this noise"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """Static deflection measurements of the truth model ([static] table) over a design, with noise."""
     use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
-    _check_out(out)
+    checks.nonnegative("--noise-mm", noise_mm, "mm")
+    checks.nonnegative("--resolution-mm", resolution_mm, "mm")
+    checks.nonnegative("--rotation-noise-mrad", rotation_noise_mrad, "mrad")
+    checks.input_file("TRUTH", truth, "truth file")
+    _check_out(out, overwrite)
     model = _truth(truth, "static")
     d = load_design(design, "static")
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
                              rotation_noise_rad=None if rotation_noise_mrad is None else rotation_noise_mrad * 1e-3,
-                             resolution_m=resolution_mm * 1e-3)
+                             resolution_m=resolution_mm * 1e-3, source=str(truth))
     write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_mm=noise_mm,
                                            resolution_mm=resolution_mm))
     summary = {"out": str(out), "n": len(df), "seed": seed, "noise_m": noise_mm * 1e-3,
@@ -118,15 +128,20 @@ def simulate_vibration_cmd(
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """First-mode frequency measurements (SPEC §4 frequency columns) of the truth model ([vibration] table)."""
     use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
-    _check_out(out)
+    checks.nonnegative("--noise-rel", noise_rel)
+    checks.nonnegative("--noise-hz", noise_hz, "Hz")
+    checks.number("--zeta", zeta, ge=0, lt=1, why="an underdamped boom rings: 0 ≤ ζ < 1")
+    checks.input_file("TRUTH", truth, "truth file")
+    _check_out(out, overwrite)
     model = _truth(truth, "vibration")
     d = load_design(design, "vibration")
-    df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta)
+    df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta, source=str(truth))
     write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_rel=noise_rel,
                                            noise_hz=noise_hz))
     summary = {"out": str(out), "n": len(df), "seed": seed, "noise_rel": noise_rel, "noise_hz": noise_hz,
@@ -153,6 +168,7 @@ def simulate_poses_cmd(
     robot: Optional[Path] = RobotOpt,
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """Static poses of the whole robot (joint readings + mocap tip, base frame) on the truth's boom.
@@ -165,9 +181,12 @@ def simulate_poses_cmd(
 
     use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
-    _check_out(out)
+    checks.nonnegative("--noise-mm", noise_mm, "mm")
+    checks.input_file("TRUTH", truth, "truth file")
+    _check_out(out, overwrite)
     rob = Robot.load(robot)
     model = load_truth(truth).static
+    check_physical(model, str(truth))
     d = load_pose_design(design, rob)
     df = simulate_poses(rob, model, d, noise_mm=noise_mm, seed=seed)
     write_poses(df, out, rob, provenance([truth] + ([design] if design else []) + ([robot] if robot else []),
@@ -210,15 +229,10 @@ def _model_from_file(path: Path, data: Measurements, effects_files, tip_mass_kg,
     return model
 
 
-def _check_dir_option(path: Optional[Path], name: str) -> None:
-    if path is not None and path.exists() and not path.is_dir():
-        raise ConfigError(f"{name} {path}: exists and is not a folder")
-
-
 def _check_save(save: Optional[Path]) -> None:
     if save is None:
         return
-    if save.suffix.lower() != ".toml":
+    if save.suffix.lower() != ".toml" or save.is_dir():
         raise ConfigError(f"--save {save}: a calibration is a .toml file")
     if save.is_file():
         load_checked(save, "model")  # an unreadable existing calibration: fail before any work
@@ -248,7 +262,10 @@ def compare_cmd(
 ):
     """Residuals of one or more models on the same data: by condition, worst first, structure, plots."""
     use_effects(effects_file, trust_effects)
-    _check_dir_option(plot, "--plot")
+    checks.output_dir("--plot", plot)
+    checks.model_options(tip_mass_kg, rho_kg_m)
+    checks.input_file("DATA", data, "measurements file")
+    checks.input_files("--model", model or [], "calibration file")
     meas = read_measurements(data, robot=Robot.load(robot))
     if model:
         models = [(p.stem, _model_from_file(p, meas, effects_file, tip_mass_kg, rho_kg_m)) for p in model]
@@ -341,10 +358,14 @@ def diagnose_cmd(
 ):
     """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs."""
     use_effects(effects_file, trust_effects)
-    _check_dir_option(plot, "--plot")
+    checks.output_dir("--plot", plot)
     _check_save(save)
     if folds < 2:
         raise ConfigError(f"--folds must be ≥ 2, not {folds}")
+    checks.model_options(tip_mass_kg, rho_kg_m)
+    checks.number("--min-delta-bic", threshold, ge=0)
+    checks.input_file("DATA", data, "measurements file")
+    checks.input_file("--model", model, "calibration file")
     meas = read_measurements(data, robot=Robot.load(robot))
     if model:
         start = _model_from_file(model, meas, effects_file, tip_mass_kg, rho_kg_m, effects)
@@ -481,6 +502,13 @@ def loop_cmd(
     from ..analysis.loop import Region, run_loop
 
     use_effects(effects_file, trust_effects)
+    checks.nonnegative("--noise-mm", noise_mm, "mm")
+    checks.number("--max-pitch-deg", max_pitch_deg, unit="°")
+    checks.nonnegative("--min-length-m", min_length_m, "m")
+    checks.number("--workers", workers, ge=1)
+    checks.input_file("--model", model, "calibration file")  # --truth and --spec: run_loop names them
+    checks.output_dir("--out", out)
+
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not resume:

@@ -35,6 +35,16 @@ def _parse_options(items: list[str]) -> dict:
     return out
 
 
+def _check_truth(backend: str, truth: Optional[Path]) -> None:
+    """--truth must exist for a backend that reads it (the sim); another backend ignores it."""
+    from ..experiments.grid import backend_option_names
+    from . import checks
+
+    known = backend_option_names(backend)
+    if truth is not None and (known is None or "truth" in known):
+        checks.input_file("--truth", truth, "truth file")
+
+
 @command("run-grid")
 def run_grid_cmd(
     spec: Path = typer.Option(DEFAULT_GRID, "--spec", help="grid spec TOML (default experiments/grid_375.toml)"),
@@ -67,8 +77,18 @@ def run_grid_cmd(
     use_effects(effects_file, trust_effects)
     if on_fault not in ("continue", "stop"):
         raise ConfigError(f"--on-fault must be 'continue' or 'stop', not '{on_fault}'")
+    from . import checks
+
+    checks.input_file("--spec", spec, "grid spec")
+    checks.input_file("--model", model, "calibration file")
+    _check_truth(backend, truth)
+    checks.input_file("--robot", robot_file, "robot description")
+    checks.output_dir("--out", out)
     check_runner_options(workers, limit)  # before the progress bar is drawn
     gs = GridSpec.load(spec)
+    from ..experiments.speed import check_grid_speeds
+
+    check_grid_speeds(gs, robot_file, model)  # a speed the joints cannot reach would record a standstill
     opts = _parse_options(option)
     t0 = time.perf_counter()
     try:
@@ -140,6 +160,7 @@ def boom_test_cmd(
     option: list[str] = typer.Option([], "--option", help="backend option KEY=VALUE, repeatable (as for run-grid)"),
     effects_file: Optional[list[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """The blossoming experiment: commanded (spool) vs real (encoder wheel) boom during square cycles."""
@@ -149,6 +170,17 @@ def boom_test_cmd(
     use_effects(effects_file, trust_effects)
     if pi not in ("on", "off"):
         raise ConfigError(f"--pi must be 'on' or 'off', not '{pi}'")
+    from . import checks
+
+    checks.number("--pitch-deg", pitch_deg, unit="°")
+    checks.positive("--length-m", length_m, "m")
+    checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
+    checks.number("--laps", laps, ge=1)
+    _check_truth(backend, truth)
+    checks.input_file("--model", model, "calibration file")
+    checks.input_file("--robot", robot_file, "robot description")
+    checks.output_file("--out", out, overwrite, suffixes=(".parquet", ".pq"))
+    checks.output_dir("--plot", plot)
     res = boom_test(pi=pi == "on", backend=backend, truth=truth, model_file=model, robot_file=robot_file,
                     pitch_deg=pitch_deg, length_m=length_m, speed_mm_s=speed_mm_s, laps=laps, seed=seed,
                     backend_options=_parse_options(option))

@@ -49,6 +49,7 @@ class ErrorMap:
     n_points: np.ndarray | None = None
     provenance: dict = field(default_factory=dict)
     source: str = ""
+    suspect: list = field(default_factory=list)      # conditions whose e tube-report flagged as absurd
 
     def __post_init__(self):
         self.pitch_deg = np.asarray(self.pitch_deg, float)
@@ -78,6 +79,7 @@ class ErrorMap:
         """From one row per condition: ``pitch_deg, length_m, speed_mm_s`` and ``e_m``
         (or ``e_mm``); the conditions must fill a full grid."""
         df = df.copy()
+        e_col = "e_m" if "e_m" in df.columns else "e_mm"
         if "e_m" not in df.columns and "e_mm" in df.columns:
             df["e_m"] = df["e_mm"].astype(float) / 1000.0
         missing = [c for c in (*AXES, "e_m") if c not in df.columns]
@@ -95,6 +97,14 @@ class ErrorMap:
             r = df[bad].iloc[0]
             raise DataError(f"{source or 'table'}: condition pitch {r.pitch_deg:g}°, length {r.length_m:g} m, speed "
                             f"{r.speed_mm_s:g} mm/s has no task error (too few points?); re-run it or drop it")
+        # e is a distance (a percentile of point-to-path distances): below zero it is a
+        # sign slip or a column of something else, and a map built on it picks nonsense speeds
+        neg = df["e_m"].astype(float) < 0
+        if neg.any():
+            r = df[neg].iloc[0]
+            raise DataError(f"{source or 'table'}: column '{e_col}': condition pitch {r.pitch_deg:g}°, length "
+                            f"{r.length_m:g} m, speed {r.speed_mm_s:g} mm/s has a negative task error "
+                            f"({r.e_m * 1000:g} mm); a task error is a distance, ≥ 0")
         axes = [np.unique(df[c].to_numpy()) for c in AXES]
         full = pd.MultiIndex.from_product(axes, names=list(AXES))
         ind = df.set_index(list(AXES))
@@ -131,7 +141,11 @@ class ErrorMap:
         if df.empty:
             raise DataError(f"{path}: no condition rows (is it a tube-report output?)")
         metric = str(df["metric"].iloc[0]) if "metric" in df.columns else "point95"
-        return cls.from_table(df, metric=metric, source=str(path))
+        m = cls.from_table(df, metric=metric, source=str(path))
+        if "suspect" in df.columns:  # tube-report flagged these e as not a task error
+            bad = df[df["suspect"].fillna(False).astype(bool)]
+            m.suspect = [{c: float(r[c]) for c in AXES} for _, r in bad.iterrows()]
+        return m
 
     # ------------------------------------------------------------------ query
     def check_in_grid(self, pitch_deg, length_m, speed_mm_s) -> None:
@@ -175,7 +189,8 @@ class ErrorMap:
 
     def save(self, path: str | os.PathLike, provenance: dict | None = None) -> None:
         prov = dict(provenance or self.provenance or {})
-        prov["error_map"] = {"kind": KIND, "metric": self.metric, "axes": self.axes, "interpolation": "trilinear"}
+        prov["error_map"] = {"kind": KIND, "metric": self.metric, "axes": self.axes, "interpolation": "trilinear",
+                             "suspect_conditions": list(self.suspect)}
         write_parquet(self.table(), path, provenance=prov,
                       units={"pitch_deg": "deg", "length_m": "m", "speed_mm_s": "mm/s", "e_m": "m", "spread_m": "m"})
 
@@ -197,6 +212,7 @@ class ErrorMap:
         df = pd.read_parquet(path)
         m = cls.from_table(df, metric=info.get("metric", "point95"), source=str(path))
         m.provenance = meta.get("provenance", {})
+        m.suspect = list(info.get("suspect_conditions", []))
         return m
 
 
