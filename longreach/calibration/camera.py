@@ -184,5 +184,5 @@ def load_camera_calibration(path) -> CameraCalibration:
     data = load_toml(path)
     if "camera" not in data:
         raise ConfigError(f"{path}: no [camera] table (write one with `longreach calibrate-camera --save`)")
-    validate("camera", data, path)
+    validate("camera", {"camera": data["camera"]}, path)  # the file may be a robot file holding [camera]
     return camera_from_dict(data["camera"], str(path))

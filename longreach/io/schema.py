@@ -214,6 +214,7 @@ class RobotFile(_Table):
     boom: Boom
     pitch_joint: NonNegInt | None = None
     hardware: HardwareTable | None = None
+    camera: CameraIntrinsics | None = None  # calibrate-camera --save ROBOT.toml writes it here
 
 
 # ---- calibration / truth ------------------------------------------------------------------
@@ -448,6 +449,9 @@ class CameraIntrinsics(_Table):
 
 class CameraFile(_Table):
     camera: CameraIntrinsics
+
+
+RobotFile.model_rebuild()  # its [camera] table is defined below it
 
 
 _SCHEMAS = {
