@@ -17,13 +17,17 @@ the camera-seen dynamic deflection to damp that mode (docs/loop.md).
 What is recorded, per trial, while it runs: every motion-capture sample (task frame)
 with the reference point at that instant and the joint/boom readings of the tick
 (``trial_id, t_s, x_m, y_m, z_m, x_ref_m, y_ref_m, z_ref_m, <joint columns>,
-d3_ref_m, boom_wheel_m``), ``t_s`` from the start of the path. Without motion
-capture the fused camera pose is recorded instead (``source = camera``).
+d3_ref_m, boom_wheel_m, source``), ``t_s`` from the start of the path, the joints
+interpolated to the sample's instant. A trial records one ground truth, the driver's
+``ground_truth``: every motion-capture sample (``source = mocap``), or, on a driver
+without motion capture, the fused camera pose once per tick (``source = camera``);
+never the camera in a tick that happened to bring no motion-capture frame.
 """
 
 from __future__ import annotations
 
 import logging
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +42,7 @@ from .task import ControlGains, resolved_rates, task_twist
 log = logging.getLogger(__name__)
 
 RESET, HOLD, RUN, DONE, FAILED = range(5)
+GROUND_TRUTHS = ("mocap", "camera")
 
 
 @dataclass
@@ -132,6 +137,8 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
     next_report = 1.0
     t = float(state.t_s)
     t0 = t
+    truth = ground_truth_of(driver)
+    hist: deque = deque(maxlen=64)  # the last ticks' (t, q, wheel): the joints at a sample's instant
     t_phase[:] = t
     last_seen[:] = t
     end_time = t + timing.reset_timeout_s + timing.hold_s + float(path.duration.max()) + 5.0
@@ -248,23 +255,28 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
                 phase[b] = FAILED
             v_cmd[(phase == DONE) | (phase == FAILED)] = 0.0
             # ---- record ----------------------------------------------------------------------
-            if se.mocap_m is not None:
+            # only the trial's one ground truth is recorded: a tick with no new frame of it
+            # records nothing (the camera estimate is the controller's own feedback; scoring
+            # it as ground truth would grade the controller by itself)
+            tm = None
+            if truth == "camera":
+                if filt.valid.any():
+                    tm = np.array([t])
+                    xm = filt.p.reshape(B, 1, 3).copy()
+            elif se.mocap_m is not None:
                 tm = np.atleast_1d(np.asarray(se.mocap_t_s, float))
                 xm = np.asarray(se.mocap_m, float).reshape(B, len(tm), 3)
-                src = "mocap"
-            elif filt.valid.any():
-                tm = np.array([t])
-                xm = filt.p.reshape(B, 1, 3).copy()
-                src = "camera"
-            else:
-                tm = None
+            w_now = np.full(B, np.nan) if wheel is None else wheel.copy()
             if tm is not None and len(tm):
                 ts = tm[None, :] - t_run0[:, None]  # path time of each sample (B, k)
                 keep = (ts >= -1e-9) & (ts <= path.duration[:, None] + 1e-9) & (phase[:, None] != FAILED)
                 if keep.any():
                     pr, _ = path.at(ts)
-                    rec.append((ts, xm, pr, keep, q.copy(), joint.target[:, boom].copy(),
-                                np.full(B, np.nan) if wheel is None else wheel.copy(), src))
+                    # the joints at each sample's own instant: between the last tick's reading and
+                    # this one (a late tick gathers several samples; the boom moved meanwhile)
+                    qs_k, ws_k = _at_instants(tm, hist, t, q, w_now)
+                    rec.append((ts, xm, pr, keep, qs_k, joint.target[:, boom].copy(), ws_k))
+            hist.append((t, q.copy(), w_now))
             if progress is not None and t - t0 >= next_report:
                 progress(t - t0)
                 next_report += 1.0
@@ -287,10 +299,45 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
         driver.command_velocity(one(np.zeros((B, n))))
     except HardwareError:
         driver.safe_stop("could not command a stop after the trials")
-    return _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames, tag_count)
+    return _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames, tag_count, truth)
 
 
-def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames, tag_count) -> list[TrialResult]:
+def _at_instants(tm: np.ndarray, hist: deque, t: float, q: np.ndarray, wheel: np.ndarray):
+    """Joints (B, k, n) and wheel (B, k) at the samples' instants ``tm`` (k,): linear between
+    the tick readings around each (the last ticks in ``hist``, this one at ``t``), held
+    outside them."""
+    if not hist:
+        k = len(tm)
+        return np.repeat(q[:, None, :], k, axis=1), np.repeat(wheel[:, None], k, axis=1)
+    t_prev, q_prev, w_prev = hist[-1]
+    if np.all(tm >= t_prev):  # the usual case: every sample arrived since the last tick
+        span = t - t_prev
+        a = np.clip((tm - t_prev) / span, 0.0, 1.0) if span > 0 else np.ones(len(tm))
+        return (q_prev[:, None, :] + a[None, :, None] * (q - q_prev)[:, None, :],
+                w_prev[:, None] + a[None, :] * (wheel - w_prev)[:, None])
+    ht = np.array([h[0] for h in hist] + [t])
+    hq = np.stack([h[1] for h in hist] + [q])  # (H, B, n)
+    hw = np.stack([h[2] for h in hist] + [wheel])  # (H, B)
+    i = np.clip(np.searchsorted(ht, tm), 1, len(ht) - 1)
+    dt = ht[i] - ht[i - 1]
+    a = np.clip(np.where(dt > 0, (tm - ht[i - 1]) / np.where(dt > 0, dt, 1.0), 1.0), 0.0, 1.0)
+    qs = hq[i - 1] + a[:, None, None] * (hq[i] - hq[i - 1])  # (k, B, n)
+    ws = hw[i - 1] + a[:, None] * (hw[i] - hw[i - 1])
+    return qs.transpose(1, 0, 2), ws.T
+
+
+def ground_truth_of(driver) -> str:
+    """The one source a trial on ``driver`` records as ground truth (``driver.ground_truth``:
+    ``mocap`` — a motion-capture stream, real or simulated — or ``camera`` for a robot with
+    nothing but its own camera, which evaluation then reports as such)."""
+    truth = str(getattr(driver, "ground_truth", "mocap") or "mocap")
+    if truth not in GROUND_TRUTHS:
+        raise LongreachError(f"{driver.backend}: unknown ground-truth source {truth!r} (one of {', '.join(GROUND_TRUTHS)})")
+    return truth
+
+
+def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames, tag_count,
+             truth) -> list[TrialResult]:
     jcols = _joint_columns(robot)
     boom = robot.boom_joint
     B = len(plans)
@@ -300,10 +347,9 @@ def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames,
         pr = np.concatenate([r[2] for r in rec], axis=1)
         keep = np.concatenate([r[3] for r in rec], axis=1)
         ks = [r[0].shape[1] for r in rec]
-        qs = np.concatenate([np.repeat(r[4][:, None, :], k, axis=1) for r, k in zip(rec, ks)], axis=1)
+        qs = np.concatenate([r[4] for r in rec], axis=1)
         dref = np.concatenate([np.repeat(r[5][:, None], k, axis=1) for r, k in zip(rec, ks)], axis=1)
-        wheel = np.concatenate([np.repeat(r[6][:, None], k, axis=1) for r, k in zip(rec, ks)], axis=1)
-        source = rec[-1][7]
+        wheel = np.concatenate([r[6] for r in rec], axis=1)
     out = []
     for b, plan in enumerate(plans):
         if rec:
@@ -314,12 +360,13 @@ def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames,
                 data[c] = qs[b, m, j]
             data[f"{robot.joint_names[boom]}_ref_m"] = dref[b, m]
             data["boom_wheel_m"] = wheel[b, m]
+            data["source"] = truth  # per sample: evaluation checks each row against the trial's truth
             df = pd.DataFrame(data)
         else:
             df = pd.DataFrame({c: pd.Series(dtype=float) for c in ("t_s", "x_m", "y_m", "z_m")})
-            source = "none"
+            df["source"] = pd.Series(dtype=str)
         ok = phase[b] == DONE
-        stats = {"source": source, "max_camera_error_m": float(max_err[b]),
+        stats = {"source": truth, "max_camera_error_m": float(max_err[b]),
                  "rms_camera_error_m": float(np.sqrt(sum_err2[b] / n_err[b])) if n_err[b] else float("nan"),
                  "camera_frames": int(frames[b]),
                  "tags_per_frame": float(tag_count[b] / frames[b]) if frames[b] else 0.0}

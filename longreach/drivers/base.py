@@ -67,6 +67,9 @@ class RobotDriver(abc.ABC):
     """The robot as the controller sees it, whatever drives it."""
 
     backend: str = "?"
+    #: what a trial records as ground truth: "mocap" (``Sensors.mocap_m``, a motion-capture
+    #: stream, real or simulated) or "camera" (a robot without one: its fused camera pose)
+    ground_truth: str = "mocap"
 
     def __init__(self, robot: Robot, period_s: float = 0.01):
         self.robot = robot

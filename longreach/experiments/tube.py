@@ -260,6 +260,29 @@ class TubeReport:
         return out
 
 
+def _not_ground_truth(trials: pd.DataFrame, samples: pd.DataFrame, tcode: np.ndarray, keep: np.ndarray,
+                      warnings: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Samples whose ``source`` is not their trial's declared ground truth (``sample_source``):
+    (count per trial, mask of the samples to keep). Data without a ``source`` column (the
+    authors' imported runs: all motion capture) keeps every sample."""
+    counts = np.zeros(len(trials), np.int64)
+    if "source" not in samples.columns or "sample_source" not in trials.columns:
+        return counts, np.ones(len(tcode), bool)
+    truth = trials["sample_source"].fillna("").astype(str).to_numpy()
+    src = samples["source"].fillna("").astype(str).to_numpy()
+    declared = np.append(truth, "")[tcode]  # tcode −1 (no listed trial) → ''
+    foreign = keep & (declared != "") & (src != declared)
+    counts = np.bincount(tcode[foreign], minlength=len(trials))
+    if counts.sum():
+        warnings.append(f"{int(counts.sum())} sample(s) not from their trial's ground truth dropped "
+                        f"(in {int((counts > 0).sum())} trial(s), e.g. {trials['trial_id'].iloc[int(np.argmax(counts))]})")
+    camera = (truth == "camera") & (trials["status"].astype(str) != "failed").to_numpy()
+    if camera.any():
+        warnings.append(f"{int(camera.sum())} trial(s) are scored on the camera's pose (no motion capture): "
+                        f"the controller's own feedback, not an independent ground truth")
+    return counts, ~foreign
+
+
 def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[str, np.ndarray],
                  metric: str = "point95", min_points: int = DEFAULT_MIN_POINTS,
                  align: str = "none", workers: int = -1) -> TubeReport:
@@ -302,6 +325,9 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
         warnings.append(f"{int(n_nan.sum())} sample(s) with NaN coordinates dropped "
                         f"(in {int((n_nan > 0).sum())} trial(s))")
     keep &= finite
+    n_foreign = _not_ground_truth(trials, samples, tcode, keep, warnings)
+    keep &= n_foreign[1]
+    n_foreign = n_foreign[0]
     xyz, tcode = xyz[keep], tcode[keep]
     if len(tcode) and not np.all(tcode[1:] >= tcode[:-1]):   # samples not in trial order: sort them
         order = np.argsort(tcode, kind="stable")
@@ -364,7 +390,7 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
             "reason": reason, "reference_id": rec["reference_id"], "metric": metric,
             "e_m": p95 if metric == "point95" else t95, "point95_m": p95, "tube95_m": t95,
             "max_m": float(d.max()) if len(d) else np.nan, "n_points": int(len(d)),
-            "n_nan_dropped": int(n_nan[r]), "n_trials": 1,
+            "n_nan_dropped": int(n_nan[r]), "n_not_ground_truth": int(n_foreign[r]), "n_trials": 1,
             "offset_x_m": offsets[r, 0], "offset_y_m": offsets[r, 1], "offset_z_m": offsets[r, 2],
         })
     trial_df = pd.DataFrame(trial_rows)
@@ -397,7 +423,8 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
             "reason": "" if ok else f"only {len(d)} points", "reference_id": ref_ids[0], "metric": metric,
             "e_m": p95 if metric == "point95" else t95, "point95_m": p95, "tube95_m": t95,
             "max_m": float(d.max()) if len(d) else np.nan, "n_points": int(len(d)),
-            "n_nan_dropped": int(n_nan[rows].sum()), "n_trials": int(len(rows)),
+            "n_nan_dropped": int(n_nan[rows].sum()), "n_not_ground_truth": int(n_foreign[rows].sum()),
+            "n_trials": int(len(rows)),
             "n_full_trials": int(len(full)),
             # run-to-run spread: standard deviation of the full repetitions' e
             "spread_m": float(full["e_m"].std(ddof=1)) if len(full) >= 2 else np.nan,

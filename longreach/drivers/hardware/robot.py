@@ -147,6 +147,12 @@ class HardwareRobot(RobotDriver):
         self._dxl_t = -np.inf
         self.fault_log: list[tuple[float, str]] = []
 
+    @property
+    def ground_truth(self) -> str:
+        """The trials' ground truth: the mocap stream when there is one, else the camera's pose
+        (the controller's own feedback: evaluation reports such a trial as camera-scored)."""
+        return "mocap" if self.use_mocap else "camera"
+
     @classmethod
     def option_names(cls) -> frozenset:
         """Every option the constructor takes (``run-grid --option`` routes only these here)."""
