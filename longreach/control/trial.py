@@ -115,6 +115,8 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
         return x[0] if single else x
 
     driver.prepare_trial(q_start=one(q_start), task_frame=one(T_task), seed=one(seeds))
+    driver.need_camera(False)  # the approach: the tags are not in view yet
+    camera_needed = False
     joint = JointVelocityControl(robot, B, gains.k_joint, joints=[j for j in range(n) if j != boom])
     pi = BoomPI(B, gains.boom_kp, gains.boom_ki, gains.boom_integral_max_m, gains.boom_pi)
     filt = PoseFilter(B, gains.filter_alpha)
@@ -192,6 +194,9 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
                     q_kin[go_hold, boom] = q[go_hold, boom]
                 phase[go_hold] = HOLD
                 t_phase[go_hold] = t
+            if go_hold.any() and not camera_needed:
+                driver.need_camera(True)  # from the hold on the tags must be in view
+                camera_needed = True
             go_run = (phase == HOLD) & (t - t_phase >= timing.hold_s - 1e-9) & filt.valid
             if go_run.any():
                 phase[go_run] = RUN
@@ -295,6 +300,7 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
                 phase[b] = FAILED
                 reason[b] = reason[b] or f"{driver.backend}: {exc}"
         driver.safe_stop(str(exc))
+    driver.need_camera(False)
     try:
         driver.command_velocity(one(np.zeros((B, n))))
     except HardwareError:
@@ -362,9 +368,11 @@ def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames,
             data["boom_wheel_m"] = wheel[b, m]
             data["source"] = truth  # per sample: evaluation checks each row against the trial's truth
             df = pd.DataFrame(data)
-        else:
-            df = pd.DataFrame({c: pd.Series(dtype=float) for c in ("t_s", "x_m", "y_m", "z_m")})
-            df["source"] = pd.Series(dtype=str)
+        else:  # no sample (the trial failed before its lap): the same columns, no rows
+            cols = ["t_s", "x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m", *jcols,
+                    f"{robot.joint_names[boom]}_ref_m", "boom_wheel_m"]
+            df = pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
+            df["source"] = pd.Series(dtype=object)
         ok = phase[b] == DONE
         stats = {"source": truth, "max_camera_error_m": float(max_err[b]),
                  "rms_camera_error_m": float(np.sqrt(sum_err2[b] / n_err[b])) if n_err[b] else float("nan"),

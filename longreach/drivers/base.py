@@ -125,6 +125,12 @@ class RobotDriver(abc.ABC):
         ``q_start`` itself). Never required for correctness of the trial loop."""
         self._prepare_trial(**setup)
 
+    def need_camera(self, needed: bool) -> None:
+        """The trial loop servoes on the camera from now on (``True``: the hold and the lap) or
+        no longer does (``False``: the approach, between trials). A backend that faults on lost
+        tags checks only while it is needed (the tags are not in view during the approach)."""
+        self._need_camera(bool(needed))
+
     def wait_tick(self) -> float:
         """Advance to the next control period; returns the new controller time (s)."""
         return self._wait_tick()
@@ -177,6 +183,9 @@ class RobotDriver(abc.ABC):
     def _wait_tick(self) -> float: ...
 
     def _prepare_trial(self, **setup) -> None:
+        pass
+
+    def _need_camera(self, needed: bool) -> None:
         pass
 
     def _stop(self) -> None:

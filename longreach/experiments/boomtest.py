@@ -36,6 +36,12 @@ class BoomTestResult:
     def metrics(self) -> dict:
         d = self.log
         t = d["t_s"].to_numpy()
+        if len(t) < 3:  # the trial failed before its lap (a fault): nothing to measure
+            nan = float("nan")
+            return {"status": self.status, "reason": self.reason, "laps": self.laps, "n_samples": int(len(t)),
+                    "cmd_swing_m": nan, "real_swing_m": nan, "ratio": nan, "lag_s": nan,
+                    "boom_rms_error_m": nan, "boom_max_error_m": nan, "task_p95_m": nan,
+                    "published": {"ratio": 0.40, "lag_s": 1.0}}
         lap_s = t[-1] / self.laps if len(t) else 1.0
         cmd, real, ref = (d[c].to_numpy() for c in ("d3_pos", "d3_real", "d3_ref"))
         swings = []
@@ -54,7 +60,7 @@ class BoomTestResult:
         from scipy.spatial import cKDTree
 
         dist, _ = cKDTree(self.reference).query(d[["x_m", "y_m", "z_m"]].to_numpy())
-        return {"status": self.status, "reason": self.reason, "laps": self.laps,
+        return {"status": self.status, "reason": self.reason, "laps": self.laps, "n_samples": int(len(t)),
                 "cmd_swing_m": float(sw[0]), "real_swing_m": float(sw[1]), "ratio": float(sw[1] / sw[0]),
                 "lag_s": lag, "boom_rms_error_m": float(np.sqrt(np.mean(err**2))),
                 "boom_max_error_m": float(np.max(np.abs(err))), "task_p95_m": float(np.percentile(dist, 95)),

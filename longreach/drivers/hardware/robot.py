@@ -144,6 +144,7 @@ class HardwareRobot(RobotDriver):
         self._last_cmd: dict[int, tuple] = {}
         self._v_carry: dict[int, float] = {}  # velocity-mode motors: rounding carried to the next frame
         self._dxl_read: dict = {}
+        self._camera_needed: float | None = None  # controller time since the trial servoes on the camera
         self._dxl_t = -np.inf
         self.fault_log: list[tuple[float, str]] = []
 
@@ -393,10 +394,12 @@ class HardwareRobot(RobotDriver):
                 if obs is not None:
                     s.tag_pose = self._camera.tracker.filter.current(t)
                 cam = self.cfg.camera
-                if cam.required:
-                    last = seen if seen is not None else 0.0
+                if cam.required and self._camera_needed is not None:
+                    # only while the trial servoes on the camera, counted from when it began to
+                    last = max(self._camera_needed, -np.inf if seen is None else seen)
                     if t - last > cam.lost_timeout_s:
-                        since = "since start" if seen is None else f"for {(t - seen) * 1e3:.0f} ms"
+                        since = ("since the hold began" if seen is None or seen < self._camera_needed
+                                 else f"for {(t - seen) * 1e3:.0f} ms")
                         raise HardwareError(f"lost tags: no AprilTag of the board seen {since} "
                                             f"(limit {cam.lost_timeout_s * 1e3:.0f} ms)")
             if self._mocap is not None:
@@ -457,6 +460,12 @@ class HardwareRobot(RobotDriver):
             if task_frame is not None:
                 self.world.set_board(task_frame)
             self.world.reseed(seed)
+
+    def _need_camera(self, needed: bool) -> None:
+        if not needed:
+            self._camera_needed = None
+        elif self._camera_needed is None:
+            self._camera_needed = self.clock()
 
     def set_payload(self, load_n: float) -> None:
         """Hang ``load_n`` (N) at the tip: only the emulated world can (on the robot a person does)."""

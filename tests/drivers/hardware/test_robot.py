@@ -133,6 +133,7 @@ def test_lost_tags_end_safely(robot):
             time.sleep(0.05)
             s = drv.read_sensors()
         assert sorted(s.tag_poses) == [0, 1, 2, 3] and s.tag_pose is not None
+        drv.need_camera(True)  # the trial servoes on the camera from here on
         cam.occluded = True
         with pytest.raises(HardwareError, match="lost tags"):
             t_end = time.monotonic() + 5
@@ -140,6 +141,32 @@ def test_lost_tags_end_safely(robot):
                 drv.command_velocity(np.zeros(6))
                 drv.read_sensors()
                 drv.wait_tick()
+        assert_ended_safely(drv)
+
+
+def test_a_required_camera_is_checked_only_while_the_trial_needs_it(robot):
+    """During the approach the board is not in view: ``required = true`` must not fault there;
+    from the hold on (``need_camera(True)``) losing the tags for ``lost_timeout_s`` does."""
+    with emulated(robot, camera="config") as drv:
+        drv.cfg.camera.required = True
+        drv.emulators["camera"].occluded = True  # the approach: no tag in view
+        t_end = time.monotonic() + 3 * drv.cfg.camera.lost_timeout_s
+        while time.monotonic() < t_end:
+            drv.command_velocity(np.array([0.05, 0, 0, 0, 0, 0]))
+            drv.read_sensors()
+            drv.wait_tick()
+        assert drv.fault is None
+        drv.need_camera(True)
+        t_needed = drv.clock()
+        with pytest.raises(HardwareError, match="lost tags: no AprilTag of the board seen since the hold began"):
+            t_end = time.monotonic() + 5
+            while time.monotonic() < t_end:
+                drv.command_velocity(np.zeros(6))
+                drv.read_sensors()
+                drv.wait_tick()
+        t_fault = drv.fault_log[-1][0]
+        # counted from when the camera became needed, not from start-up
+        assert t_fault - t_needed >= drv.cfg.camera.lost_timeout_s
         assert_ended_safely(drv)
 
 
@@ -227,7 +254,8 @@ def test_a_stopped_spool_does_not_creep(robot):
     from longreach.drivers.hardware.cubemars import DEFAULT_MODELS, float_to_uint, uint_to_float
 
     m = DEFAULT_MODELS["AK60-6"]
-    assert uint_to_float(float_to_uint(0.0, -m.v_max, m.v_max, 12), -m.v_max, m.v_max, 12) == pytest.approx(-0.011, abs=1e-3)
+    assert uint_to_float(float_to_uint(0.0, -m.v_max, m.v_max, 12), -m.v_max, m.v_max, 12) == pytest.approx(
+        -m.v_max / 4095, rel=1e-6)
     with emulated(robot, period_s=0.01) as drv:
         emu = drv.emulators["ak"]["d3"]
         p0 = emu.p
