@@ -15,9 +15,9 @@ Layout (see ``calibrations/giraf.toml`` for the paper's robot)::
     bitrate = 1000000
     protocol = "legacy"          # or "v3" (extended IDs (8 << 8) | id)
     timeout_ms = 20
-    [hardware.can.models.AK70-10]  # adds to / overrides the built-in AK60-6, AK70-10, AK80-9
-    v_max_rad_s = 50.0
-    t_max_nm = 25.0
+    [hardware.can.models."AK70-10"]  # overrides fields of the manufacturer's table (cubemars.py,
+    v_max_rad_s = 50.0             # source cited there) or adds a model: v_max_rad_s, t_max_nm,
+    t_max_nm = 25.0                # p_max_rad, kp_max, kd_max, temperature ("uint8" | "int8")
 
     [hardware.joints.theta1]     # one table per joint of [kinematics] joints
     device = "ak"                # "ak" or "dynamixel"
@@ -65,7 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
-from .cubemars import DEFAULT_MODELS, PROTOCOLS, AKModel
+from .cubemars import DEFAULT_MODELS, PROTOCOLS, AKModel, models_with
 
 
 @dataclass
@@ -185,9 +185,7 @@ def parse_hardware(robot, table: dict | None = None, **overrides) -> HardwareCon
         raise ConfigError(f"{src}: no [hardware] table; the hardware backend needs the robot's devices "
                           f"(see calibrations/giraf.toml)")
     can_t = dict(hw.get("can", {}))
-    models = dict(DEFAULT_MODELS)
-    for name, m in can_t.get("models", {}).items():
-        models[name] = AKModel.from_dict(name, m)
+    models = models_with(can_t.get("models", {}))  # the manufacturer's table, the file's overrides on top
     can = CanConfig(interface=str(overrides.get("can_interface") or can_t.get("interface", "socketcan")),
                     channel=str(overrides.get("can_channel") or can_t.get("channel", "can0")),
                     bitrate=_f(can_t, "bitrate", 1_000_000, where, int),

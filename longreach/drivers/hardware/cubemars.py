@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ...errors import ConfigError, HardwareError, HardwareTimeout
 
@@ -47,9 +47,13 @@ ERROR_CODES = {
 }
 
 
+TEMPERATURE_ENCODINGS = ("uint8", "int8")
+
+
 @dataclass(frozen=True)
 class AKModel:
-    """Ranges of the MIT-mode fields (symmetric for p, v, t; from 0 for kp, kd)."""
+    """Ranges of the MIT-mode fields (symmetric for p, v, t; from 0 for kp, kd) and how the
+    reply's temperature byte is read (``uint8``: 0…255 °C; ``int8``: −128…127 °C)."""
 
     name: str
     v_max: float  # rad/s
@@ -57,23 +61,84 @@ class AKModel:
     p_max: float = 12.5  # rad
     kp_max: float = 500.0
     kd_max: float = 5.0
+    temperature: str = "uint8"
+
+    #: robot-file keys ([hardware.can.models."NAME"]) → field
+    KEYS = {"v_max_rad_s": "v_max", "t_max_nm": "t_max", "p_max_rad": "p_max", "kp_max": "kp_max",
+            "kd_max": "kd_max", "temperature": "temperature"}
 
     @classmethod
-    def from_dict(cls, name: str, d: dict) -> "AKModel":
-        try:
-            return cls(name=name, v_max=float(d["v_max_rad_s"]), t_max=float(d["t_max_nm"]),
-                       p_max=float(d.get("p_max_rad", 12.5)), kp_max=float(d.get("kp_max", 500.0)),
-                       kd_max=float(d.get("kd_max", 5.0)))
-        except KeyError as exc:
-            raise ConfigError(f"motor model '{name}': missing {exc} (needs v_max_rad_s, t_max_nm)") from None
+    def from_dict(cls, name: str, d: dict, base: "AKModel | None" = None) -> "AKModel":
+        """A model from a robot file's table; keys it leaves out come from ``base`` (the
+        manufacturer's table for a known model), a new model needs at least v and t."""
+        unknown = sorted(set(d) - set(cls.KEYS))
+        if unknown:
+            raise ConfigError(f"motor model '{name}': unknown key(s) {', '.join(unknown)} "
+                              f"(known: {', '.join(cls.KEYS)})")
+        if base is None:
+            missing = [k for k in ("v_max_rad_s", "t_max_nm") if k not in d]
+            if missing:
+                raise ConfigError(f"motor model '{name}': missing {', '.join(missing)} (a model not in the "
+                                  f"manufacturer's table needs v_max_rad_s, t_max_nm)")
+            base = cls(name=name, v_max=1.0, t_max=1.0)
+        kw = {}
+        for key, fld in cls.KEYS.items():
+            if key not in d:
+                continue
+            if fld == "temperature":
+                kw[fld] = str(d[key])
+                continue
+            try:
+                kw[fld] = float(d[key])
+            except (TypeError, ValueError):
+                raise ConfigError(f"motor model '{name}': {key} must be a number, got {d[key]!r}") from None
+            if not (kw[fld] > 0 and kw[fld] < float("inf")):
+                raise ConfigError(f"motor model '{name}': {key} must be a positive finite number, got {d[key]!r}")
+        if kw.get("temperature", base.temperature) not in TEMPERATURE_ENCODINGS:
+            raise ConfigError(f"motor model '{name}': temperature must be one of {', '.join(TEMPERATURE_ENCODINGS)}, "
+                              f"got {kw['temperature']!r}")
+        return replace(base, name=name, **kw)
 
 
-# The vendor's ranges (P ±12.5 rad, Kp 0–500, Kd 0–5 for all); more models go in the robot file.
+# The manufacturer's MIT-mode ranges, in one place. Source: TMotorCANControl
+# (neurobionics/TMotorCANControl, src/TMotorCANControl/mit_can.py, ``MIT_Params``: "Thresholds
+# are in the datasheet for the motor on cubemars.com"), which agrees with the CubeMars "AK Series
+# Actuator Driver Manual" MIT-mode tables: P ±12.5 rad, Kp 0–500, Kd 0–5 for every model, and
+#   model     V (rad/s)  T (N·m)
+#   AK60-6    ±50        ±15
+#   AK70-10   ±50        ±25
+#   AK80-9    ±50        ±18
+#   AK10-9    ±50        ±65
+#   AK80-6    ±76        ±12
+#   AK80-64   ±8         ±144
+# The reply's temperature byte is read unsigned (``temp = int(data[6])`` there: 0xC8 is 200 °C,
+# an overheating motor, never −56 °C). A firmware that sends it signed is set with
+# ``temperature = "int8"`` in the robot file's [hardware.can.models."NAME"], which overrides any
+# field of this table (or adds a model).
+MANUFACTURER_SOURCE = "TMotorCANControl mit_can.py MIT_Params / CubeMars AK Series Actuator Driver Manual (MIT mode)"
 DEFAULT_MODELS = {
-    "AK60-6": AKModel("AK60-6", v_max=45.0, t_max=15.0),
+    "AK60-6": AKModel("AK60-6", v_max=50.0, t_max=15.0),
     "AK70-10": AKModel("AK70-10", v_max=50.0, t_max=25.0),
     "AK80-9": AKModel("AK80-9", v_max=50.0, t_max=18.0),
+    "AK10-9": AKModel("AK10-9", v_max=50.0, t_max=65.0),
+    "AK80-6": AKModel("AK80-6", v_max=76.0, t_max=12.0),
+    "AK80-64": AKModel("AK80-64", v_max=8.0, t_max=144.0),
 }
+
+
+def models_with(overrides: dict | None) -> dict[str, AKModel]:
+    """The manufacturer's table with a robot file's ``[hardware.can.models]`` applied."""
+    models = dict(DEFAULT_MODELS)
+    for name, t in (overrides or {}).items():
+        if not isinstance(t, dict):
+            raise ConfigError(f"motor model '{name}': must be a table of ranges, got {t!r}")
+        models[name] = AKModel.from_dict(name, t, DEFAULT_MODELS.get(name))
+    return models
+
+
+def decode_temperature(byte: int, encoding: str = "uint8") -> int:
+    b = int(byte) & 0xFF
+    return b - 256 if encoding == "int8" and b > 127 else b
 
 
 def float_to_uint(x: float, x_min: float, x_max: float, bits: int) -> int:
@@ -161,7 +226,7 @@ def unpack_reply(data: bytes, model: AKModel) -> MotorReply:
     pi = (d[1] << 8) | d[2]
     vi = (d[3] << 4) | (d[4] >> 4)
     ti = ((d[4] & 0xF) << 8) | d[5]
-    temp = d[6] - 256 if len(d) > 6 and d[6] > 127 else (d[6] if len(d) > 6 else 0)
+    temp = decode_temperature(d[6], m.temperature) if len(d) > 6 else 0
     return MotorReply(driver_id=d[0], p=uint_to_float(pi, -m.p_max, m.p_max, 16),
                       v=uint_to_float(vi, -m.v_max, m.v_max, 12), t=uint_to_float(ti, -m.t_max, m.t_max, 12),
                       temperature_c=int(temp), error=d[7] if len(d) > 7 else 0)

@@ -24,12 +24,78 @@ def test_special_frames_are_seven_ff_then_the_code():
     assert SET_ZERO == bytes.fromhex("FFFFFFFFFFFFFFFE")
 
 
-def test_model_table_has_the_vendor_ranges():
-    assert (DEFAULT_MODELS["AK60-6"].v_max, DEFAULT_MODELS["AK60-6"].t_max) == (45.0, 15.0)
-    assert (DEFAULT_MODELS["AK70-10"].v_max, DEFAULT_MODELS["AK70-10"].t_max) == (50.0, 25.0)
-    assert (DEFAULT_MODELS["AK80-9"].v_max, DEFAULT_MODELS["AK80-9"].t_max) == (50.0, 18.0)
-    for m in DEFAULT_MODELS.values():
-        assert (m.p_max, m.kp_max, m.kd_max) == (12.5, 500.0, 5.0)
+# The manufacturer's MIT-mode ranges, typed here from TMotorCANControl's ``MIT_Params``
+# (neurobionics/TMotorCANControl, src/TMotorCANControl/mit_can.py; "Thresholds are in the
+# datasheet for the motor on cubemars.com"): (P_max, V_max, T_max, Kp_max, Kd_max).
+VENDOR = {"AK60-6": (12.5, 50.0, 15.0, 500.0, 5.0), "AK70-10": (12.5, 50.0, 25.0, 500.0, 5.0),
+          "AK80-9": (12.5, 50.0, 18.0, 500.0, 5.0), "AK10-9": (12.5, 50.0, 65.0, 500.0, 5.0),
+          "AK80-6": (12.5, 76.0, 12.0, 500.0, 5.0), "AK80-64": (12.5, 8.0, 144.0, 500.0, 5.0)}
+
+
+def vendor_decode(data: bytes, model: str):
+    """An independent decoder of an MIT reply, from the documented formula: bytes 1–2 position
+    (16 bits), 3 and the high nibble of 4 velocity (12), the low nibble of 4 and 5 torque (12),
+    x = u·(max − min)/(2^bits − 1) + min; byte 6 temperature as an unsigned byte, 7 error."""
+    P, V, T, _, _ = VENDOR[model]
+    u16 = data[1] * 256 + data[2]
+    v12 = data[3] * 16 + data[4] // 16
+    t12 = (data[4] % 16) * 256 + data[5]
+    return (u16 * 2 * P / 65535 - P, v12 * 2 * V / 4095 - V, t12 * 2 * T / 4095 - T, data[6], data[7])
+
+
+def test_model_table_is_the_manufacturers():
+    for name, (P, V, T, KP, KD) in VENDOR.items():
+        m = DEFAULT_MODELS[name]
+        assert (m.p_max, m.v_max, m.t_max, m.kp_max, m.kd_max) == (P, V, T, KP, KD), name
+        assert m.temperature == "uint8"
+
+
+def test_replies_decode_like_the_documented_formula_for_every_model():
+    rng = np.random.default_rng(5)
+    for name in VENDOR:
+        for _ in range(200):
+            data = bytes(rng.integers(0, 256, 8, dtype=np.uint8).tolist())
+            r = unpack_reply(data, DEFAULT_MODELS[name])
+            p, v, t, temp, err = vendor_decode(data, name)
+            assert (r.p, r.v, r.t) == pytest.approx((p, v, t), abs=1e-9), (name, data.hex())
+            assert (r.temperature_c, r.error) == (temp, err)
+
+
+def test_an_overheating_motor_reads_hot_not_frozen():
+    # 0xC8 = 200 °C unsigned (the manufacturer's reading); a signed reading said −56 °C
+    r = unpack_reply(bytes([1, 0x80, 0, 0x80, 0x08, 0, 0xC8, 0]), DEFAULT_MODELS["AK60-6"])
+    assert r.temperature_c == 200
+
+
+def test_the_robot_file_overrides_the_table_field_by_field(robot_file):
+    from longreach.drivers.hardware.config import parse_hardware
+    from longreach.robot import Robot
+
+    robot = Robot.load(robot_file)
+    table = dict(robot.extra["hardware"])
+    table["can"] = dict(table.get("can", {}), models={"AK60-6": {"v_max_rad_s": 45.0, "temperature": "int8"},
+                                                      "AK99-1": {"v_max_rad_s": 30.0, "t_max_nm": 3.0}})
+    cfg = parse_hardware(robot, table=table)
+    m = cfg.can.models["AK60-6"]
+    assert (m.v_max, m.t_max, m.p_max, m.temperature) == (45.0, 15.0, 12.5, "int8")  # the rest from the table
+    assert unpack_reply(bytes([1, 0x80, 0, 0x80, 0x08, 0, 0xC8, 0]), m).temperature_c == -56
+    assert (cfg.can.models["AK99-1"].v_max, cfg.can.models["AK99-1"].kp_max) == (30.0, 500.0)
+    assert cfg.can.models["AK80-9"] == DEFAULT_MODELS["AK80-9"]
+    for bad, match in (({"AK60-6": {"v_max": 45.0}}, "unknown key"), ({"AK60-6": {"temperature": "signed"}}, "int8"),
+                       ({"AK99-1": {"v_max_rad_s": 30.0}}, "t_max_nm"), ({"AK60-6": {"t_max_nm": -1}}, "positive")):
+        table["can"] = {"models": bad}
+        with pytest.raises(ConfigError, match=match):
+            parse_hardware(robot, table=table)
+
+
+def test_the_giraf_robot_file_uses_the_manufacturers_ranges(robot_file):
+    from longreach.drivers.hardware.config import parse_hardware
+    from longreach.robot import Robot
+
+    cfg = parse_hardware(Robot.load(robot_file))
+    for name in ("AK60-6", "AK70-10", "AK80-9"):
+        m = cfg.can.models[name]
+        assert (m.p_max, m.v_max, m.t_max, m.kp_max, m.kd_max) == VENDOR[name]
 
 
 def test_float_to_uint_formula_and_clamping():
