@@ -7,9 +7,11 @@ the robot file's ``[hardware.safety]`` table::
     [hardware.safety]
     workspace_min_m = [-3.5, -3.5, -0.5]    # base frame, tip position
     workspace_max_m = [3.5, 3.5, 3.5]
-    max_deflection_m = 0.25                 # static gravity sag at the tip
+    max_deflection_m = 0.25                 # static sag at the tip, by the boom model
     watchdog_periods = 2                    # missed 100 Hz periods before a safe stop
 
+The deflection is the boom model's (``BoomModel.deflection`` through ``Arm``: the robot
+description's boom by default, or the model the driver is given, with all its effects).
 A command that would carry the tip out of the box (further than it already is) or
 sag the boom past the limit is refused with a ``HardwareError``; motion back inside is
 always allowed, so a robot that starts outside can be driven home.
@@ -29,6 +31,15 @@ from ...errors import ConfigError, HardwareError
 log = logging.getLogger(__name__)
 
 
+def nominal_model(robot):
+    """The robot description's boom (its EI, mass per length, end mass, g) as a ``BoomModel``:
+    what the controller believes when no calibration is given."""
+    from ...physics.model import BoomModel
+
+    return BoomModel(kind="static", params={"gravity_bending": {"EI": robot.EI_Nm2}}, rho=robot.rho_kg_m,
+                     end_mass=robot.end_mass_kg, g=robot.g)
+
+
 @dataclass
 class SafetyLimits:
     robot: object
@@ -36,9 +47,18 @@ class SafetyLimits:
     workspace_max_m: np.ndarray | None = None
     max_deflection_m: float | None = None
     watchdog_periods: float = 2.0
+    model: object = None  # the static BoomModel the deflection limit is judged with (None: nominal)
+
+    def __post_init__(self):
+        from ...physics.arm import Arm
+
+        if self.model is None:
+            self.model = nominal_model(self.robot)
+        # the physics lives in the model (its base law and every effect it carries), not here
+        self._arm = Arm(self.robot, self.model)
 
     @classmethod
-    def from_robot(cls, robot, table: dict | None = None) -> "SafetyLimits":
+    def from_robot(cls, robot, table: dict | None = None, model=None) -> "SafetyLimits":
         t = dict(table if table is not None else robot.extra.get("hardware", {}).get("safety", {}))
         lo, hi = t.get("workspace_min_m"), t.get("workspace_max_m")
         try:
@@ -49,7 +69,7 @@ class SafetyLimits:
         if lo is not None and hi is not None and np.any(lo >= hi):
             raise ConfigError(f"{robot.source}: [hardware.safety] workspace_min_m must be below workspace_max_m")
         dmax = t.get("max_deflection_m")
-        return cls(robot, lo, hi, None if dmax is None else float(dmax), float(t.get("watchdog_periods", 2)))
+        return cls(robot, lo, hi, None if dmax is None else float(dmax), float(t.get("watchdog_periods", 2)), model)
 
     def _outside(self, p) -> float:
         """Distance (m) of tip position ``p`` outside the box (0 inside)."""
@@ -60,13 +80,10 @@ class SafetyLimits:
             d = max(d, float(np.max(p - self.workspace_max_m)))
         return max(d, 0.0)
 
-    def deflection_m(self, q) -> float:
-        r = self.robot
-        L = max(float(r.cantilever_length(q[r.boom_joint])), 0.0)
-        pitch = float(q[r.boom_joint - 1])
-        F = r.end_mass_kg * r.g
-        w = r.rho_kg_m * r.g
-        return abs(np.cos(pitch)) * (F * L ** 3 / 3 + w * L ** 4 / 8) / r.EI_Nm2
+    def deflection_m(self, q, load_n: float = 0.0) -> float:
+        """The boom's static tip deflection (m) at ``q`` by the model."""
+        delta, _ = self._arm.deflection(np.asarray(q, dtype=float), load_n)
+        return abs(float(delta))
 
     def check(self, q, qd, period_s: float) -> None:
         """Raise HardwareError if commanding ``qd`` from ``q`` for one period breaks a limit."""

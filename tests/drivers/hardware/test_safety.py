@@ -43,6 +43,32 @@ def test_deflection_limit(robot):
     lim.check(q, np.array([0, 1.0, 0, 0, 0, 0]), 0.01)  # raising the boom reduces the sag
 
 
+def test_deflection_limit_uses_the_boom_model_with_its_effects(robot):
+    """The limit is judged by the physics (``BoomModel``), not a re-typed formula: a model with a
+    compliant shoulder sags more, and the limit sees exactly the model's deflection."""
+    from longreach.physics.model import BoomModel
+
+    stiff = BoomModel(kind="static", params={"gravity_bending": {"EI": robot.EI_Nm2}}, rho=robot.rho_kg_m,
+                      end_mass=robot.end_mass_kg, g=robot.g)
+    soft = stiff.with_effect("shoulder_compliance", {"k": 50.0})
+    q = np.array([0.0, 0.3, 1.6, 0.0, 0.0, 0.0])
+    L = robot.cantilever_length(q[2])
+    for model in (stiff, soft):
+        lim = SafetyLimits.from_robot(robot, {"max_deflection_m": 0.05}, model=model)
+        assert lim.deflection_m(q) == pytest.approx(abs(float(model.deflection(L, 0.0, q[1])[0])), rel=1e-12)
+    d_stiff = SafetyLimits.from_robot(robot, {}, model=stiff).deflection_m(q)
+    d_soft = SafetyLimits.from_robot(robot, {}, model=soft).deflection_m(q)
+    assert d_soft > 1.5 * d_stiff
+    # the default is the robot description's boom
+    assert SafetyLimits.from_robot(robot, {}).deflection_m(q) == pytest.approx(d_stiff, rel=1e-12)
+    # a limit between the two: only the compliant model refuses to extend the boom further
+    mid = 0.5 * (d_stiff + d_soft)
+    out = np.array([0, 0, 0.4, 0, 0, 0])
+    SafetyLimits.from_robot(robot, {"max_deflection_m": mid}, model=stiff).check(q, out, 0.01)
+    with pytest.raises(HardwareError, match="deflection"):
+        SafetyLimits.from_robot(robot, {"max_deflection_m": mid}, model=soft).check(q, out, 0.01)
+
+
 def test_bad_safety_table(robot):
     with pytest.raises(ConfigError, match="workspace"):
         SafetyLimits.from_robot(robot, {"workspace_min_m": [1, 1, 1], "workspace_max_m": [0, 0, 0]})
