@@ -7,7 +7,9 @@ with torque off), Torque Enable 64, Goal Velocity 104 (0.229 rpm/LSB), Profile V
 112, Goal Position 116, Present Velocity 128, Present Position 132; 4096 ticks/rev.
 
 Every transfer is retried (``retries``) and then raised as a ``HardwareError`` that
-names the port and the servo ID, with the SDK's own reason.
+names the port and the servo ID, with the SDK's own reason. Every status packet's error
+byte is checked (the sync read's too, which the SDK's ``GroupSyncRead`` drops): a
+hardware alert (bit 7) is raised at once with the servo's Hardware Error Status.
 """
 
 from __future__ import annotations
@@ -35,6 +37,11 @@ MODE_VELOCITY = 1
 MODE_POSITION = 3
 MODE_EXTENDED_POSITION = 4
 
+ALERT_BIT = 0x80  # status packet error byte: the device has a hardware error (Protocol 2.0)
+# Hardware Error Status (address 70) bits of the XL430 (ROBOTIS e-Manual)
+HARDWARE_ERRORS = {0x01: "input voltage error", 0x04: "overheating", 0x08: "motor encoder error",
+                   0x10: "electrical shock", 0x20: "overload"}
+
 TICKS_PER_REV = 4096
 RPM_PER_LSB = 0.229
 XL430_W250_MODEL = 1060
@@ -59,6 +66,10 @@ def rad_s_to_velocity_raw(w) -> int:
 def signed32(u: int) -> int:
     u &= 0xFFFFFFFF
     return u - (1 << 32) if u & 0x80000000 else u
+
+
+def _le(data) -> int:
+    return int.from_bytes(bytes(data), "little")
 
 
 def le32(value: int) -> list[int]:
@@ -133,6 +144,8 @@ class DynamixelBus:
                 result, error = out
             if result == sdk.COMM_SUCCESS and error == 0:
                 return value
+            if result == sdk.COMM_SUCCESS and error & ALERT_BIT:
+                raise self.alert(dxl_id, what)  # the servo's own report: a retry does not clear it
             log.debug("Dynamixel ID %s %s: attempt %d failed (%s, error %s)", dxl_id, what, attempt + 1,
                       result, error)
         raise self._fail(dxl_id, what, result, error)
@@ -152,6 +165,23 @@ class DynamixelBus:
     def write4(self, dxl_id: int, addr: int, value: int) -> None:
         self._call(dxl_id, f"write of address {addr}", self.ph.write4ByteTxRx, dxl_id, addr,
                    int(value) & 0xFFFFFFFF)
+
+    def alert(self, dxl_id: int, what: str) -> HardwareError:
+        """The error for a status packet with the alert bit set, naming the servo's Hardware
+        Error Status (address 70) when it can be read."""
+        detail = ""
+        try:
+            with self.lock:
+                status, result, _ = self.ph.read1ByteTxRx(self.port, dxl_id, ADDR_HARDWARE_ERROR)
+            import dynamixel_sdk as sdk
+
+            if result == sdk.COMM_SUCCESS:
+                names = [n for bit, n in HARDWARE_ERRORS.items() if status & bit]
+                detail = f" (hardware error status 0x{status:02X}: {', '.join(names) or 'no bit named'})"
+        except Exception as exc:  # naming the cause must not hide the alert itself
+            log.debug("reading the hardware error status of ID %s: %s", dxl_id, exc)
+        return HardwareError(f"Dynamixel ID {dxl_id} on {self.port_name}: hardware alert during {what}{detail}; "
+                             f"the servo shuts its torque off until it is rebooted")
 
     def find_silent(self, ids) -> list[int]:
         """IDs that do not answer a ping (after retries): used to name the culprit of a group failure."""
@@ -195,26 +225,44 @@ class ServoGroup:
         self._writer = sdk.GroupSyncWrite(bus.port, bus.ph, ADDR_GOAL_POSITION, 4)
 
     def read(self) -> dict[int, ServoReading]:
+        """Present velocity + position of every servo, each status packet checked.
+
+        The SDK's ``GroupSyncRead.rxPacket`` throws every status packet's error byte away, so a
+        servo reporting a hardware alert (overload, overheating, voltage …) would be read as
+        fine. Here each status is received with ``readRx`` and its error byte kept: an alert
+        ends the read at once (it is the servo's own report, a retry does not clear it); an
+        instruction error (e.g. the servo saw a bad CRC) or a lost/corrupt packet is retried.
+        """
         import dynamixel_sdk as sdk
 
         if not self.ids:
             return {}
-        result = sdk.COMM_TX_FAIL
+        result, error, culprit = sdk.COMM_TX_FAIL, 0, None
         for attempt in range(self.bus.retries):
             with self.bus.lock:
-                result = self._reader.txRxPacket()
+                result = self._reader.txPacket()
                 if result == sdk.COMM_SUCCESS:
                     out = {}
                     for i in self.ids:
-                        if not self._reader.isAvailable(i, ADDR_PRESENT_VELOCITY, 8):
+                        data, result, error = self.bus.ph.readRx(self.bus.port, i, 8)
+                        culprit = i
+                        if result != sdk.COMM_SUCCESS:
+                            break
+                        if error & ALERT_BIT:
+                            raise self.bus.alert(i, "sync read")
+                        if error:
+                            break
+                        if len(data) != 8:
                             result = sdk.COMM_RX_CORRUPT
                             break
-                        out[i] = ServoReading(
-                            ticks=signed32(self._reader.getData(i, ADDR_PRESENT_POSITION, 4)),
-                            velocity_raw=signed32(self._reader.getData(i, ADDR_PRESENT_VELOCITY, 4)))
+                        out[i] = ServoReading(ticks=signed32(_le(data[4:8])), velocity_raw=signed32(_le(data[0:4])))
                     else:
                         return out
-            log.debug("sync read of %s: attempt %d failed (%s)", self.ids, attempt + 1, result)
+            log.debug("sync read of %s: attempt %d failed at ID %s (%s, error %s)", self.ids, attempt + 1,
+                      culprit, result, error)
+        if result == sdk.COMM_SUCCESS and error:  # the servo answered, with an error status
+            raise HardwareError(f"Dynamixel ID {culprit} on {self.bus.port_name}: sync read failed after "
+                                f"{self.bus.retries} tries: {self.bus.ph.getRxPacketError(error).strip()}")
         silent = self.bus.find_silent(self.ids)
         who = ", ".join(str(i) for i in silent) if silent else "/".join(str(i) for i in self.ids)
         raise HardwareError(
@@ -223,6 +271,8 @@ class ServoGroup:
         )
 
     def write_goal_ticks(self, goals: dict[int, int]) -> None:
+        """One sync write of goal positions. A sync write is broadcast and answered by no status
+        packet (Protocol 2.0): a servo's alert shows in the sync read of the same tick."""
         import dynamixel_sdk as sdk
 
         self._writer.clearParam()

@@ -127,8 +127,30 @@ def test_a_silent_servo_is_named_after_the_retries(bus, emu):
 
 def test_hardware_alert_bit_is_an_error(bus, emu):
     emu.alert(11)
-    with pytest.raises(HardwareError, match="ID 11 .*Hardware error"):
+    n = len(emu.log)
+    with pytest.raises(HardwareError, match=r"ID 11 .*hardware alert during read of address 11 "
+                                            r"\(hardware error status 0x20: overload\)"):
         bus.read1(11, ADDR_OPERATING_MODE)
+    assert len(emu.log) - n == 2  # no retries of a report that persists: the read, then address 70
+
+
+def test_the_sync_read_checks_every_status_packets_alert_bit(bus, emu):
+    """The SDK's GroupSyncRead drops each status packet's error byte: an alert in the middle of
+    motion must still stop the read, naming the servo and its hardware error."""
+    g = ServoGroup(bus, [11, 12, 13, 10])
+    assert set(g.read()) == {11, 12, 13, 10}
+    emu.alert(13, status=0x04)
+    with pytest.raises(HardwareError, match=r"Dynamixel ID 13 .*hardware alert during sync read "
+                                            r"\(hardware error status 0x04: overheating\)"):
+        g.read()
+    emu.alert(13, on=False)
+    assert set(g.read()) == {11, 12, 13, 10}
+
+
+def test_a_sync_read_status_with_an_instruction_error_is_retried_then_named(bus, emu):
+    g = ServoGroup(bus, [11, 12])
+    emu.corrupt(1)  # one status with a bad CRC: retried, the read succeeds
+    assert set(g.read()) == {11, 12}
 
 
 def test_missing_port_is_a_hardware_error():

@@ -123,6 +123,16 @@ def test_dynamixel_failure_is_retried_then_named_and_ends_safely(robot):
         assert_ended_safely(drv)
 
 
+def test_a_dynamixel_alert_during_motion_ends_safely(robot):
+    with emulated(robot) as drv:
+        run(drv, np.array([0, 0, 0, 0.3, 0, 0]), 0.1)
+        drv.emulators["dynamixel"].alert(12)
+        with pytest.raises(HardwareError, match=r"Dynamixel ID 12 .*hardware alert .*overload"):
+            run(drv, np.array([0, 0, 0, 0.3, 0, 0]), 0.5)
+        assert_ended_safely(drv)
+        assert "hardware alert" in drv.fault
+
+
 def test_lost_tags_end_safely(robot):
     with emulated(robot, camera="config") as drv:
         drv.cfg.camera.required = True

@@ -192,8 +192,16 @@ class DynamixelEmulator:
     def silence(self, dxl_id: int, on: bool = True) -> None:
         self.servos[dxl_id].silent = on
 
-    def alert(self, dxl_id: int, on: bool = True) -> None:
-        self.servos[dxl_id].alert = on
+    def alert(self, dxl_id: int, on: bool = True, status: int = 0x20) -> None:
+        """A hardware error in servo ``dxl_id`` (``status``: its Hardware Error Status bits, default
+        overload): every status packet carries the alert bit and, as the real servo does, its
+        torque goes off."""
+        with self._lock:
+            s = self.servos[dxl_id]
+            s.alert = on
+            s.table[70] = status if on else 0
+            if on:
+                s.table[64] = 0
 
     # ---- the outside world --------------------------------------------------------------
     def turn(self, dxl_id: int, ticks: float) -> None:
