@@ -36,6 +36,7 @@ Layout (see ``calibrations/giraf.toml`` for the paper's robot)::
     baudrate = 57600
     retries = 3
     gripper_id = 14              # optional
+    timeout_ms = 0               # a status may take at least this long (0: the SDK's ~36 ms)
 
     [hardware.encoder_wheel]
     id = 10
@@ -103,6 +104,7 @@ class DxlConfig:
     retries: int = 3
     gripper_id: int | None = None
     profile_velocity: int = 0
+    timeout_ms: float = 0.0  # a status may take at least this long (0: the SDK's rule, ~36 ms)
 
 
 @dataclass
@@ -243,7 +245,8 @@ def parse_hardware(robot, table: dict | None = None, **overrides) -> HardwareCon
                     baudrate=int(overrides.get("baudrate") or dt.get("baudrate", 57600)),
                     retries=_f(dt, "retries", 3, where, int),
                     gripper_id=None if dt.get("gripper_id") is None else int(dt["gripper_id"]),
-                    profile_velocity=_f(dt, "profile_velocity", 0, where, int))
+                    profile_velocity=_f(dt, "profile_velocity", 0, where, int),
+                    timeout_ms=_f(dt, "timeout_ms", 0.0, where))
     wt = dict(hw.get("encoder_wheel", {}))
     wheel = WheelConfig(id=None if wt.get("id", 10) is None else int(wt.get("id", 10)),
                         m_per_rev=_f(wt, "m_per_rev", 0.1725, where), sign=_f(wt, "sign", 1.0, where))

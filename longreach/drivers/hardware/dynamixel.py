@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from dataclasses import dataclass
 
 from ...errors import ConfigError, HardwareError, HardwareTimeout
@@ -77,11 +78,58 @@ def le32(value: int) -> list[int]:
     return [v & 0xFF, (v >> 8) & 0xFF, (v >> 16) & 0xFF, (v >> 24) & 0xFF]
 
 
+def _parse_statuses(buf: bytearray, ph, data_length: int):
+    """Complete Protocol 2.0 status packets at the front of ``buf`` (consumed from it):
+    (id, COMM result, error byte, unstuffed data)."""
+    import dynamixel_sdk as sdk
+
+    header = bytes([0xFF, 0xFF, 0xFD, 0x00])
+    while True:
+        start = buf.find(header)
+        if start < 0:
+            del buf[:max(0, len(buf) - 3)]
+            return
+        del buf[:start]
+        if len(buf) < 7:
+            return
+        length = buf[5] | (buf[6] << 8)
+        if length < 4 or length > 1024:
+            del buf[:1]
+            continue
+        if len(buf) < 7 + length:
+            return
+        raw = bytes(buf[:7 + length])
+        del buf[:7 + length]
+        crc = raw[-2] | (raw[-1] << 8)
+        if ph.updateCRC(0, raw, len(raw) - 2) != crc:
+            yield raw[4], sdk.COMM_RX_CORRUPT, 0, []
+            continue
+        body = _unstuff(raw[7:-2])  # instruction 0x55, error, parameters
+        if body[0] != 0x55:
+            continue
+        yield raw[4], sdk.COMM_SUCCESS, body[1], list(body[2:2 + data_length])
+
+
+def _unstuff(body: bytes) -> bytes:
+    """Undo the byte stuffing of a packet body (FF FF FD FD → FF FF FD)."""
+    out = bytearray()
+    i = 0
+    while i < len(body):
+        out.append(body[i])
+        if body[i] == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF \
+                and i + 1 < len(body) and body[i + 1] == 0xFD:
+            i += 1
+        i += 1
+    return bytes(out)
+
+
 class DynamixelBus:
     """One serial port of Protocol 2.0 servos, with retries that name the servo."""
 
-    def __init__(self, port: str, baudrate: int = 57600, retries: int = 3, read_block_s: float = 0.0005):
+    def __init__(self, port: str, baudrate: int = 57600, retries: int = 3, read_block_s: float = 0.0005,
+                 timeout_ms: float = 0.0):
         self.read_block_s = float(read_block_s)
+        self.timeout_ms = float(timeout_ms)  # a reply may take at least this long (0: the SDK's rule)
         self.port_name = str(port)
         self.baudrate = int(baudrate)
         self.retries = max(1, int(retries))
@@ -108,6 +156,15 @@ class DynamixelBus:
         # blocking read instead lets other threads (camera, emulators) run and saves CPU.
         if getattr(self.port, "ser", None) is not None:
             self.port.ser.timeout = self.read_block_s
+        if self.timeout_ms > 0:
+            # the SDK sets its packet timeout from a module constant; stretch it where needed
+            set_timeout = self.port.setPacketTimeout
+
+            def stretched(packet_length, _set=set_timeout, _port=self.port):
+                _set(packet_length)
+                _port.packet_timeout = max(_port.packet_timeout, self.timeout_ms)
+
+            self.port.setPacketTimeout = stretched
         return self
 
     def close(self) -> None:
@@ -165,6 +222,51 @@ class DynamixelBus:
     def write4(self, dxl_id: int, addr: int, value: int) -> None:
         self._call(dxl_id, f"write of address {addr}", self.ph.write4ByteTxRx, dxl_id, addr,
                    int(value) & 0xFFFFFFFF)
+
+    def packet_timeout_s(self, n_bytes: int) -> float:
+        """How long a reply of ``n_bytes`` may take: the SDK's own rule (wire time + twice the
+        USB latency timer + 2 ms), or ``timeout_ms`` when that is longer."""
+        import dynamixel_sdk.port_handler as sdk_port
+
+        sdk_ms = self.port.tx_time_per_byte * n_bytes + sdk_port.LATENCY_TIMER * 2.0 + 2.0
+        return max(sdk_ms, self.timeout_ms) / 1e3
+
+    def receive_statuses(self, ids, data_length: int) -> dict[int, tuple[int, int, list]]:
+        """The status packets of a sync read, one per servo: {id: (result, error byte, data)};
+        a servo missing from the dict did not answer in time.
+
+        All of them are read in as few reads of the port as they arrive in (the SDK reads
+        each packet in two or more reads, and every read gives up the GIL: behind busy
+        threads each costs a thread switch, ~5 ms, and a sync read of five servos took 100 ms).
+        Each packet's CRC is checked and its byte stuffing undone, as the SDK does."""
+        ser = getattr(self.port, "ser", None)
+        want = set(int(i) for i in ids)
+        need = len(want) * (11 + data_length)
+        deadline = time.monotonic() + self.packet_timeout_s(need)
+        buf = bytearray()
+        out: dict[int, tuple[int, int, list]] = {}
+        try:
+            while want - set(out):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                if ser is not None:
+                    ser.timeout = left
+                    chunk = ser.read(max(1, need - len(buf)))
+                else:  # a PortHandler without pyserial underneath: its own non-blocking read
+                    chunk = bytes(self.port.readPort(max(1, need - len(buf))))
+                    if not chunk:
+                        time.sleep(0.0005)
+                buf.extend(chunk)
+                for dxl_id, result, error, data in _parse_statuses(buf, self.ph, data_length):
+                    if dxl_id in want and dxl_id not in out:
+                        out[dxl_id] = (result, error, data)
+                need = len(want - set(out)) * (11 + data_length)
+        finally:
+            self.port.is_using = False  # (the SDK's rxPacket would release the port; ours does)
+            if ser is not None:
+                ser.timeout = self.read_block_s
+        return out
 
     def alert(self, dxl_id: int, what: str) -> HardwareError:
         """The error for a status packet with the alert bit set, naming the servo's Hardware
@@ -237,15 +339,20 @@ class ServoGroup:
 
         if not self.ids:
             return {}
-        result, error, culprit = sdk.COMM_TX_FAIL, 0, None
+        result, error, culprit, silent = sdk.COMM_TX_FAIL, 0, None, list(self.ids)
         for attempt in range(self.bus.retries):
             with self.bus.lock:
                 result = self._reader.txPacket()
                 if result == sdk.COMM_SUCCESS:
                     out = {}
+                    statuses = self.bus.receive_statuses(self.ids, 8)
+                    silent = [i for i in self.ids if i not in statuses]
                     for i in self.ids:
-                        data, result, error = self.bus.ph.readRx(self.bus.port, i, 8)
                         culprit = i
+                        if i not in statuses:
+                            result = sdk.COMM_RX_TIMEOUT
+                            break
+                        result, error, data = statuses[i]
                         if result != sdk.COMM_SUCCESS:
                             break
                         if error & ALERT_BIT:
@@ -263,7 +370,8 @@ class ServoGroup:
         if result == sdk.COMM_SUCCESS and error:  # the servo answered, with an error status
             raise HardwareError(f"Dynamixel ID {culprit} on {self.bus.port_name}: sync read failed after "
                                 f"{self.bus.retries} tries: {self.bus.ph.getRxPacketError(error).strip()}")
-        silent = self.bus.find_silent(self.ids)
+        # the servos whose status never came in the last try are the silent ones (no extra pings:
+        # naming them must not delay the safe stop)
         who = ", ".join(str(i) for i in silent) if silent else "/".join(str(i) for i in self.ids)
         raise HardwareError(
             f"Dynamixel ID {who} on {self.bus.port_name}: sync read failed after {self.bus.retries} tries: "

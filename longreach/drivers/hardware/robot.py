@@ -57,6 +57,8 @@ from .safety import SafetyLimits, Watchdog
 
 log = logging.getLogger(__name__)
 
+EMULATED_TIMEOUT_S = 0.3  # how long an emulated device may take to answer (see _start_emulators)
+
 OVERRIDES = {"can_interface", "can_channel", "can_protocol", "serial_port", "baudrate", "start_d3_m",
              "mocap_server", "watchdog_periods"}
 OPTIONS = {"period_s", "emulate", "emulate_camera", "camera", "mocap", "mocap_frame", "mocap_client_factory",
@@ -172,9 +174,13 @@ class HardwareRobot(RobotDriver):
         cfg = self.cfg
         channel = f"longreach-emulated-{uuid.uuid4().hex[:8]}"
         cfg.can.interface, cfg.can.channel = "virtual", channel
-        # the emulated motors answer from threads of this process, which wait for the GIL
-        # behind the controller, the camera and the NatNet stream: give them 0.1 s
-        cfg.can.timeout_s = max(cfg.can.timeout_s, 0.1)
+        # the emulated devices answer from threads of this process, which wait for the GIL behind
+        # the controller, the camera and the NatNet stream, and for a core on a loaded machine
+        # (measured on a shared 2-core box at load 8-12: CAN replies up to 0.26 s, Dynamixel
+        # statuses 0.09 s, NatNet frames 1 s apart): a real device answers in a millisecond or
+        # two, an emulated one gets EMULATED_TIMEOUT_S before it counts as silent
+        cfg.can.timeout_s = max(cfg.can.timeout_s, EMULATED_TIMEOUT_S)
+        cfg.dynamixel.timeout_ms = max(cfg.dynamixel.timeout_ms, EMULATED_TIMEOUT_S * 1e3)
         self.emulators["ak"] = {
             j.name: AKMotorEmulator(channel, j.id, cfg.can.models[j.model], cfg.can.protocol).start()
             for j in cfg.ak_joints}
@@ -236,7 +242,8 @@ class HardwareRobot(RobotDriver):
             for j in cfg.ak_joints:
                 self._motors[j.index] = AKMotor(self._can, j.id, cfg.can.models[j.model], cfg.can.protocol, j.name)
         if cfg.dxl_ids and self._dxl is None:
-            self._dxl = DynamixelBus(cfg.dynamixel.port, cfg.dynamixel.baudrate, cfg.dynamixel.retries).open()
+            self._dxl = DynamixelBus(cfg.dynamixel.port, cfg.dynamixel.baudrate, cfg.dynamixel.retries,
+                                     timeout_ms=cfg.dynamixel.timeout_ms).open()
             for i in cfg.dxl_ids:
                 self._dxl.ping(i)
             self._group = ServoGroup(self._dxl, cfg.dxl_ids)
@@ -349,17 +356,22 @@ class HardwareRobot(RobotDriver):
 
     def _read_state_now(self) -> None:
         now = time.monotonic()
+        stamps = []
         for idx, m in self._motors.items():
             if now - m.last_t > self.period_s * 0.5:
                 m.command(*self._last_cmd[idx])  # MIT mode answers every command: re-send to refresh
             self._q[idx], self._qd[idx] = self._motor_joint(idx, m.last.p, m.last.v)
+            stamps.append(m.last_t)
         if self._group is not None:
             self._read_dxl()
             for j in self.cfg.dxl_joints:
                 r = self._dxl_read[j.id]
                 self._q[j.index] = j.offset + j.sign * (r.ticks - j.zero_ticks) * 2 * np.pi / TICKS_PER_REV
                 self._qd[j.index] = j.sign * r.rad_s
-        self._state_t = now
+            stamps.append(self._dxl_t)
+        # the instant the readings were taken (their replies' arrival), not the end of reading
+        # them all: behind a busy CPU these differ by tens of ms, millimetres of tip motion
+        self._state_t = float(np.mean(stamps)) if stamps else time.monotonic()
 
     def _read_state(self) -> JointState:
         if not self._enabled and not self._motors and self._group is None:
@@ -371,7 +383,7 @@ class HardwareRobot(RobotDriver):
         except HardwareError as exc:
             self._trip(str(exc), raise_=False, reported=True)
             raise
-        return JointState(self.clock(), self._q.copy(), self._qd.copy())
+        return JointState(self._state_t - self._t0, self._q.copy(), self._qd.copy())
 
     def _read_sensors(self) -> Sensors:
         self._guard_tripped()
@@ -500,10 +512,14 @@ class HardwareRobot(RobotDriver):
         now = time.monotonic()
         if now < deadline:
             time.sleep(deadline - now)
-        elif now - deadline > self.safety.watchdog_periods * self.period_s:
-            late = now - deadline
-            skipped = int(late // self.period_s)
-            self._tick += skipped  # do not try to catch up with a burst of ticks
+            return self.clock()
+        late = now - deadline
+        skipped = int(late // self.period_s)
+        if skipped:
+            # behind the schedule: go on from now, never a burst of catch-up ticks; and a loop
+            # that is merely slow does not pile its delays up into one that looks like a stall
+            self._tick += skipped
+        if late > self.safety.watchdog_periods * self.period_s:
             reason = (f"watchdog: the control loop missed {skipped} periods "
                       f"({late * 1e3:.0f} ms late at tick {self._tick - skipped})")
             self._trip(reason, raise_=False, reported=True)

@@ -185,9 +185,12 @@ def test_position_based_velocity_control_tracks_through_the_emulator(channel, pr
             r = m.enter_motor_mode()
             assert r.driver_id == 2 and r.p == pytest.approx(0.3, abs=1e-3)
             target, dt, w = r.p, 0.01, 1.0
-            t_end = time.monotonic() + 0.5
+            last = time.monotonic()
+            t_end = last + 0.5
             while time.monotonic() < t_end:  # eq. 2: θ_{t+1} = θ_t + Δt·θ̇_ref
-                target += w * dt
+                now = time.monotonic()
+                target += w * (now - last)  # the Δt that really passed (a loaded machine is late)
+                last = now
                 r = m.command(target, w, 60.0, 2.0)
                 time.sleep(dt)
             err = target - r.p

@@ -220,7 +220,9 @@ def test_safe_stop_with_a_reason_from_the_trial_loop(robot):
         assert drv.fault == "trial loop: tracking error too large"
         drv.enable()  # the next trial: motor mode again, fault cleared
         assert drv.fault is None
-        assert drv.emulators["ak"]["theta1"].kinds()[-2:] == ["enter", "command"]
+        kinds = drv.emulators["ak"]["theta1"].kinds()
+        last_exit = max(i for i, k in enumerate(kinds) if k == "exit")
+        assert kinds[last_exit + 1] == "enter" and set(kinds[last_exit + 2:]) == {"command"}
         run(drv, np.array([0.1, 0, 0, 0, 0, 0]), 0.05)
 
 

@@ -100,12 +100,26 @@ class AKMotorEmulator:
         span = 2 * self.model.p_max
         return (self.p + self.model.p_max) % span - self.model.p_max
 
+    def position_now(self) -> float:
+        """The output angle (rad, multi-turn) at this instant: the motor moves on between frames
+        (what the emulated world sees), not only when a command arrives."""
+        with self._lock:
+            self._advance(time.monotonic())
+            return self.p
+
     def _advance(self, now: float) -> None:
         if self._last_t is None:
             self._last_t = now
             return
-        dt = min(max(now - self._last_t, 0.0), 0.1)
+        # the whole gap (a late frame on a loaded machine is late, the motor did not pause), in
+        # steps short against tau so that a position target far away does not overshoot
+        dt = min(max(now - self._last_t, 0.0), 5.0)
         self._last_t = now
+        n = max(1, int(math.ceil(dt / (0.25 * min(self.tau_s, self.tau_pos_s)))))
+        for _ in range(n):
+            self._step(dt / n)
+
+    def _step(self, dt: float) -> None:
         p_des, v_des, kp, kd, t_ff = self.cmd
         if not self.motor_mode:
             target = 0.0

@@ -263,7 +263,9 @@ class DynamixelEmulator:
     # ---- protocol -----------------------------------------------------------------------
     def _tick(self) -> None:
         now = time.monotonic()
-        dt = 0.0 if self._last_t is None else min(now - self._last_t, 0.2)
+        # the whole gap: a servo moves on while a loaded machine's host is late (steps towards
+        # the goal are bounded by the speed, so a long one cannot overshoot)
+        dt = 0.0 if self._last_t is None else min(now - self._last_t, 5.0)
         self._last_t = now
         for i, fn in self._followers.items():
             self.servos[i].external_vel = float(fn())
@@ -283,13 +285,14 @@ class DynamixelEmulator:
             except OSError:
                 return
             self._buf.extend(chunk)
-            for packet in self._packets():
-                replies = self._handle(packet)
-                for out in replies:
-                    try:
-                        os.write(self._master, out)
-                    except OSError:
-                        return
+            out = b"".join(reply for packet in self._packets() for reply in self._handle(packet))
+            if out:
+                # one write for every status of the request (a sync read's too), as the servos
+                # answer back to back on the bus: the host reads them in one go
+                try:
+                    os.write(self._master, out)
+                except OSError:
+                    return
 
     def _packets(self):
         """Complete, CRC-checked, unstuffed packets from the input buffer: (id, instruction, params)."""

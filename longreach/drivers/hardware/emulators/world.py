@@ -61,7 +61,7 @@ class EmulatedWorld:
         q = np.zeros(self.robot.n_joints)
         for j in cfg.joints:
             if j.device == "ak":
-                p = float(self.ak[j.name].p)
+                p = float(self.ak[j.name].position_now())
                 if j.mode == "position":
                     q[j.index] = j.offset + j.sign * p / j.ratio
                 elif j.prismatic:
@@ -69,7 +69,7 @@ class EmulatedWorld:
                 else:
                     q[j.index] = j.offset + j.sign * (p - self._p0[j.name]) / j.ratio
             elif self.dynamixel is not None:
-                ticks = float(self.dynamixel.servos[j.id].pos)
+                ticks = float(self.dynamixel.present_ticks(j.id))
                 q[j.index] = j.offset + j.sign * (ticks - j.zero_ticks) * 2 * np.pi / 4096
         return q
 
