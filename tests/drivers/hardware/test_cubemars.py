@@ -185,7 +185,8 @@ def test_position_based_velocity_control_tracks_through_the_emulator(channel, pr
             r = m.enter_motor_mode()
             assert r.driver_id == 2 and r.p == pytest.approx(0.3, abs=1e-3)
             target, dt, w = r.p, 0.01, 1.0
-            last = time.monotonic()
+            p0 = r.p
+            last = t0 = time.monotonic()
             t_end = last + 0.5
             while time.monotonic() < t_end:  # eq. 2: θ_{t+1} = θ_t + Δt·θ̇_ref
                 now = time.monotonic()
@@ -195,7 +196,9 @@ def test_position_based_velocity_control_tracks_through_the_emulator(channel, pr
                 time.sleep(dt)
             err = target - r.p
             assert abs(err) < 0.05  # first-order lag only
-            assert r.v == pytest.approx(w, abs=0.15)
+            # the joint turned at the commanded rate (the mean over the run: between two late
+            # commands a real MIT motor settles on its last target, so the instant's v says little)
+            assert (r.p - p0) / (last - t0) == pytest.approx(w, abs=0.15)
             assert r.t != 0.0
             m.exit_motor_mode()
         finally:
