@@ -304,8 +304,8 @@ class HardwareRobot(RobotDriver):
                         self._p0[idx] = r.p
                     if j.mode == "position":
                         self._last_cmd[idx] = (r.p, 0.0, j.kp, j.kd, 0.0)
-                    else:
-                        self._last_cmd[idx] = (r.p, 0.0, 0.0, j.kd, 0.0)
+                    else:  # 0 rad/s has no code: the dithered nearest step, not a steady creep
+                        self._last_cmd[idx] = (r.p, self._dithered(idx, 0.0), 0.0, j.kd, 0.0)
                     m.command(*self._last_cmd[idx])
                 if self._group is not None:
                     ids = [j.id for j in self.cfg.dxl_joints]
@@ -325,8 +325,11 @@ class HardwareRobot(RobotDriver):
             self.watchdog.stop()
         self.watchdog = Watchdog(self.period_s, self.safety.watchdog_periods, lambda why: self._trip(why, False))
         if self._mocap is not None:
+            # a fresh sample, not the last one before a dropout (enabled again after it, the stale
+            # one would trip the dropout check at the first read)
+            since = self.clock()
             deadline = time.monotonic() + self._mocap.cfg.connect_timeout_s
-            while self._mocap.latest_t_s is None and time.monotonic() < deadline:
+            while (self._mocap.latest_t_s is None or self._mocap.latest_t_s < since) and time.monotonic() < deadline:
                 time.sleep(0.005)
 
     # ---- state ----------------------------------------------------------------------------

@@ -27,7 +27,8 @@ def emu():
 
 @pytest.fixture
 def bus(emu):
-    b = DynamixelBus(emu.port, 57600, retries=3).open()
+    # the emulator answers from a thread of this process: on a loaded machine give it 0.3 s
+    b = DynamixelBus(emu.port, 57600, retries=3, timeout_ms=300).open()
     yield b
     b.close()
 

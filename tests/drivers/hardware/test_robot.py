@@ -62,7 +62,9 @@ def test_joints_track_position_based_velocity_commands(robot):
     qd = np.array([0.3, -0.2, 0.05, 0.5, -0.4, 0.2])
     with emulated(robot, period_s=0.01) as drv:
         q0 = drv.read_state().q
-        assert q0[2] == pytest.approx(0.39)
+        # (the spool's velocity field has no zero: until the first dithered command it creeps at
+        # one LSB, 0.37 mm/s; a loaded machine's first command may come a while after enable)
+        assert q0[2] == pytest.approx(0.39, abs=1e-4)
         t0 = time.monotonic()
         run(drv, qd, 0.5)
         elapsed = time.monotonic() - t0

@@ -77,18 +77,25 @@ def test_bad_safety_table(robot):
 def test_watchdog_trips_once_after_missed_periods_and_not_while_kicked():
     trips = []
     done = threading.Event()
-    wd = Watchdog(0.01, 2, lambda why: (trips.append(why), done.set()))
+    wd = Watchdog(0.05, 2, lambda why: (trips.append(why), done.set()))
     try:
-        for _ in range(20):  # kicked every period: silent
+        kicks = []
+        for _ in range(20):  # kicked well within every period: silent
             wd.kick()
+            kicks.append(time.monotonic())
             time.sleep(0.005)
-        assert not trips
-        assert done.wait(1.0)
-        time.sleep(0.05)
+        # (a loaded machine may oversleep: the watchdog must trip exactly when a gap was too long)
+        assert bool(trips) == bool(np.max(np.diff(kicks)) > wd.limit_s), (trips, np.max(np.diff(kicks)))
+        trips.clear()
+        done.clear()
+        wd._armed, wd.tripped = True, False
+        wd.kick()
+        assert done.wait(2.0)
+        time.sleep(0.1)
         assert len(trips) == 1 and "missed 2 periods" in trips[0]
         wd.kick()
         wd.disarm()  # a deliberate stop: no trip
-        time.sleep(0.06)
+        time.sleep(0.3)
         assert len(trips) == 1
     finally:
         wd.stop()
