@@ -111,6 +111,12 @@ def test_run_grid_backend_hardware_runs_the_trials_with_live_mocap(robot, tmp_pa
     trials, samples = trials_io.read_run(out)
     assert set(trials["backend"]) == {"hardware"} and set(trials["status"]) == {"ok"}
     assert set(trials["sample_source"]) == {"mocap"}  # the live NatNet stream, not the camera
+    # every sample is ground truth, whatever ticks brought no mocap frame (a loaded machine)
+    assert len(samples) and set(samples["source"]) == {"mocap"}
+    from longreach.experiments.tube import evaluate_run, square_path
+
+    rep = evaluate_run(trials, samples, {trials["reference_id"].iloc[0]: square_path(0.04, (0, 0, -0.278))})
+    assert (rep.trials["n_not_ground_truth"] == 0).all() and (rep.trials["n_points"] == trials["n_samples"]).all()
     gs = GridSpec.load(spec)
     arm = Arm(robot, controller_model(robot, None))
     plans = {p.trial_id: p for p in plans_for(gs, FastArm(arm), gs.trials(0))}
@@ -198,6 +204,33 @@ def test_boom_test_backend_hardware(tmp_path):
     assert m["status"] == "ok", m
     # the emulated boom follows its spool exactly (no blossoming): the wheel swings as the spool does
     assert m["ratio"] == pytest.approx(1.0, abs=0.1) and m["cmd_swing_m"] > 0.01
+
+
+def test_boom_test_backend_hardware_with_a_required_camera(tmp_path, robot_file):
+    """``[hardware.camera] required = true``: the tags are out of view during the approach, so the
+    check waits for the hold; the trial runs (it used to fault in the approach, and boom-test then
+    ended in KeyError('d3_m'))."""
+    text = robot_file.read_text().replace("required = false", "required = true")
+    assert "required = true" in text
+    rf = tmp_path / "giraf_required.toml"
+    rf.write_text(text)
+    r = runner.invoke(app, ["boom-test", "--backend", "hardware", *EMULATED, "--robot", str(rf),
+                            "--laps", "1", "--speed-mm-s", "80", "--length-m", "0.6", "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert m["status"] == "ok", m
+    assert m["n_samples"] > 0
+
+
+def test_boom_test_backend_hardware_reports_a_failed_trial(tmp_path, scenes):
+    """A fault before the lap: boom-test says the trial failed and why (no samples, no KeyError)."""
+    _, on_trial = scenes
+    on_trial[0] = lambda drv: drv.emulators["ak"]["theta1"].inject_error(1)
+    r = runner.invoke(app, ["boom-test", "--backend", "hardware", *EMULATED,
+                            "--laps", "1", "--speed-mm-s", "80", "--length-m", "0.6", "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert m["status"] == "failed" and "over-temperature" in m["reason"] and m["n_samples"] == 0, m
 
 
 def test_measure_poses_on_emulated_hardware(robot):

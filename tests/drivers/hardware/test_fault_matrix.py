@@ -164,8 +164,8 @@ def test_fault_fails_the_trial_stops_safely_and_the_next_trial_runs(fault, phase
     out = tmp_path / "run"
     res = run_grid(GridSpec.load(spec), out, backend="hardware",
                    backend_options={"emulate": True, "watchdog_periods": 1000})
-    assert shot, "the fault was never injected"
     trials, samples = trials_io.read_run(out)
+    assert shot, ("the fault was never injected", trials[["trial_id", "status", "reason"]].to_dict("records"))
     by = trials.set_index("trial_id")
     bad, good = by.index[0], by.index[1]
     # the faulty trial failed, saying why
