@@ -261,3 +261,16 @@ def test_two_motors_share_one_bus_and_only_their_frames(channel):
             assert e1.kinds() == ["enter", "exit"] and e2.kinds() == ["enter"]
         finally:
             bus.shutdown()
+
+
+@pytest.mark.parametrize("code, text", [(1, "over-temperature"), (2, "over-current"), (3, "over-voltage"),
+                                        (4, "under-voltage"), (5, "encoder fault"), (6, "phase-current unbalance"),
+                                        (7, "unknown error code 7")])
+def test_every_motor_error_code_in_a_reply_is_a_fault(code, text):
+    """Every reply's error byte is checked (the manufacturer's codes 1–6; any other non-zero too)."""
+    m = AKMotor(AKBus(bus=None), 4, AK70, name="elbow")
+    reply = unpack_reply(pack_reply(4, 0.1, 0.0, 0.0, 30, code, AK70), AK70)
+    with pytest.raises(HardwareError, match=rf"elbow \(id 4\) reports error {code} \({text}\)"):
+        m._check(reply)
+    assert m.last == reply  # the reading itself is kept (the stop needs the last position)
+    assert m._check(unpack_reply(pack_reply(4, 0.1, 0.0, 0.0, 30, 0, AK70), AK70)).error == 0
