@@ -67,6 +67,9 @@ class RobotDriver(abc.ABC):
     """The robot as the controller sees it, whatever drives it."""
 
     backend: str = "?"
+    #: what a trial records as ground truth: "mocap" (``Sensors.mocap_m``, a motion-capture
+    #: stream, real or simulated) or "camera" (a robot without one: its fused camera pose)
+    ground_truth: str = "mocap"
 
     def __init__(self, robot: Robot, period_s: float = 0.01):
         self.robot = robot
@@ -122,6 +125,12 @@ class RobotDriver(abc.ABC):
         ``q_start`` itself). Never required for correctness of the trial loop."""
         self._prepare_trial(**setup)
 
+    def need_camera(self, needed: bool) -> None:
+        """The trial loop servoes on the camera from now on (``True``: the hold and the lap) or
+        no longer does (``False``: the approach, between trials). A backend that faults on lost
+        tags checks only while it is needed (the tags are not in view during the approach)."""
+        self._need_camera(bool(needed))
+
     def wait_tick(self) -> float:
         """Advance to the next control period; returns the new controller time (s)."""
         return self._wait_tick()
@@ -174,6 +183,9 @@ class RobotDriver(abc.ABC):
     def _wait_tick(self) -> float: ...
 
     def _prepare_trial(self, **setup) -> None:
+        pass
+
+    def _need_camera(self, needed: bool) -> None:
         pass
 
     def _stop(self) -> None:

@@ -15,9 +15,9 @@ Layout (see ``calibrations/giraf.toml`` for the paper's robot)::
     bitrate = 1000000
     protocol = "legacy"          # or "v3" (extended IDs (8 << 8) | id)
     timeout_ms = 20
-    [hardware.can.models.AK70-10]  # adds to / overrides the built-in AK60-6, AK70-10, AK80-9
-    v_max_rad_s = 50.0
-    t_max_nm = 25.0
+    [hardware.can.models."AK70-10"]  # overrides fields of the manufacturer's table (cubemars.py,
+    v_max_rad_s = 50.0             # source cited there) or adds a model: v_max_rad_s, t_max_nm,
+    t_max_nm = 25.0                # p_max_rad, kp_max, kd_max, temperature ("uint8" | "int8")
 
     [hardware.joints.theta1]     # one table per joint of [kinematics] joints
     device = "ak"                # "ak" or "dynamixel"
@@ -36,6 +36,7 @@ Layout (see ``calibrations/giraf.toml`` for the paper's robot)::
     baudrate = 57600
     retries = 3
     gripper_id = 14              # optional
+    timeout_ms = 0               # a status may take at least this long (0: the SDK's ~36 ms)
 
     [hardware.encoder_wheel]
     id = 10
@@ -65,7 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
-from .cubemars import DEFAULT_MODELS, PROTOCOLS, AKModel
+from .cubemars import DEFAULT_MODELS, PROTOCOLS, AKModel, models_with
 
 
 @dataclass
@@ -103,6 +104,7 @@ class DxlConfig:
     retries: int = 3
     gripper_id: int | None = None
     profile_velocity: int = 0
+    timeout_ms: float = 0.0  # a status may take at least this long (0: the SDK's rule, ~36 ms)
 
 
 @dataclass
@@ -185,9 +187,7 @@ def parse_hardware(robot, table: dict | None = None, **overrides) -> HardwareCon
         raise ConfigError(f"{src}: no [hardware] table; the hardware backend needs the robot's devices "
                           f"(see calibrations/giraf.toml)")
     can_t = dict(hw.get("can", {}))
-    models = dict(DEFAULT_MODELS)
-    for name, m in can_t.get("models", {}).items():
-        models[name] = AKModel.from_dict(name, m)
+    models = models_with(can_t.get("models", {}))  # the manufacturer's table, the file's overrides on top
     can = CanConfig(interface=str(overrides.get("can_interface") or can_t.get("interface", "socketcan")),
                     channel=str(overrides.get("can_channel") or can_t.get("channel", "can0")),
                     bitrate=_f(can_t, "bitrate", 1_000_000, where, int),
@@ -245,7 +245,8 @@ def parse_hardware(robot, table: dict | None = None, **overrides) -> HardwareCon
                     baudrate=int(overrides.get("baudrate") or dt.get("baudrate", 57600)),
                     retries=_f(dt, "retries", 3, where, int),
                     gripper_id=None if dt.get("gripper_id") is None else int(dt["gripper_id"]),
-                    profile_velocity=_f(dt, "profile_velocity", 0, where, int))
+                    profile_velocity=_f(dt, "profile_velocity", 0, where, int),
+                    timeout_ms=_f(dt, "timeout_ms", 0.0, where))
     wt = dict(hw.get("encoder_wheel", {}))
     wheel = WheelConfig(id=None if wt.get("id", 10) is None else int(wt.get("id", 10)),
                         m_per_rev=_f(wt, "m_per_rev", 0.1725, where), sign=_f(wt, "sign", 1.0, where))

@@ -7,7 +7,9 @@ with torque off), Torque Enable 64, Goal Velocity 104 (0.229 rpm/LSB), Profile V
 112, Goal Position 116, Present Velocity 128, Present Position 132; 4096 ticks/rev.
 
 Every transfer is retried (``retries``) and then raised as a ``HardwareError`` that
-names the port and the servo ID, with the SDK's own reason.
+names the port and the servo ID, with the SDK's own reason. Every status packet's error
+byte is checked (the sync read's too, which the SDK's ``GroupSyncRead`` drops): a
+hardware alert (bit 7) is raised at once with the servo's Hardware Error Status.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from dataclasses import dataclass
 
 from ...errors import ConfigError, HardwareError, HardwareTimeout
@@ -34,6 +37,11 @@ ADDR_PRESENT_POSITION = 132
 MODE_VELOCITY = 1
 MODE_POSITION = 3
 MODE_EXTENDED_POSITION = 4
+
+ALERT_BIT = 0x80  # status packet error byte: the device has a hardware error (Protocol 2.0)
+# Hardware Error Status (address 70) bits of the XL430 (ROBOTIS e-Manual)
+HARDWARE_ERRORS = {0x01: "input voltage error", 0x04: "overheating", 0x08: "motor encoder error",
+                   0x10: "electrical shock", 0x20: "overload"}
 
 TICKS_PER_REV = 4096
 RPM_PER_LSB = 0.229
@@ -61,16 +69,67 @@ def signed32(u: int) -> int:
     return u - (1 << 32) if u & 0x80000000 else u
 
 
+def _le(data) -> int:
+    return int.from_bytes(bytes(data), "little")
+
+
 def le32(value: int) -> list[int]:
     v = int(value) & 0xFFFFFFFF
     return [v & 0xFF, (v >> 8) & 0xFF, (v >> 16) & 0xFF, (v >> 24) & 0xFF]
 
 
+def _parse_statuses(buf: bytearray, ph, data_length: int):
+    """Complete Protocol 2.0 status packets at the front of ``buf`` (consumed from it):
+    (id, COMM result, error byte, unstuffed data)."""
+    import dynamixel_sdk as sdk
+
+    header = bytes([0xFF, 0xFF, 0xFD, 0x00])
+    while True:
+        start = buf.find(header)
+        if start < 0:
+            del buf[:max(0, len(buf) - 3)]
+            return
+        del buf[:start]
+        if len(buf) < 7:
+            return
+        length = buf[5] | (buf[6] << 8)
+        if length < 4 or length > 1024:
+            del buf[:1]
+            continue
+        if len(buf) < 7 + length:
+            return
+        raw = bytes(buf[:7 + length])
+        del buf[:7 + length]
+        crc = raw[-2] | (raw[-1] << 8)
+        if ph.updateCRC(0, raw, len(raw) - 2) != crc:
+            yield raw[4], sdk.COMM_RX_CORRUPT, 0, []
+            continue
+        body = _unstuff(raw[7:-2])  # instruction 0x55, error, parameters
+        if body[0] != 0x55:
+            continue
+        yield raw[4], sdk.COMM_SUCCESS, body[1], list(body[2:2 + data_length])
+
+
+def _unstuff(body: bytes) -> bytes:
+    """Undo the byte stuffing of a packet body (FF FF FD FD → FF FF FD)."""
+    out = bytearray()
+    i = 0
+    while i < len(body):
+        out.append(body[i])
+        if body[i] == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF \
+                and i + 1 < len(body) and body[i + 1] == 0xFD:
+            i += 1
+        i += 1
+    return bytes(out)
+
+
 class DynamixelBus:
     """One serial port of Protocol 2.0 servos, with retries that name the servo."""
 
-    def __init__(self, port: str, baudrate: int = 57600, retries: int = 3, read_block_s: float = 0.0005):
+    def __init__(self, port: str, baudrate: int = 57600, retries: int = 3, read_block_s: float = 0.0005,
+                 timeout_ms: float = 0.0):
         self.read_block_s = float(read_block_s)
+        self.timeout_ms = float(timeout_ms)  # a reply may take at least this long (0: the SDK's rule)
         self.port_name = str(port)
         self.baudrate = int(baudrate)
         self.retries = max(1, int(retries))
@@ -97,6 +156,15 @@ class DynamixelBus:
         # blocking read instead lets other threads (camera, emulators) run and saves CPU.
         if getattr(self.port, "ser", None) is not None:
             self.port.ser.timeout = self.read_block_s
+        if self.timeout_ms > 0:
+            # the SDK sets its packet timeout from a module constant; stretch it where needed
+            set_timeout = self.port.setPacketTimeout
+
+            def stretched(packet_length, _set=set_timeout, _port=self.port):
+                _set(packet_length)
+                _port.packet_timeout = max(_port.packet_timeout, self.timeout_ms)
+
+            self.port.setPacketTimeout = stretched
         return self
 
     def close(self) -> None:
@@ -133,6 +201,8 @@ class DynamixelBus:
                 result, error = out
             if result == sdk.COMM_SUCCESS and error == 0:
                 return value
+            if result == sdk.COMM_SUCCESS and error & ALERT_BIT:
+                raise self.alert(dxl_id, what)  # the servo's own report: a retry does not clear it
             log.debug("Dynamixel ID %s %s: attempt %d failed (%s, error %s)", dxl_id, what, attempt + 1,
                       result, error)
         raise self._fail(dxl_id, what, result, error)
@@ -152,6 +222,68 @@ class DynamixelBus:
     def write4(self, dxl_id: int, addr: int, value: int) -> None:
         self._call(dxl_id, f"write of address {addr}", self.ph.write4ByteTxRx, dxl_id, addr,
                    int(value) & 0xFFFFFFFF)
+
+    def packet_timeout_s(self, n_bytes: int) -> float:
+        """How long a reply of ``n_bytes`` may take: the SDK's own rule (wire time + twice the
+        USB latency timer + 2 ms), or ``timeout_ms`` when that is longer."""
+        import dynamixel_sdk.port_handler as sdk_port
+
+        sdk_ms = self.port.tx_time_per_byte * n_bytes + sdk_port.LATENCY_TIMER * 2.0 + 2.0
+        return max(sdk_ms, self.timeout_ms) / 1e3
+
+    def receive_statuses(self, ids, data_length: int) -> dict[int, tuple[int, int, list]]:
+        """The status packets of a sync read, one per servo: {id: (result, error byte, data)};
+        a servo missing from the dict did not answer in time.
+
+        All of them are read in as few reads of the port as they arrive in (the SDK reads
+        each packet in two or more reads, and every read gives up the GIL: behind busy
+        threads each costs a thread switch, ~5 ms, and a sync read of five servos took 100 ms).
+        Each packet's CRC is checked and its byte stuffing undone, as the SDK does."""
+        ser = getattr(self.port, "ser", None)
+        want = set(int(i) for i in ids)
+        need = len(want) * (11 + data_length)
+        deadline = time.monotonic() + self.packet_timeout_s(need)
+        buf = bytearray()
+        out: dict[int, tuple[int, int, list]] = {}
+        try:
+            while want - set(out):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                if ser is not None:
+                    ser.timeout = left
+                    chunk = ser.read(max(1, need - len(buf)))
+                else:  # a PortHandler without pyserial underneath: its own non-blocking read
+                    chunk = bytes(self.port.readPort(max(1, need - len(buf))))
+                    if not chunk:
+                        time.sleep(0.0005)
+                buf.extend(chunk)
+                for dxl_id, result, error, data in _parse_statuses(buf, self.ph, data_length):
+                    if dxl_id in want and dxl_id not in out:
+                        out[dxl_id] = (result, error, data)
+                need = len(want - set(out)) * (11 + data_length)
+        finally:
+            self.port.is_using = False  # (the SDK's rxPacket would release the port; ours does)
+            if ser is not None:
+                ser.timeout = self.read_block_s
+        return out
+
+    def alert(self, dxl_id: int, what: str) -> HardwareError:
+        """The error for a status packet with the alert bit set, naming the servo's Hardware
+        Error Status (address 70) when it can be read."""
+        detail = ""
+        try:
+            with self.lock:
+                status, result, _ = self.ph.read1ByteTxRx(self.port, dxl_id, ADDR_HARDWARE_ERROR)
+            import dynamixel_sdk as sdk
+
+            if result == sdk.COMM_SUCCESS:
+                names = [n for bit, n in HARDWARE_ERRORS.items() if status & bit]
+                detail = f" (hardware error status 0x{status:02X}: {', '.join(names) or 'no bit named'})"
+        except Exception as exc:  # naming the cause must not hide the alert itself
+            log.debug("reading the hardware error status of ID %s: %s", dxl_id, exc)
+        return HardwareError(f"Dynamixel ID {dxl_id} on {self.port_name}: hardware alert during {what}{detail}; "
+                             f"the servo shuts its torque off until it is rebooted")
 
     def find_silent(self, ids) -> list[int]:
         """IDs that do not answer a ping (after retries): used to name the culprit of a group failure."""
@@ -195,27 +327,51 @@ class ServoGroup:
         self._writer = sdk.GroupSyncWrite(bus.port, bus.ph, ADDR_GOAL_POSITION, 4)
 
     def read(self) -> dict[int, ServoReading]:
+        """Present velocity + position of every servo, each status packet checked.
+
+        The SDK's ``GroupSyncRead.rxPacket`` throws every status packet's error byte away, so a
+        servo reporting a hardware alert (overload, overheating, voltage …) would be read as
+        fine. Here each status is received with ``readRx`` and its error byte kept: an alert
+        ends the read at once (it is the servo's own report, a retry does not clear it); an
+        instruction error (e.g. the servo saw a bad CRC) or a lost/corrupt packet is retried.
+        """
         import dynamixel_sdk as sdk
 
         if not self.ids:
             return {}
-        result = sdk.COMM_TX_FAIL
+        result, error, culprit, silent = sdk.COMM_TX_FAIL, 0, None, list(self.ids)
         for attempt in range(self.bus.retries):
             with self.bus.lock:
-                result = self._reader.txRxPacket()
+                result = self._reader.txPacket()
                 if result == sdk.COMM_SUCCESS:
                     out = {}
+                    statuses = self.bus.receive_statuses(self.ids, 8)
+                    silent = [i for i in self.ids if i not in statuses]
                     for i in self.ids:
-                        if not self._reader.isAvailable(i, ADDR_PRESENT_VELOCITY, 8):
+                        culprit = i
+                        if i not in statuses:
+                            result = sdk.COMM_RX_TIMEOUT
+                            break
+                        result, error, data = statuses[i]
+                        if result != sdk.COMM_SUCCESS:
+                            break
+                        if error & ALERT_BIT:
+                            raise self.bus.alert(i, "sync read")
+                        if error:
+                            break
+                        if len(data) != 8:
                             result = sdk.COMM_RX_CORRUPT
                             break
-                        out[i] = ServoReading(
-                            ticks=signed32(self._reader.getData(i, ADDR_PRESENT_POSITION, 4)),
-                            velocity_raw=signed32(self._reader.getData(i, ADDR_PRESENT_VELOCITY, 4)))
+                        out[i] = ServoReading(ticks=signed32(_le(data[4:8])), velocity_raw=signed32(_le(data[0:4])))
                     else:
                         return out
-            log.debug("sync read of %s: attempt %d failed (%s)", self.ids, attempt + 1, result)
-        silent = self.bus.find_silent(self.ids)
+            log.debug("sync read of %s: attempt %d failed at ID %s (%s, error %s)", self.ids, attempt + 1,
+                      culprit, result, error)
+        if result == sdk.COMM_SUCCESS and error:  # the servo answered, with an error status
+            raise HardwareError(f"Dynamixel ID {culprit} on {self.bus.port_name}: sync read failed after "
+                                f"{self.bus.retries} tries: {self.bus.ph.getRxPacketError(error).strip()}")
+        # the servos whose status never came in the last try are the silent ones (no extra pings:
+        # naming them must not delay the safe stop)
         who = ", ".join(str(i) for i in silent) if silent else "/".join(str(i) for i in self.ids)
         raise HardwareError(
             f"Dynamixel ID {who} on {self.bus.port_name}: sync read failed after {self.bus.retries} tries: "
@@ -223,6 +379,8 @@ class ServoGroup:
         )
 
     def write_goal_ticks(self, goals: dict[int, int]) -> None:
+        """One sync write of goal positions. A sync write is broadcast and answered by no status
+        packet (Protocol 2.0): a servo's alert shows in the sync read of the same tick."""
         import dynamixel_sdk as sdk
 
         self._writer.clearParam()

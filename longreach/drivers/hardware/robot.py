@@ -57,6 +57,8 @@ from .safety import SafetyLimits, Watchdog
 
 log = logging.getLogger(__name__)
 
+EMULATED_TIMEOUT_S = 0.3  # how long an emulated device may take to answer (see _start_emulators)
+
 OVERRIDES = {"can_interface", "can_channel", "can_protocol", "serial_port", "baudrate", "start_d3_m",
              "mocap_server", "watchdog_periods"}
 OPTIONS = {"period_s", "emulate", "emulate_camera", "camera", "mocap", "mocap_frame", "mocap_client_factory",
@@ -144,8 +146,15 @@ class HardwareRobot(RobotDriver):
         self._last_cmd: dict[int, tuple] = {}
         self._v_carry: dict[int, float] = {}  # velocity-mode motors: rounding carried to the next frame
         self._dxl_read: dict = {}
+        self._camera_needed: float | None = None  # controller time since the trial servoes on the camera
         self._dxl_t = -np.inf
         self.fault_log: list[tuple[float, str]] = []
+
+    @property
+    def ground_truth(self) -> str:
+        """The trials' ground truth: the mocap stream when there is one, else the camera's pose
+        (the controller's own feedback: evaluation reports such a trial as camera-scored)."""
+        return "mocap" if self.use_mocap else "camera"
 
     @classmethod
     def option_names(cls) -> frozenset:
@@ -165,9 +174,13 @@ class HardwareRobot(RobotDriver):
         cfg = self.cfg
         channel = f"longreach-emulated-{uuid.uuid4().hex[:8]}"
         cfg.can.interface, cfg.can.channel = "virtual", channel
-        # the emulated motors answer from threads of this process, which wait for the GIL
-        # behind the controller, the camera and the NatNet stream: give them 0.1 s
-        cfg.can.timeout_s = max(cfg.can.timeout_s, 0.1)
+        # the emulated devices answer from threads of this process, which wait for the GIL behind
+        # the controller, the camera and the NatNet stream, and for a core on a loaded machine
+        # (measured on a shared 2-core box at load 8-12: CAN replies up to 0.26 s, Dynamixel
+        # statuses 0.09 s, NatNet frames 1 s apart): a real device answers in a millisecond or
+        # two, an emulated one gets EMULATED_TIMEOUT_S before it counts as silent
+        cfg.can.timeout_s = max(cfg.can.timeout_s, EMULATED_TIMEOUT_S)
+        cfg.dynamixel.timeout_ms = max(cfg.dynamixel.timeout_ms, EMULATED_TIMEOUT_S * 1e3)
         self.emulators["ak"] = {
             j.name: AKMotorEmulator(channel, j.id, cfg.can.models[j.model], cfg.can.protocol).start()
             for j in cfg.ak_joints}
@@ -229,7 +242,8 @@ class HardwareRobot(RobotDriver):
             for j in cfg.ak_joints:
                 self._motors[j.index] = AKMotor(self._can, j.id, cfg.can.models[j.model], cfg.can.protocol, j.name)
         if cfg.dxl_ids and self._dxl is None:
-            self._dxl = DynamixelBus(cfg.dynamixel.port, cfg.dynamixel.baudrate, cfg.dynamixel.retries).open()
+            self._dxl = DynamixelBus(cfg.dynamixel.port, cfg.dynamixel.baudrate, cfg.dynamixel.retries,
+                                     timeout_ms=cfg.dynamixel.timeout_ms).open()
             for i in cfg.dxl_ids:
                 self._dxl.ping(i)
             self._group = ServoGroup(self._dxl, cfg.dxl_ids)
@@ -290,8 +304,8 @@ class HardwareRobot(RobotDriver):
                         self._p0[idx] = r.p
                     if j.mode == "position":
                         self._last_cmd[idx] = (r.p, 0.0, j.kp, j.kd, 0.0)
-                    else:
-                        self._last_cmd[idx] = (r.p, 0.0, 0.0, j.kd, 0.0)
+                    else:  # 0 rad/s has no code: the dithered nearest step, not a steady creep
+                        self._last_cmd[idx] = (r.p, self._dithered(idx, 0.0), 0.0, j.kd, 0.0)
                     m.command(*self._last_cmd[idx])
                 if self._group is not None:
                     ids = [j.id for j in self.cfg.dxl_joints]
@@ -311,8 +325,11 @@ class HardwareRobot(RobotDriver):
             self.watchdog.stop()
         self.watchdog = Watchdog(self.period_s, self.safety.watchdog_periods, lambda why: self._trip(why, False))
         if self._mocap is not None:
+            # a fresh sample, not the last one before a dropout (enabled again after it, the stale
+            # one would trip the dropout check at the first read)
+            since = self.clock()
             deadline = time.monotonic() + self._mocap.cfg.connect_timeout_s
-            while self._mocap.latest_t_s is None and time.monotonic() < deadline:
+            while (self._mocap.latest_t_s is None or self._mocap.latest_t_s < since) and time.monotonic() < deadline:
                 time.sleep(0.005)
 
     # ---- state ----------------------------------------------------------------------------
@@ -342,17 +359,22 @@ class HardwareRobot(RobotDriver):
 
     def _read_state_now(self) -> None:
         now = time.monotonic()
+        stamps = []
         for idx, m in self._motors.items():
             if now - m.last_t > self.period_s * 0.5:
                 m.command(*self._last_cmd[idx])  # MIT mode answers every command: re-send to refresh
             self._q[idx], self._qd[idx] = self._motor_joint(idx, m.last.p, m.last.v)
+            stamps.append(m.last_t)
         if self._group is not None:
             self._read_dxl()
             for j in self.cfg.dxl_joints:
                 r = self._dxl_read[j.id]
                 self._q[j.index] = j.offset + j.sign * (r.ticks - j.zero_ticks) * 2 * np.pi / TICKS_PER_REV
                 self._qd[j.index] = j.sign * r.rad_s
-        self._state_t = now
+            stamps.append(self._dxl_t)
+        # the instant the readings were taken (their replies' arrival), not the end of reading
+        # them all: behind a busy CPU these differ by tens of ms, millimetres of tip motion
+        self._state_t = float(np.mean(stamps)) if stamps else time.monotonic()
 
     def _read_state(self) -> JointState:
         if not self._enabled and not self._motors and self._group is None:
@@ -364,7 +386,7 @@ class HardwareRobot(RobotDriver):
         except HardwareError as exc:
             self._trip(str(exc), raise_=False, reported=True)
             raise
-        return JointState(self.clock(), self._q.copy(), self._qd.copy())
+        return JointState(self._state_t - self._t0, self._q.copy(), self._qd.copy())
 
     def _read_sensors(self) -> Sensors:
         self._guard_tripped()
@@ -387,10 +409,12 @@ class HardwareRobot(RobotDriver):
                 if obs is not None:
                     s.tag_pose = self._camera.tracker.filter.current(t)
                 cam = self.cfg.camera
-                if cam.required:
-                    last = seen if seen is not None else 0.0
+                if cam.required and self._camera_needed is not None:
+                    # only while the trial servoes on the camera, counted from when it began to
+                    last = max(self._camera_needed, -np.inf if seen is None else seen)
                     if t - last > cam.lost_timeout_s:
-                        since = "since start" if seen is None else f"for {(t - seen) * 1e3:.0f} ms"
+                        since = ("since the hold began" if seen is None or seen < self._camera_needed
+                                 else f"for {(t - seen) * 1e3:.0f} ms")
                         raise HardwareError(f"lost tags: no AprilTag of the board seen {since} "
                                             f"(limit {cam.lost_timeout_s * 1e3:.0f} ms)")
             if self._mocap is not None:
@@ -452,6 +476,12 @@ class HardwareRobot(RobotDriver):
                 self.world.set_board(task_frame)
             self.world.reseed(seed)
 
+    def _need_camera(self, needed: bool) -> None:
+        if not needed:
+            self._camera_needed = None
+        elif self._camera_needed is None:
+            self._camera_needed = self.clock()
+
     def set_payload(self, load_n: float) -> None:
         """Hang ``load_n`` (N) at the tip: only the emulated world can (on the robot a person does)."""
         if self.world is None:
@@ -485,10 +515,14 @@ class HardwareRobot(RobotDriver):
         now = time.monotonic()
         if now < deadline:
             time.sleep(deadline - now)
-        elif now - deadline > self.safety.watchdog_periods * self.period_s:
-            late = now - deadline
-            skipped = int(late // self.period_s)
-            self._tick += skipped  # do not try to catch up with a burst of ticks
+            return self.clock()
+        late = now - deadline
+        skipped = int(late // self.period_s)
+        if skipped:
+            # behind the schedule: go on from now, never a burst of catch-up ticks; and a loop
+            # that is merely slow does not pile its delays up into one that looks like a stall
+            self._tick += skipped
+        if late > self.safety.watchdog_periods * self.period_s:
             reason = (f"watchdog: the control loop missed {skipped} periods "
                       f"({late * 1e3:.0f} ms late at tick {self._tick - skipped})")
             self._trip(reason, raise_=False, reported=True)

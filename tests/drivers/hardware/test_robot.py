@@ -62,7 +62,9 @@ def test_joints_track_position_based_velocity_commands(robot):
     qd = np.array([0.3, -0.2, 0.05, 0.5, -0.4, 0.2])
     with emulated(robot, period_s=0.01) as drv:
         q0 = drv.read_state().q
-        assert q0[2] == pytest.approx(0.39)
+        # (the spool's velocity field has no zero: until the first dithered command it creeps at
+        # one LSB, 0.37 mm/s; a loaded machine's first command may come a while after enable)
+        assert q0[2] == pytest.approx(0.39, abs=1e-4)
         t0 = time.monotonic()
         run(drv, qd, 0.5)
         elapsed = time.monotonic() - t0
@@ -123,6 +125,16 @@ def test_dynamixel_failure_is_retried_then_named_and_ends_safely(robot):
         assert_ended_safely(drv)
 
 
+def test_a_dynamixel_alert_during_motion_ends_safely(robot):
+    with emulated(robot) as drv:
+        run(drv, np.array([0, 0, 0, 0.3, 0, 0]), 0.1)
+        drv.emulators["dynamixel"].alert(12)
+        with pytest.raises(HardwareError, match=r"Dynamixel ID 12 .*hardware alert .*overload"):
+            run(drv, np.array([0, 0, 0, 0.3, 0, 0]), 0.5)
+        assert_ended_safely(drv)
+        assert "hardware alert" in drv.fault
+
+
 def test_lost_tags_end_safely(robot):
     with emulated(robot, camera="config") as drv:
         drv.cfg.camera.required = True
@@ -133,6 +145,7 @@ def test_lost_tags_end_safely(robot):
             time.sleep(0.05)
             s = drv.read_sensors()
         assert sorted(s.tag_poses) == [0, 1, 2, 3] and s.tag_pose is not None
+        drv.need_camera(True)  # the trial servoes on the camera from here on
         cam.occluded = True
         with pytest.raises(HardwareError, match="lost tags"):
             t_end = time.monotonic() + 5
@@ -140,6 +153,32 @@ def test_lost_tags_end_safely(robot):
                 drv.command_velocity(np.zeros(6))
                 drv.read_sensors()
                 drv.wait_tick()
+        assert_ended_safely(drv)
+
+
+def test_a_required_camera_is_checked_only_while_the_trial_needs_it(robot):
+    """During the approach the board is not in view: ``required = true`` must not fault there;
+    from the hold on (``need_camera(True)``) losing the tags for ``lost_timeout_s`` does."""
+    with emulated(robot, camera="config") as drv:
+        drv.cfg.camera.required = True
+        drv.emulators["camera"].occluded = True  # the approach: no tag in view
+        t_end = time.monotonic() + 3 * drv.cfg.camera.lost_timeout_s
+        while time.monotonic() < t_end:
+            drv.command_velocity(np.array([0.05, 0, 0, 0, 0, 0]))
+            drv.read_sensors()
+            drv.wait_tick()
+        assert drv.fault is None
+        drv.need_camera(True)
+        t_needed = drv.clock()
+        with pytest.raises(HardwareError, match="lost tags: no AprilTag of the board seen since the hold began"):
+            t_end = time.monotonic() + 5
+            while time.monotonic() < t_end:
+                drv.command_velocity(np.zeros(6))
+                drv.read_sensors()
+                drv.wait_tick()
+        t_fault = drv.fault_log[-1][0]
+        # counted from when the camera became needed, not from start-up
+        assert t_fault - t_needed >= drv.cfg.camera.lost_timeout_s
         assert_ended_safely(drv)
 
 
@@ -183,7 +222,9 @@ def test_safe_stop_with_a_reason_from_the_trial_loop(robot):
         assert drv.fault == "trial loop: tracking error too large"
         drv.enable()  # the next trial: motor mode again, fault cleared
         assert drv.fault is None
-        assert drv.emulators["ak"]["theta1"].kinds()[-2:] == ["enter", "command"]
+        kinds = drv.emulators["ak"]["theta1"].kinds()
+        last_exit = max(i for i, k in enumerate(kinds) if k == "exit")
+        assert kinds[last_exit + 1] == "enter" and set(kinds[last_exit + 2:]) == {"command"}
         run(drv, np.array([0.1, 0, 0, 0, 0, 0]), 0.05)
 
 
@@ -227,7 +268,8 @@ def test_a_stopped_spool_does_not_creep(robot):
     from longreach.drivers.hardware.cubemars import DEFAULT_MODELS, float_to_uint, uint_to_float
 
     m = DEFAULT_MODELS["AK60-6"]
-    assert uint_to_float(float_to_uint(0.0, -m.v_max, m.v_max, 12), -m.v_max, m.v_max, 12) == pytest.approx(-0.011, abs=1e-3)
+    assert uint_to_float(float_to_uint(0.0, -m.v_max, m.v_max, 12), -m.v_max, m.v_max, 12) == pytest.approx(
+        -m.v_max / 4095, rel=1e-6)
     with emulated(robot, period_s=0.01) as drv:
         emu = drv.emulators["ak"]["d3"]
         p0 = emu.p

@@ -192,8 +192,16 @@ class DynamixelEmulator:
     def silence(self, dxl_id: int, on: bool = True) -> None:
         self.servos[dxl_id].silent = on
 
-    def alert(self, dxl_id: int, on: bool = True) -> None:
-        self.servos[dxl_id].alert = on
+    def alert(self, dxl_id: int, on: bool = True, status: int = 0x20) -> None:
+        """A hardware error in servo ``dxl_id`` (``status``: its Hardware Error Status bits, default
+        overload): every status packet carries the alert bit and, as the real servo does, its
+        torque goes off."""
+        with self._lock:
+            s = self.servos[dxl_id]
+            s.alert = on
+            s.table[70] = status if on else 0
+            if on:
+                s.table[64] = 0
 
     # ---- the outside world --------------------------------------------------------------
     def turn(self, dxl_id: int, ticks: float) -> None:
@@ -255,7 +263,9 @@ class DynamixelEmulator:
     # ---- protocol -----------------------------------------------------------------------
     def _tick(self) -> None:
         now = time.monotonic()
-        dt = 0.0 if self._last_t is None else min(now - self._last_t, 0.2)
+        # the whole gap: a servo moves on while a loaded machine's host is late (steps towards
+        # the goal are bounded by the speed, so a long one cannot overshoot)
+        dt = 0.0 if self._last_t is None else min(now - self._last_t, 5.0)
         self._last_t = now
         for i, fn in self._followers.items():
             self.servos[i].external_vel = float(fn())
@@ -275,13 +285,14 @@ class DynamixelEmulator:
             except OSError:
                 return
             self._buf.extend(chunk)
-            for packet in self._packets():
-                replies = self._handle(packet)
-                for out in replies:
-                    try:
-                        os.write(self._master, out)
-                    except OSError:
-                        return
+            out = b"".join(reply for packet in self._packets() for reply in self._handle(packet))
+            if out:
+                # one write for every status of the request (a sync read's too), as the servos
+                # answer back to back on the bus: the host reads them in one go
+                try:
+                    os.write(self._master, out)
+                except OSError:
+                    return
 
     def _packets(self):
         """Complete, CRC-checked, unstuffed packets from the input buffer: (id, instruction, params)."""
