@@ -143,6 +143,11 @@ def implausibilities(result: FitResult, data: Measurements | None = None) -> dic
             if np.any(tip < 0):
                 for e in masses:
                     out[e] = f"{e} gives a negative end mass (tip weight {float(np.min(tip)):.3g} N with no load)"
+        # each effect's physically plausible range in terms of these data (analysis/plausibility.py)
+        from .plausibility import implausible_selection
+
+        for e, why in implausible_selection(data, result, selected=list(result.model.effects)).items():
+            out.setdefault(e, why)
     return out
 
 
