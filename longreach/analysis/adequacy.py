@@ -465,3 +465,10 @@ def assess_fit(data, result, noise: float | None = None) -> Adequacy:
     r = data.residuals(result.model)
     return assess(r, design, result.k, measured=data.measured, noise=noise, unit=data.unit,
                   jacobian=sensitivities(data, result.model))
+
+
+def assess_deflection_fit(deflection, result, noise: float | None = None) -> Adequacy:
+    """:func:`assess_fit` for calibrate-ei's ``DeflectionData`` and its fit."""
+    from .measurements import Measurements
+
+    return assess_fit(Measurements("static", deflection.frame, deflection.source, deflection), result, noise)

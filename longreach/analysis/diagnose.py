@@ -41,10 +41,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from ..calibration.fit import FitResult
 from ..errors import ConfigError, FitError
 from ..physics.model import BoomModel
 from .measurements import Measurements
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .adequacy import Adequacy
+    from .form import MissingForm
 
 log = logging.getLogger(__name__)
 
@@ -359,6 +365,31 @@ class Diagnosis:
     removed: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     threshold: float = DELTA_BIC
+    adequacy: "Adequacy | None" = None  # does the final model explain the data to the noise?
+    implausible: dict[str, str] = field(default_factory=dict)  # selected effects outside their physical range
+    form: "MissingForm | None" = None  # the missing term's scaling law, when the model is inadequate
+    outliers: list[dict] = field(default_factory=list)  # {row, residual, studentised}
+    robust: bool = False
+
+    @property
+    def verdict(self) -> str:
+        """'explained' (adequate, plausible), 'inadequate' (still missing something) or 'implausible'."""
+        if self.adequacy is not None and not self.adequacy.adequate:
+            return "inadequate"
+        return "implausible" if self.implausible else "explained"
+
+    def verdict_text(self) -> str:
+        """The verdict in one plain sentence."""
+        chosen = ", ".join(self.selected) or "the start model"
+        if self.verdict == "explained":
+            return f"explained: {chosen} {self.adequacy.summary() if self.adequacy else ''}".strip()
+        if self.verdict == "implausible":
+            why = "; ".join(self.implausible.values())
+            return (f"implausible: {chosen} fits, but {why}: it stands in for something else, not the answer")
+        text = (f"inadequate — {self.adequacy.summary()}; {chosen} is the best the library offers, not the answer")
+        if self.form is not None and self.form.found:
+            text += f". The residual's form: {self.form.summary()}"
+        return text
 
     @property
     def start(self) -> FitResult:
@@ -397,7 +428,14 @@ class Diagnosis:
             "bic_before": self.start.bic, "bic_after": self.final.bic,
             "threshold_delta_bic": self.threshold,
             "warnings": list(self.warnings),
+            "verdict": self.verdict, "verdict_text": self.verdict_text(),
+            "implausible": dict(self.implausible), "outliers": list(self.outliers), "robust": self.robust,
+            "missing_term": self.form.to_dict() if self.form is not None else None,
         }
+        if self.adequacy is not None:
+            a = self.adequacy.to_dict()
+            out.update({"adequate": a["adequate"], self.adequacy.noise_key: a[self.adequacy.noise_key],
+                        "noise_source": a["noise_source"], "lack_of_fit": a["lack_of_fit"], "adequacy": a})
         if self.data.kind == "poses":  # the fit's RMS is over x, y, z: the 3-D tip error RMS is √3 of it
             out["tip_rms_before_m"] = self.rms_before * math.sqrt(3)
             out["tip_rms_after_m"] = self.rms_after * math.sqrt(3)
@@ -727,7 +765,8 @@ class _Selection:
 
 def diagnose(data: Measurements, model: BoomModel, candidates: list[str] | None = None,
              threshold: float = DELTA_BIC, folds: int = CV_FOLDS, cv: str = "all", prune: bool = True,
-             max_steps: int | None = None, max_extra_length_m: float | None = None) -> Diagnosis:
+             max_steps: int | None = None, max_extra_length_m: float | None = None,
+             noise: float | None = None, robust: bool = False, assess: bool = True) -> Diagnosis:
     """Forward-select effects for ``model`` on ``data`` (see module docstring).
 
     ``cv``: "all" (every candidate's cross-validated RMS), "selected" (only each step's
@@ -736,8 +775,14 @@ def diagnose(data: Measurements, model: BoomModel, candidates: list[str] | None 
     for a better one (stepwise selection); False = pure forward selection.
     ``max_extra_length_m``: how much boom lies behind the stated clamp (the robot's
     ``boom_length_offset_m``); a length effect may not lengthen the boom by more.
+    ``noise``: the measurement noise σ (data units) when the data cannot tell it (no
+    replicates, no visible resolution); ``robust``: a soft-L1 loss (outliers weigh less).
+    ``assess``: judge the final model's adequacy, the plausibility of the selection, the
+    form of a missing term, outliers (False: the selection alone, as before).
     """
     data.check_model(model)
+    if robust:
+        data = replace(data, loss="soft_l1", f_scale=_robust_scale(data, model, noise))
     if max_extra_length_m is not None:
         data = replace(data, max_extra_length_m=float(max_extra_length_m))
     if cv not in ("all", "selected", "none"):
@@ -790,8 +835,103 @@ def diagnose(data: Measurements, model: BoomModel, candidates: list[str] | None 
             warnings.append(f"{c.effect} cannot be tested on these data: it {c.note}")
         elif c.status == "failed":
             warnings.append(f"{c.effect} could not be fitted: {c.note}")
-    return Diagnosis(data=data, steps=steps, final=final, final_cv_rms=final_cv, selected=list(sel.selected),
-                     removed=sel.removed, warnings=warnings, threshold=threshold)
+    diag = Diagnosis(data=data, steps=steps, final=final, final_cv_rms=final_cv, selected=list(sel.selected),
+                     removed=sel.removed, warnings=warnings, threshold=threshold, robust=robust)
+    if assess:
+        _assess(diag, model, noise, candidates, threshold, folds, max_extra_length_m)
+    return diag
+
+
+def _robust_scale(data: Measurements, model: BoomModel, noise: float | None) -> float:
+    """The soft-L1 scale: residuals beyond it count linearly (the noise, or the start fit's MAD)."""
+    if noise:
+        return float(noise)
+    r = data.fit(model).residuals
+    mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    return max(mad, 1e-9)
+
+
+OUTLIER_T = 4.0  # |studentised residual| beyond which a measurement is named
+
+
+def outlier_rows(data: Measurements, result: FitResult, scale: float | None = None,
+                 residuals: np.ndarray | None = None) -> list[dict]:
+    """Measurements whose studentised residual exceeds 4 (robust scale: the MAD, or ``scale``).
+
+    ``residuals``: use these (e.g. after the missing term) instead of the fit's. More than
+    10% of the rows beyond ±4 is structure, not outliers: nothing is named then.
+    """
+    from .adequacy import sensitivities
+
+    r = data.residuals(result.model) if residuals is None else np.asarray(residuals, dtype=float)
+    if r.size < 8:
+        return []
+    s = scale or 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    if not s > 0:
+        return []
+    J = sensitivities(data, result.model)
+    try:
+        h = np.einsum("ij,jk,ik->i", J, np.linalg.pinv(J.T @ J), J) if J.size else np.zeros(r.size)
+    except np.linalg.LinAlgError:
+        h = np.zeros(r.size)
+    t = r / (s * np.sqrt(np.clip(1 - h, 1e-6, None)))
+    rows = data.frame["_row"].to_numpy(int) if "_row" in data.frame else np.arange(r.size) + 2
+    out = [{"row": int(rows[i]), "residual": float(r[i]), "studentised": float(t[i])}
+           for i in np.flatnonzero(np.abs(t) > OUTLIER_T)]
+    return out if len(out) <= max(2, 0.1 * r.size) else []
+
+
+def _assess(diag: Diagnosis, start_model: BoomModel, noise, candidates, threshold, folds, max_extra) -> None:
+    """Adequacy, plausibility, the missing term's form, outliers and duplicates (see the module docstring)."""
+    from .adequacy import assess_fit
+    from .plausibility import implausible_selection
+
+    data, final = diag.data, diag.final
+    diag.adequacy = a = assess_fit(data, final, noise)
+    diag.implausible = implausible_selection(data, final, prior_EI=start_model.EI, selected=diag.selected)
+    for g in a.duplicates:
+        rows = ", ".join(str(i + 2) for i in g)
+        diag.warnings.append(f"rows {rows} of {data.source} are identical in every column: a copied row, counted "
+                             "once for the noise (not independent repeats); remove the copies")
+    if not a.adequate and data.kind == "static":
+        diag.form = _best_form(data, diag, noise)
+    if diag.robust:
+        return
+    # judged after the missing term when one was found: a structured residual is not an outlier
+    diag.outliers = outlier_rows(data, final, residuals=diag.form.corrected_residuals if diag.form else None)
+    if diag.outliers:
+        rows = ", ".join(f"{o['row']} ({o['studentised']:+.1f}σ)" for o in diag.outliers)
+        text = (f"outliers in {data.source}: row(s) {rows} have studentised residuals beyond ±{OUTLIER_T:g}; "
+                "check them, or refit with --robust (a soft-L1 loss)")
+        try:
+            rob = diagnose(data, start_model, candidates=candidates, threshold=threshold, folds=folds, cv="none",
+                           max_extra_length_m=max_extra, noise=noise, robust=True, assess=False)
+            if set(rob.selected) != set(diag.selected):
+                text += (f"; a robust refit selects {', '.join(rob.selected) or 'nothing'} instead of "
+                         f"{', '.join(diag.selected) or 'nothing'}: the outliers change which physics is named")
+        except FitError:
+            pass
+        diag.warnings.append(text)
+
+
+def _best_form(data: Measurements, diag: Diagnosis, noise):
+    """The missing term from the start model's residual or the final one's, whichever explains more."""
+    from .form import find_form
+
+    best, best_bic = None, math.inf
+    fits = [diag.start] + ([diag.final] if diag.final is not diag.start else [])
+    for fit in fits:
+        try:
+            form = find_form(data, fit, noise=noise)
+        except (FitError, ValueError, np.linalg.LinAlgError) as exc:
+            log.info("form search on %s failed: %s", fit.model.effects, exc)
+            continue
+        n = form.corrected_residuals.size
+        k = fit.k + len(form.chosen)
+        bic = n * math.log(max(form.rms_after**2, 1e-300)) + k * math.log(n)
+        if form.found and bic < best_bic:
+            best, best_bic = form, bic
+    return best
 
 
 # ---- saving the result as a calibration -------------------------------------------------------

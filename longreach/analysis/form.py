@@ -129,20 +129,38 @@ class Term:
             return L * np.tanh(T / self.T0)
         return c * F**self.a
 
+    def meaning(self, coef: float) -> str:
+        """The coefficient as a physical number, where the mechanism gives it one."""
+        if self.family == "curvature" and self.a == 1 and self.m == 1 and coef > 0:
+            return f"EI(L) ≈ EI/(1 + L/L*) with L* = 1/C = {1 / coef:.3g} m"
+        if self.family == "curvature" and self.a == 3 and self.m == 0 and coef > 0:
+            return f"κ = M/EI·(1 + (M/Mc)²) with Mc = 1/√C = {coef ** -0.5:.3g} N·m"
+        if self.family == "root_tanh":
+            return f"play θb = {coef:.3g} rad, taken up at a root moment T0 = {self.T0:.3g} N·m"
+        if self.family == "root" and self.a == 1 and coef > 0:
+            return f"a root spring k = 1/C = {1 / coef:.3g} N·m/rad"
+        return ""
+
     def code(self, coef_name: str) -> str:
         """The term as Python over the conditions ``b`` (for the written effect)."""
+        def pw(sym, e):
+            return "1" if e == 0 else sym if e == 1 else f"{sym}**{e}"
+
         if self.family == "curvature":
             a = self.a
             parts = []
             for k in range(a + 1):
                 cf = comb(a, k) / (a + k + 2)
-                parts.append(f"{cf:.10g} * b.F**{a - k} * (b.w / 2)**{k} * b.L**{a + k + 2}")
-            return f"{coef_name} * b.c**{a} * b.L**{self.m} * ({' + '.join(parts)}) / b.EI"
+                factors = [f for f in (pw("b.F", a - k), pw("(b.w / 2)", k), pw("b.L", a + k + 2)) if f != "1"]
+                parts.append(" * ".join([f"{cf:.10g}"] + factors))
+            lm = "" if self.m == 0 else f" * {pw('b.L', self.m)}"
+            return f"{coef_name} * {pw('b.c', a)}{lm} * ({' + '.join(parts)}) / b.EI"
         if self.family == "root":
-            return f"{coef_name} * b.L * (b.c * (b.F * b.L + b.w * b.L**2 / 2))**{self.a}"
+            T = "(b.c * (b.F * b.L + b.w * b.L**2 / 2))"
+            return f"{coef_name} * b.L * {pw(T, self.a)}"
         if self.family == "root_tanh":
             return f"{coef_name} * b.L * np.tanh(b.c * (b.F * b.L + b.w * b.L**2 / 2) / T0)"
-        return f"{coef_name} * b.c * b.F**{self.a}"
+        return f"{coef_name} * b.c * {pw('b.F', self.a)}"
 
 
 def library() -> list[Term]:
@@ -166,7 +184,7 @@ class TermScore:
         return {"term": self.term.key, "scaling": self.term.scaling, "exponents": self.term.exponents,
                 "coefficient": self.coef, "unit": self.term.coef_unit(), "T0_Nm": self.term.T0,
                 "delta_bic": self.delta_bic, "rms_m": self.rms, "cv_rms_m": self.cv_rms,
-                "reading": self.term.reading(self.coef)}
+                "reading": self.term.reading(self.coef), "meaning": self.term.meaning(self.coef)}
 
 
 @dataclass
@@ -194,6 +212,8 @@ class MissingForm:
             return "no term of the library explains the residual (ΔBIC < 10 for every one)"
         best = self.chosen[0]
         text = f"residual ∝ {best.term.scaling}: {best.term.reading(best.coef)}"
+        if best.term.meaning(best.coef):
+            text += f" [{best.term.meaning(best.coef)}]"
         for s in self.chosen[1:]:
             text += f"; + ∝ {s.term.scaling} ({s.term.reading(s.coef)})"
         return text + f" (ΔBIC {best.delta_bic:+.0f}; RMS {self.rms_before * 1e3:.3g} → {self.rms_after * 1e3:.3g} mm)"
@@ -387,10 +407,12 @@ def effect_source(form: MissingForm, name: str = "missing_term") -> str:
     args = ", ".join(p.split('"')[1] for p in params)
     best = form.chosen[0]
     readings = "; ".join(f"∝ {s.term.scaling}: {s.term.reading(s.coef)}" for s in form.chosen)
+    meanings = [s.term.meaning(s.coef) for s in form.chosen if s.term.meaning(s.coef)]
     lines = [
         f'"""A user effect written by longreach diagnose --write-effect: the missing term it found.',
         "",
         f"Scaling: δ {readings}.",
+    ] + ([f"Read as: {'; '.join(meanings)}."] if meanings else []) + [
         "Found from the residual of the built-in model (ΔBIC "
         f"{best.delta_bic:+.0f}, RMS {form.rms_before * 1e3:.3g} → {form.rms_after * 1e3:.3g} mm). "
         "Refine the physics here;",

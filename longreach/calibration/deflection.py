@@ -93,7 +93,34 @@ def read_deflection(path: str | os.PathLike) -> DeflectionData:
     if (df["length_m"] <= 0).any():
         row = int(np.flatnonzero(df["length_m"].to_numpy() <= 0)[0])
         raise DataError(f"{path}: column 'length_m', row {row + 2}: length must be positive")
+    check_magnitudes(df, path)
     return DeflectionData(df.reset_index(drop=True), str(path))
+
+
+MAX_BOOM_M = 20.0  # no deployable boom of this kind is longer: a larger 'length_m' is in mm
+
+
+def check_magnitudes(df: pd.DataFrame, path) -> None:
+    """Values that do not fit their declared unit: a DataError naming the column and row.
+
+    A length in mm under ``length_m`` or a deflection in mm under ``deflection_m`` fits
+    without complaint and gives nonsense (an EI 'pinned at ∞'); a cantilever cannot
+    deflect further than it is long, and a boom of 257 m is a boom of 257 mm.
+    """
+    L = pd.to_numeric(df["length_m"], errors="coerce").to_numpy(float)
+    d = pd.to_numeric(df["deflection_m"], errors="coerce").to_numpy(float)
+    big = np.flatnonzero(L > MAX_BOOM_M)
+    if big.size:
+        i = int(big[0])
+        raise DataError(f"{path}: column 'length_m', row {i + 2}: {L[i]:g} m is longer than any boom "
+                        f"({MAX_BOOM_M:g} m); the values look like mm: convert to metres or name the column length_mm")
+    over = np.flatnonzero(np.abs(d) > L)
+    if over.size:
+        i = int(over[0])
+        hint = "the values look like mm: convert to metres or name the column deflection_mm" \
+            if np.nanmax(np.abs(d)) > 1.0 else "check the row"
+        raise DataError(f"{path}: column 'deflection_m', row {i + 2}: a deflection of {d[i]:g} m is larger than "
+                        f"the boom ({L[i]:g} m long); {hint}")
 
 
 def fit_deflection(data: DeflectionData, model: BoomModel, fixed=frozenset(), start=None) -> FitResult:

@@ -138,11 +138,14 @@ def _central_jacobian(fun, u: np.ndarray, f0: np.ndarray) -> np.ndarray:
 
 def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, sigma=None,
               fixed: set[str] | frozenset = frozenset(), start: dict[str, float] | None = None,
-              hints: dict[str, str] | None = None) -> FitResult:
+              hints: dict[str, str] | None = None, loss: str = "linear", f_scale: float = 1.0) -> FitResult:
     """Fit the free parameters of ``model`` to measurements ``y``.
 
     ``predict(model)`` returns predictions shaped like ``y``; ``sigma`` (optional) weights
     residuals; ``fixed`` holds 'effect.param' keys not to fit; ``start`` overrides start values.
+    ``loss``: 'linear' (least squares) or a robust loss of scipy's least_squares
+    ('soft_l1', 'huber'; residuals beyond ``f_scale`` count linearly, so an outlier
+    cannot drag the fit); the intervals then use the same linearisation at the robust optimum.
     """
     y = np.asarray(y, dtype=float).ravel()
     w = np.ones_like(y) if sigma is None else 1.0 / np.broadcast_to(np.asarray(sigma, dtype=float), y.shape).ravel()
@@ -189,8 +192,13 @@ def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, s
                 try:
                     # forward differences while iterating (half the model evaluations of central
                     # ones); the covariance below uses a central-difference Jacobian at the optimum
-                    sol = optimize.least_squares(resid, cand, method="lm", x_scale="jac", jac="2-point",
-                                                 xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000 * (k + 1))
+                    if loss == "linear":
+                        sol = optimize.least_squares(resid, cand, method="lm", x_scale="jac", jac="2-point",
+                                                     xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000 * (k + 1))
+                    else:  # Levenberg–Marquardt has no robust loss: trust-region reflective does
+                        sol = optimize.least_squares(resid, cand, method="trf", x_scale="jac", jac="2-point",
+                                                     loss=loss, f_scale=f_scale, xtol=1e-12, ftol=1e-12,
+                                                     gtol=1e-12, max_nfev=2000 * (k + 1))
                 except (ValueError, np.linalg.LinAlgError):
                     continue
             if best_sol is None or sol.cost < best_sol.cost:

@@ -10,6 +10,7 @@ from rich.table import Table
 
 from ..analysis.residuals import residual_table
 from ..calibration.deflection import fit_deflection, read_deflection
+from ..errors import ConfigError
 from ..io import file_sha256
 from ..physics.model import save_model
 from .app import command, console, emit_json
@@ -18,11 +19,16 @@ from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipM
 CONDITIONS = ["length_m", "load_n", "pitch_deg"]
 
 
-def fit_summary(result, data) -> dict:
-    """The JSON body shared by calibrate-ei and friends (SPEC §5 keys)."""
+def fit_summary(result, data, noise_m: float | None = None) -> dict:
+    """The JSON body shared by calibrate-ei and friends (SPEC §5 keys), with the fit's adequacy."""
+    from ..analysis.adequacy import assess_deflection_fit
+
     base = result.param("gravity_bending.EI")
     table = residual_table(data.frame, result.residuals[: len(data)], CONDITIONS)
+    adequacy = assess_deflection_fit(data, result, noise_m).to_dict()
     return {
+        "adequate": adequacy["adequate"], "noise_m": adequacy["noise_m"], "noise_source": adequacy["noise_source"],
+        "lack_of_fit": adequacy["lack_of_fit"], "adequacy": adequacy,
         "EI_Nm2": base.value,
         "EI_ci95_Nm2": list(base.ci95),
         "rms_m": result.rms,
@@ -53,6 +59,10 @@ def print_fit(summary: dict, title: str) -> None:
         console.print(t)
     for w in summary["warnings"]:
         console.print(f"[yellow]warning:[/yellow] {w}")
+    if "adequacy" in summary:
+        colour = "green" if summary["adequate"] else "red"
+        console.print(f"[{colour}]adequacy:[/{colour}] ", end="")
+        console.print(summary["adequacy"]["summary"], markup=False, highlight=False)
 
 
 @command("calibrate-ei")
@@ -65,13 +75,18 @@ def calibrate_ei(
     robot: Optional[Path] = RobotOpt,
     save: Optional[Path] = typer.Option(None, "--save", help="write the fitted model into this calibration TOML"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write Fig. 2B-style fit and residual plots here"),
+    noise_mm: Optional[float] = typer.Option(None, "--noise-mm", help="the measurement noise (σ, mm) for the "
+                                             "adequacy test, when the data cannot tell it"),
     json_out: bool = JsonOpt,
 ):
-    """Fit EI (and the chosen effects) to static deflection data, with 95% CIs and residuals by condition."""
+    """Fit EI (and the chosen effects) to static deflection data, with 95% CIs, residuals by condition and
+    whether the model explains the data to the noise."""
+    if noise_mm is not None and not noise_mm > 0:
+        raise ConfigError(f"--noise-mm must be > 0, not {noise_mm}")
     _, model = static_model(robot, effects, effects_file, tip_mass_kg, rho_kg_m)
     measurements = read_deflection(data)
     result = fit_deflection(measurements, model)
-    summary = fit_summary(result, measurements)
+    summary = fit_summary(result, measurements, None if noise_mm is None else noise_mm * 1e-3)
     if plot:
         summary["plots"] = [str(p) for p in __import__("longreach.calibration.plots", fromlist=["x"])
                             .plot_deflection_fit(measurements, result, plot)]

@@ -339,13 +339,25 @@ def diagnose_cmd(
     save: Optional[Path] = typer.Option(None, "--save", help="write the selected model into this calibration TOML "
                                         "(and append to its history)"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write the step, ranking and residual plots here"),
+    noise_mm: Optional[float] = typer.Option(None, "--noise-mm", help="the measurement noise (σ, mm), when the data "
+                                             "cannot tell it (no repeated conditions, no visible resolution)"),
+    robust: bool = typer.Option(False, "--robust", help="a soft-L1 loss: outliers weigh less in every fit"),
+    write_effect: Optional[Path] = typer.Option(None, "--write-effect", help="when the model is inadequate, write "
+                                                "the missing term it found as a user effect (FILE.py, for "
+                                                "--effects-file)"),
     json_out: bool = JsonOpt,
 ):
-    """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs."""
+    """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs;
+    then: does the result explain the data to the noise, and if not, what form has the missing term?"""
     _check_dir_option(plot, "--plot")
     _check_save(save)
     if folds < 2:
         raise ConfigError(f"--folds must be ≥ 2, not {folds}")
+    if noise_mm is not None and not noise_mm > 0:
+        raise ConfigError(f"--noise-mm must be > 0, not {noise_mm}")
+    if write_effect is not None and (write_effect.suffix != ".py" or not write_effect.stem.isidentifier()):
+        raise ConfigError(f"--write-effect {write_effect}: give a .py file whose name is a Python identifier "
+                          "(it names the effect), e.g. missing_term.py")
     meas = read_measurements(data, robot=Robot.load(robot))
     if model:
         start = _model_from_file(model, meas, effects_file, tip_mass_kg, rho_kg_m, effects)
@@ -354,9 +366,18 @@ def diagnose_cmd(
     # the boom cannot bend behind its pitch axis: a length effect may add at most the boom
     # that lies between the stated clamp and that axis (the robot's boom_length_offset_m)
     behind = Robot.load(robot).boom_length_offset_m
+    noise = None if noise_mm is None else noise_mm * (1e-3 if meas.unit == "m" else 1e-2)
     diag = diagnose(meas, start, candidates=split_names(candidates) or None, threshold=threshold, folds=folds,
-                    max_extra_length_m=behind)
+                    max_extra_length_m=behind, noise=noise, robust=robust)
     payload = diag.to_dict()
+    if write_effect is not None:
+        from ..analysis.form import write_effect as write_effect_file
+
+        if diag.form is None or not diag.form.found:
+            why = "the model explains the data to the noise" if diag.verdict != "inadequate" else \
+                "no term of the library explains the residual"
+            raise ConfigError(f"--write-effect {write_effect}: nothing written: {why}")
+        payload["effect_written"] = str(write_effect_file(diag.form, write_effect))
     if plot:
         payload["plots"] = [str(p) for p in plot_diagnosis(diag, plot)]
     if save:
@@ -369,6 +390,9 @@ def diagnose_cmd(
         console.print(f"wrote {len(payload['plots'])} figure(s) in {plot}")
     if save:
         console.print(f"saved {save} (history version {payload['history_version']} in {payload['history']})")
+    if payload.get("effect_written"):
+        console.print(f"wrote the missing term as the user effect {write_effect.stem} in {write_effect}: try it with "
+                      f"--effects-file {write_effect}", highlight=False)
 
 
 def _print_diagnosis(diag, data: Path) -> None:
@@ -407,7 +431,9 @@ def _print_diagnosis(diag, data: Path) -> None:
             console.print(f"step {s.index + 1}: + {what} (ΔBIC {gain:+.1f}): RMS {_mm(s.result.rms, unit)} → "
                           f"{_mm(nxt.result.rms, unit) if nxt else '–'}, CV {_mm(s.cv_rms, unit)} → "
                           f"{_mm(nxt.cv_rms, unit) if nxt else '–'}")
-    t = Table(title=f"selected: {', '.join(diag.selected) or 'nothing (the start model is enough)'}")
+    chosen = ', '.join(diag.selected) or 'nothing (the start model is enough)'
+    t = Table(title=f"selected: {chosen}" if diag.verdict == "explained" else
+              f"best in the library, NOT the answer ({diag.verdict}): {chosen}")
     for col in ("parameter", "value", "95% CI", "unit"):
         t.add_column(col)
     for key, p in diag.to_dict()["params"].items():
@@ -421,6 +447,18 @@ def _print_diagnosis(diag, data: Path) -> None:
                   f"{_mm(diag.final_cv_rms, unit)})")
     for w in diag.warnings:
         console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+    colour = {"explained": "green", "inadequate": "red", "implausible": "red"}[diag.verdict]
+    console.print(f"[{colour}]verdict:[/{colour}] ", end="")
+    console.print(diag.verdict_text(), markup=False, highlight=False)
+    if diag.form is not None and diag.form.found:
+        for s in diag.form.ranking[:4]:
+            console.print(f"  residual ∝ {s.term.scaling}: ΔBIC {s.delta_bic:+.1f}, held-out RMS "
+                          f"{_mm(s.cv_rms, unit)}, coefficient {s.coef:.3g} {s.term.coef_unit()}",
+                          markup=False, highlight=False)
+        for n in diag.form.notes:
+            console.print(f"  note: {n}", markup=False, highlight=False)
+        if diag.form.adequacy_after is not None:
+            console.print(f"  with that term: {diag.form.adequacy_after.summary()}", markup=False, highlight=False)
 
 
 # ---- history ---------------------------------------------------------------------------
