@@ -5,10 +5,10 @@ catches the possible-but-absurd: an effect that fits because it bends into the s
 of something else. Each rule states the physical range of one effect in terms of the
 data and the declared set-up:
 
-- ``length_offset``: |L0| below 30% of the shortest length (a clamp cannot be
+- ``length_offset``: |L0| below half the shortest length (a clamp cannot be
   misplaced by a large part of the boom it holds);
-- ``tip_mass_offset``: |dm| at most the declared end mass (or 0.1 kg if that is
-  smaller): a gripper is not twice as heavy as its datasheet;
+- ``tip_mass_offset``: |dm| at most twice the declared end mass (or 0.2 kg if that
+  is smaller): a cable or a payload, not a different robot;
 - ``zero_offset``: |c0| below a third of the largest measured deflection;
 - ``precurvature``: |κ0| below 0.02 1/m (a spool radius of 50 m; a formed boom leaves
   its spool with a far smaller residual curvature);
@@ -16,7 +16,7 @@ data and the declared set-up:
 - ``shoulder_compliance``: k above 20 N·m/rad (below that the boom would visibly
   droop at the shoulder with no load).
 
-A base parameter that moves by more than a factor 2 from the prior (the start model's
+A base parameter that moves by more than a factor 1.5 from the prior (the start model's
 value: the robot file's calibration) when the effects are added is also flagged: the
 effects have bent the base model out of shape.
 
@@ -33,7 +33,7 @@ import numpy as np
 
 # effect → (parameter, rule(value, data, model) → reason or None)
 RULES: dict[str, tuple[str, Callable]] = {}
-EI_FACTOR = 2.0
+EI_FACTOR = 1.5  # a calibrated EI is known far better than this
 
 
 def plausible_range(effect: str, param: str):
@@ -46,15 +46,16 @@ def plausible_range(effect: str, param: str):
 
 @plausible_range("length_offset", "L0")
 def _length(v, data, model):
-    lim = 0.3 * float(np.min(data.free_length_m))
-    return None if abs(v) <= lim else (f"|L0| = {abs(v):.3g} m is more than 30% of the shortest length "
+    lim = 0.5 * float(np.min(data.free_length_m))
+    return None if abs(v) <= lim else (f"|L0| = {abs(v):.3g} m is more than half the shortest length "
                                        f"({lim:.3g} m)")
 
 
 @plausible_range("tip_mass_offset", "dm")
 def _mass(v, data, model):
-    lim = max(model.end_mass, 0.1)
-    return None if abs(v) <= lim else f"|dm| = {abs(v):.3g} kg exceeds the declared end mass ({model.end_mass:.3g} kg)"
+    lim = 2.0 * max(model.end_mass, 0.1)
+    return None if abs(v) <= lim else (f"|dm| = {abs(v):.3g} kg is more than twice the declared end mass "
+                                       f"({model.end_mass:.3g} kg)")
 
 
 @plausible_range("zero_offset", "c0")

@@ -143,3 +143,35 @@ def test_a_negative_length_offset_and_a_weak_shoulder_spring_are_one_effect_and_
         assert diag.selected in (["shoulder_compliance"], ["length_offset"])
         assert any("confounded" in w and "shoulder_compliance" in w and "length_offset" in w for w in diag.warnings)
         assert diag.rms_after <= 1.2 * NOISE
+
+
+# ---- adequacy of the fits that found what was planted (issue 11) -----------------------------------
+
+def _correct(singles, pairs):
+    out = [d for e, runs in singles.items() for d, _ in runs if set(d.selected) == {e}]
+    return out + [d for p, runs in pairs.items() for d, _ in runs if set(d.selected) == set(p)]
+
+
+def test_correct_fits_are_judged_adequate_in_95_percent(singles, pairs):
+    correct = _correct(singles, pairs)
+    assert len(correct) >= 150
+    adequate = [d.adequacy.adequate for d in correct]
+    assert np.mean(adequate) >= 0.95, [(d.selected, d.adequacy.summary()) for d in correct if not d.adequacy.adequate]
+    assert np.mean([d.verdict == "explained" for d in correct]) >= 0.95
+    assert all(d.form is None for d in correct if d.adequacy.adequate)  # nothing to search for
+
+
+def test_the_model_free_noise_is_the_noise_put_in(singles, pairs):
+    # no repeats and no rounding in these data: the noise comes from neighbouring conditions
+    sigmas = np.array([d.adequacy.noise for d in _correct(singles, pairs)])
+    assert all(d.adequacy.noise_source == "model-free" for d in _correct(singles, pairs))
+    assert np.median(sigmas) == pytest.approx(NOISE, rel=0.1)
+    assert np.mean((sigmas > 0.7 * NOISE) & (sigmas < 1.3 * NOISE)) >= 0.9
+
+
+def test_rounded_readings_take_the_noise_from_their_resolution():
+    truth, _ = truth_for(("shear",), 0)
+    data = measurements_from_frame(simulate_deflection(truth, noise_m=0.2e-3, seed=0, resolution_m=1e-3))
+    diag = diagnose(data, base(), cv="none")
+    assert diag.adequacy.noise_source == "resolution"
+    assert diag.adequacy.noise == pytest.approx(1e-3 / np.sqrt(12))
