@@ -383,9 +383,9 @@ def assess(residuals, design: pd.DataFrame, n_params: int, measured=None, noise:
 
     ``design``: the recorded variables (length_m, load_n, pitch_deg, …), one row per
     residual; ``n_params``: parameters fitted; ``measured``: the raw readings (to find
-    their resolution); ``noise``: σ from the user (data units: m, or relative for
-    frequencies, ``unit="rel"``); ``duplicates``: groups of identical rows (default:
-    found from the design and the readings); ``jacobian``: ∂residual/∂parameter of the fit
+    their resolution and copied rows); ``noise``: σ from the user (data units: m, or
+    relative for frequencies, ``unit="rel"``); ``duplicates``: groups of identical rows
+    (default: found from the design and the readings); ``jacobian``: ∂residual/∂parameter of the fit
     (n × k; see :func:`sensitivities`), which sharpens the structure tests.
     """
     r = np.asarray(residuals, dtype=float).ravel()
@@ -396,11 +396,8 @@ def assess(residuals, design: pd.DataFrame, n_params: int, measured=None, noise:
         measured = None if measured is None else np.asarray(measured, dtype=float)[ok]
         jacobian = None if jacobian is None else np.asarray(jacobian, dtype=float)[ok]
     n, k = r.size, int(n_params)
-    if duplicates is None:
-        frame = design.copy()
-        if measured is not None:
-            frame["_y"] = np.asarray(measured, dtype=float)
-        duplicates = duplicate_groups(frame)
+    if duplicates is None:  # a copied row repeats the reading too; without readings nothing can tell
+        duplicates = [] if measured is None else duplicate_groups(design.assign(_y=np.asarray(measured, dtype=float)))
     est, info = estimate_noise(r, design, measured, noise, duplicates, unit)
     dof = max(n - k, 1)
     rss = float(np.sum(r**2))

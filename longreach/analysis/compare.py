@@ -247,11 +247,18 @@ def compare(data: Measurements, models) -> Comparison:
         pred = data.predicted(model)
         r = data.residuals_from(pred)
         by = data.variables
+        st = structure(data.frame, r, data.varying)
+        found = findings(data, r)
+        # structure along every recorded variable and their products, against the noise (not only length)
+        from .adequacy import assess
+
+        adequacy = assess(r, data.frame[list(data.variables)], 0, measured=data.measured, unit=data.unit)
+        st["adequacy"] = adequacy.to_dict()
+        found.append(adequacy.summary())
         out.append(ModelResiduals(
             label=label, model=model, predicted=pred, residuals=r,
             by_condition=residual_table(data.frame, r, by), cells=condition_cells(data.frame, r, data.varying),
-            structure=structure(data.frame, r, data.varying), findings=findings(data, r),
-            tip_error=data.tip_error(model)))
+            structure=st, findings=found, tip_error=data.tip_error(model)))
     return Comparison(data, out)
 
 
