@@ -73,12 +73,13 @@ def _curv(v, data, model):
 
 @plausible_range("shear", "GA")
 def _shear(v, data, model):
-    return None if v >= 100.0 else f"GA = {v:.3g} N is far below any thin-walled section's"
+    # a negative stiffness is already impossible (plausible_min): this is about small positive ones
+    return None if v >= 100.0 or v <= 0 else f"GA = {v:.3g} N is far below any thin-walled section's"
 
 
 @plausible_range("shoulder_compliance", "k")
 def _shoulder(v, data, model):
-    return None if v >= 20.0 else f"k = {v:.3g} N·m/rad would let the boom droop visibly at the shoulder"
+    return None if v >= 20.0 or v <= 0 else f"k = {v:.3g} N·m/rad would let the boom droop visibly at the shoulder"
 
 
 def implausible_selection(data, final, prior_EI: float | None = None, selected: list[str] | None = None) -> dict[str, str]:

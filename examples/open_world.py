@@ -1,9 +1,16 @@
-"""Out-of-library hidden effects, written from the physics independently of the model code.
+"""Deflection data with a hidden effect that is NOT in longreach's library.
 
 Each generator integrates the Euler–Bernoulli curvature of a cantilever numerically
 (scipy's solve_ivp from the clamp to the tip: θ' = κ(x), y' = θ) with its own weight
-and a tip load; none of longreach.physics is used. The design is the authors'
-cantilever test (the lengths and loads of deflection_test_040425.csv, 0.25 N end cap).
+and a tip load; none of longreach.physics is used, so the data are an honest test of
+what diagnose can and cannot explain. The design is the authors' cantilever test (the
+lengths and loads of deflection_test_040425.csv, 0.25 N end cap, pitch 0).
+
+    python examples/open_world.py brazier --seed 1 --noise-mm 0.5 --repeats 2 --out softening.csv
+
+Effects: ``ei_length`` (EI = EI0·(1 − L/L*)), ``brazier`` (κ = M/EI·(1 + (M/Mc)²)),
+``play`` (tip drop L·θb·tanh(T/T0), T the root moment). The tests (tests/analysis/
+test_open_world.py) and bench/open_world.py use the same generators.
 """
 
 from __future__ import annotations
@@ -78,3 +85,19 @@ def dataset(kind: str, seed: int, noise_m: float, repeats: int = 1) -> tuple[pd.
     df["pitch_deg"] = 0.0
     df["deflection_m"] = d + rng.normal(0.0, noise_m, d.size)
     return df, p
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("effect", choices=sorted(GENERATORS))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise-mm", type=float, default=0.5)
+    ap.add_argument("--repeats", type=int, default=1, help="measure every condition this many times")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    frame, truth = dataset(a.effect, a.seed, a.noise_mm * 1e-3, a.repeats)
+    frame.to_csv(a.out, index=False)
+    print(f"wrote {a.out}: {len(frame)} deflections, hidden {a.effect} "
+          + ", ".join(f"{k} = {v:.4g}" for k, v in truth.items()))
