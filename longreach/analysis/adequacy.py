@@ -105,6 +105,10 @@ class Adequacy:
         """One plain sentence."""
         src = f"{self.noise_source}{': ' + self.noise_detail if self.noise_detail else ''}"
         noise = _fmt(self.noise, self.unit)
+        if not math.isfinite(self.ratio):  # too few data to estimate the noise: only the structure speaks
+            return (("no structure left along any recorded variable" if self.adequate else
+                     f"still missing something: structured along {', '.join(self.structured) or 'the conditions'}")
+                    + f" (the noise is unknown: {self.noise_detail}; give --noise-mm)")
         if self.adequate:
             return (f"explains the data to the noise: residual {self.ratio:.2f}× the noise ({noise}, from {src}), "
                     "no structure left along any recorded variable")

@@ -282,3 +282,11 @@ def test_bad_pose_files_are_one_line_errors_naming_row_and_column(tmp_path):
     assert res.exit_code == 2 and "[static]" in res.output
     res = runner.invoke(app, ["simulate", "poses", str(tmp_path / "vib.toml"), "--out", str(tmp_path / "o.txt")])
     assert res.exit_code == 2 and "unknown output format" in res.output
+
+
+def test_correct_pose_fits_are_judged_adequate(singles):
+    # the per-pose residual along the bending direction carries the mocap noise of one coordinate
+    correct = [d for e, runs in singles.items() for d, _ in runs if set(d.selected) == {e}]
+    assert len(correct) >= 0.8 * sum(len(r) for r in singles.values())
+    assert np.mean([d.adequacy.adequate for d in correct]) >= 0.9
+    assert all(d.verdict in ("explained", "implausible") for d in correct if d.adequacy.adequate)
