@@ -114,7 +114,7 @@ class Adequacy:
                     "no structure left along any recorded variable")
         parts = [f"residual {self.ratio:.1f}× the noise ({noise}, from {src})"]
         if self.structured:
-            along = ", ".join(v.replace("×", " × ") for v in self.structured[:3])
+            along = ", ".join(" × ".join(_word(x) for x in v.split("×")) for v in self.structured[:3])
             parts.append(f"structured along {along}{' ' + self.where if self.where else ''}")
         elif self.flex_gain is not None and self.flex_gain > FLEX_GAIN:
             parts.append(f"a smooth function of the conditions predicts {self.flex_gain:.0%} of held-out residuals")
