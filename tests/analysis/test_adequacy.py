@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from longreach.analysis.adequacy import assess, duplicate_groups, grid_step, model_free_noise
 from longreach.analysis.diagnose import diagnose
-from longreach.analysis.measurements import measurements_from_frame, read_measurements
+from longreach.analysis.measurements import read_measurements
 from longreach.analysis.simulate import simulate_deflection
 from longreach.cli import app
 from longreach.errors import DataError
