@@ -960,6 +960,9 @@ def save_calibration(diag: Diagnosis, path, data_path=None, command: str = "diag
     fit_table = dict(old.get("fit", {}))
     data = diag.data
     entry = {"command": command, f"rms_{data.unit}": diag.rms_after, "n": diag.final.n, "selected": diag.selected}
+    if diag.adequacy is not None:  # a calibration that does not explain its data says so where it is kept
+        entry["verdict"] = diag.verdict
+        entry["adequate"] = bool(diag.adequacy.adequate)
     if data_path is not None:
         entry["data"] = str(data_path)
         if Path(data_path).is_file():

@@ -169,3 +169,16 @@ def test_write_effect_when_nothing_is_missing_writes_nothing(tmp_path):
     assert res.exit_code == 2
     assert "nothing written" in res.output and not eff.exists()
     assert len(res.output.strip().splitlines()) == 1
+
+
+def test_a_saved_inadequate_calibration_says_so(tmp_path):
+    from longreach.io import load_toml
+
+    df, _ = dataset("brazier", 0, 0.3e-3, repeats=2)
+    csv = tmp_path / "soft.csv"
+    df.to_csv(csv, index=False)
+    cal = tmp_path / "cal.toml"
+    res = runner.invoke(app, ["diagnose", str(csv), "--tip-mass-kg", str(END_MASS), "--save", str(cal), "--json"])
+    assert res.exit_code == 0, res.output
+    fit = load_toml(cal)["fit"]["static"]
+    assert fit["verdict"] == "inadequate" and fit["adequate"] is False
