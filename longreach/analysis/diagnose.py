@@ -781,7 +781,7 @@ def diagnose(data: Measurements, model: BoomModel, candidates: list[str] | None 
                             f"but not the error on held-out lengths (CV {prev.cv_rms:.4g} → {step.cv_rms:.4g}): "
                             "it may only fit these lengths")
     for c in steps[0].candidates:
-        if c.status == "untestable":
+        if c.status == "untestable" and c.effect not in sel.selected:  # e.g. a hub inertia, testable once a spring is in
             warnings.append(f"{c.effect} cannot be tested on these data: it {c.note}")
         elif c.status == "failed":
             warnings.append(f"{c.effect} could not be fitted: {c.note}")

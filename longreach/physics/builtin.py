@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .effects import Param, Registry, effect
+from .modes import first_mode_omega
 
 INV = "inverse"
 
@@ -63,10 +64,14 @@ def length_offset(b, L0):
     return b.L - L0
 
 
-@effect(kind="static", stage="load", params={"dm": Param("dm", "kg", 0.0)},
-        hint="zero-load readings at several lengths separate an unknown end mass (∝ L³) from self-weight (∝ L⁴)")
+@effect(kind=("static", "vibration"), stage="load", params={"dm": Param("dm", "kg", 0.0)},
+        hint="zero-load readings at several lengths separate an unknown end mass (∝ L³) from self-weight (∝ L⁴); "
+             "in vibration, long booms (where the boom's own mass dominates) separate it from EI")
 def tip_mass_offset(b, dm):
-    """The real end mass differs from the nominal one by dm (a heavier gripper, a cable, a payload)."""
+    """The real end mass differs from the nominal one by dm (a heavier gripper, a cable, a payload).
+
+    Returns the tip force (M + dm)·g; a vibration model's end mass is that over g.
+    """
     return b.F + dm * b.g
 
 
@@ -80,23 +85,42 @@ def beam_column(b):
 
 
 # ---- vibration (first bending mode) ------------------------------------------------
+#
+# The base solves the Euler–Bernoulli eigenproblem of the boom on its root (physics/modes.py);
+# "root" effects return what they add to the root's (compliance rad/(N·m), hub inertia kg·m²),
+# "flex" effects (a user's) a series term added to 1/ω².
 
 @effect(kind="vibration", stage="base", params={"EI": Param("EI", "N*m^2", 91.246, 0.0, np.inf, INV, plausible_min=0.0)})
 def cantilever(b, EI):
-    """First mode of a cantilever with an end mass (Rayleigh): ω² = 3EI / ((M + 33/140·ρL)·L³)."""
-    return (b.M + 33.0 / 140.0 * b.rho * b.L) * b.L**3 / (3.0 * EI)
+    """First bending mode of the beam with its end mass on the root (exact Euler–Bernoulli): 1/ω².
+
+    Clamped (no root effects) it is the cantilever with a tip mass; the Rayleigh estimate
+    3EI / ((M + 33/140·ρL)·L³) is up to 1.5 % high in ω.
+    """
+    root_c, J_h = getattr(b, "root_c", None), getattr(b, "J_h", None)
+    w = first_mode_omega(b.L, EI, b.rho, b.M, 0.0 if root_c is None else root_c, 0.0 if J_h is None else J_h)
+    return 1.0 / w**2
 
 
-@effect(kind="vibration", stage="flex",
+@effect(kind="vibration", stage="root",
         params={"k_j": Param("k_j", "N*m/rad", 100.0, 0.0, np.inf, INV, plausible_min=0.0)},
         hint="short booms are dominated by the joint spring, long ones by bending: cover both")
 def joint_compliance(b, k_j):
-    """The base joint is a torsional spring in series with the bending: ω_j² = k_j / (M L² + ρL³/3)."""
-    return (b.M * b.L**2 + b.rho * b.L**3 / 3.0) / k_j
+    """The base joint is a torsional spring k_j under the boom's root (alone: ω_j² = k_j / (M L² + ρL³/3))."""
+    return 1.0 / k_j + 0.0 * b.L, 0.0 * b.L
+
+
+@effect(kind="vibration", stage="root",
+        params={"J_h": Param("J_h", "kg*m^2", 0.0, 0.0, np.inf, plausible_min=0.0)},
+        hint="a hub inertia acts only through the joint spring (add joint_compliance too) and lowers the "
+             "frequency of short booms most, where the boom's own inertia about the root is small")
+def hub_inertia(b, J_h):
+    """The hub the boom is clamped to turns with it against the joint spring: its inertia J_h rides along."""
+    return 0.0 * b.L, J_h + 0.0 * b.L
 
 
 BUILTINS = (gravity_bending, shoulder_compliance, shear, precurvature, zero_offset, length_offset,
-            tip_mass_offset, beam_column, cantilever, joint_compliance)
+            tip_mass_offset, beam_column, cantilever, joint_compliance, hub_inertia)
 
 for _e in BUILTINS:
     object.__setattr__(_e, "source", "built-in")

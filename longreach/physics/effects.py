@@ -16,8 +16,10 @@ Stages (the order they act in a model):
 static:    ``length`` (returns the new L) → ``load`` (returns the new F) →
            base bending → ``scale`` (returns a factor on the bending terms) →
            ``add`` (returns δ or (δ, φ) to add)
-vibration: ``length`` → ``load`` (returns the new end mass M) → ``flex``
-           (returns a 1/ω² term that adds to the base's: springs in series)
+vibration: ``length`` → ``load`` (returns the new tip force F; the end mass is F/g) →
+           ``root`` (returns (compliance, hub inertia) added to the root the base's
+           Euler–Bernoulli eigenproblem is solved on) → base → ``flex`` (returns a 1/ω²
+           term that adds to the base's: springs in series)
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from typing import Callable, Iterable
 from ..errors import ConfigError
 
 STATIC_STAGES = ("base", "length", "load", "scale", "add")
-VIBRATION_STAGES = ("base", "length", "load", "flex")
+VIBRATION_STAGES = ("base", "length", "load", "root", "flex")
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ BASES = {"static": "gravity_bending", "vibration": "cantilever"}
 class Conditions:
     """What an effect sees: ``L, F, w, c, s, EI, M, rho, g, load, pitch`` (SI)."""
 
-    __slots__ = ("L", "F", "w", "c", "s", "EI", "M", "rho", "g", "load", "pitch")
+    __slots__ = ("L", "F", "w", "c", "s", "EI", "M", "rho", "g", "load", "pitch", "root_c", "J_h")
 
     def __init__(self, **kw):
         for k in self.__slots__:
@@ -196,8 +196,13 @@ class BoomModel:
                        g=self.g, load=0.0, pitch=0.0)
         for eff, p in self._staged("length"):
             b.L = np.asarray(eff(b, **p), dtype=float)
-        for eff, p in self._staged("load"):
-            b.M = np.asarray(eff(b, **p), dtype=float)
+        for eff, p in self._staged("load"):  # a load effect returns the tip force; the end mass is F/g
+            b.F = np.asarray(eff(b, **p), dtype=float)
+            b.M = b.F / self.g
+        b.root_c, b.J_h = 0.0, 0.0  # the root: compliance and hub inertia that the base's eigenproblem sees
+        for eff, p in self._staged("root"):
+            c, J = eff(b, **p)
+            b.root_c, b.J_h = b.root_c + np.asarray(c, dtype=float), b.J_h + np.asarray(J, dtype=float)
         inv_w2 = np.asarray(self.effect(self.base)(b, **self.params[self.base]), dtype=float)
         for eff, p in self._staged("flex"):
             inv_w2 = inv_w2 + np.asarray(eff(b, **p), dtype=float)

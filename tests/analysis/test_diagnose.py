@@ -127,8 +127,11 @@ def test_authors_vibration_selects_joint_compliance_over_the_cantilever(giraf, t
     assert data.kind == "vibration"
     behind = Robot.load().boom_length_offset_m  # 0.255 m of boom between the clamp and the pitch axis
     diag = diagnose(data, BoomModel("vibration", end_mass=0.5, rho=0.188), max_extra_length_m=behind)
-    assert diag.selected == ["joint_compliance"]
-    assert diag.rms_before > 0.35 and diag.rms_after < 0.11  # relative: 39% → 10%
+    # the joint spring first (39% → 10%), then the hub it turns (the exact eigenproblem sees it): → 3%
+    assert diag.selected == ["joint_compliance", "hub_inertia"]
+    assert diag.rms_before > 0.35 and diag.steps[1].result.rms < 0.11 and diag.rms_after < 0.04
+    assert 0.02 < diag.final.model.get("hub_inertia", "J_h") < 0.2  # kg·m²: a deployer of ~1 kg at ~0.25 m
+    assert not any(w.startswith("hub_inertia cannot be tested") for w in diag.warnings)
     # a length offset fits better, but only by making the boom 0.52 m longer than stated:
     # it would have to bend behind the pitch axis
     lo = [c for c in diag.ranking if c.effect == "length_offset"][0]
@@ -148,7 +151,7 @@ def test_fit_vibration_then_diagnose_on_the_step_records(giraf, tmp_path):
     res = runner.invoke(app, ["diagnose", str(freq), "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
-    assert out["selected"] == ["joint_compliance"]
+    assert out["selected"][0] == "joint_compliance"
     assert out["rms_after_rel"] < out["rms_before_rel"] / 3
 
 

@@ -50,12 +50,28 @@ def test_static_effects_follow_spec(name, values, expected):
 
 
 def test_vibration_model_cantilever_and_joint_compliance():
+    # the cantilever is the exact Euler–Bernoulli mode; Rayleigh's estimate is an upper bound ≤ 1.5 % high
     v = BoomModel(kind="vibration", end_mass=0.2, rho=RHO, params={"cantilever": {"EI": EI}})
     wb2 = 3 * EI / ((0.2 + 33 / 140 * RHO * L) * L**3)
-    np.testing.assert_allclose(v.frequency(L), np.sqrt(wb2) / (2 * np.pi), rtol=1e-12)
+    ratio = v.frequency(L) / (np.sqrt(wb2) / (2 * np.pi))
+    assert np.all(ratio < 1) and np.all(ratio > 1 / 1.015)
+    bare = BoomModel(kind="vibration", end_mass=0.0, rho=RHO, params={"cantilever": {"EI": EI}})
+    lam1 = 1.8751040687  # first root of 1 + cos λ cosh λ = 0
+    np.testing.assert_allclose(bare.frequency(L), lam1**2 * np.sqrt(EI / (RHO * L**4)) / (2 * np.pi), rtol=1e-10)
+    # a joint spring in series: Dunkerley's series formula is a lower bound, each part alone an upper one
     vj = v.with_effect("joint_compliance", {"k_j": 30.0})
     wj2 = 30.0 / (0.2 * L**2 + RHO * L**3 / 3)
-    np.testing.assert_allclose(vj.frequency(L), 1 / (2 * np.pi * np.sqrt(1 / wb2 + 1 / wj2)), rtol=1e-12)
+    w = 2 * np.pi * vj.frequency(L)
+    wb2_exact = (2 * np.pi * v.frequency(L)) ** 2
+    assert np.all(w >= 1 / np.sqrt(1 / wb2_exact + 1 / wj2)) and np.all(w <= np.sqrt(np.minimum(wb2_exact, wj2)))
+    assert np.all(vj.with_effect("hub_inertia", {"J_h": 0.05}).frequency(L) < vj.frequency(L))
+
+
+def test_vibration_tip_mass_offset_is_a_heavier_end_mass():
+    v = BoomModel(kind="vibration", end_mass=0.2, rho=RHO, params={"cantilever": {"EI": EI}})
+    heavier = BoomModel(kind="vibration", end_mass=0.35, rho=RHO, params={"cantilever": {"EI": EI}})
+    np.testing.assert_allclose(v.with_effect("tip_mass_offset", {"dm": 0.15}).frequency(L), heavier.frequency(L),
+                               rtol=1e-12)
 
 
 def test_toml_round_trip_keeps_other_tables(tmp_path):
