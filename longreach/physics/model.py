@@ -36,6 +36,7 @@ from .builtin import builtin_registry
 from .effects import Effect, Registry, load_effects_file, load_entry_points
 
 BASES = {"static": "gravity_bending", "vibration": "cantilever"}
+MAX_END_MASS_PER_RHO_M = 300.0  # m: the vibration model's end-mass ceiling over ρ (100× a 3 m boom's mass)
 
 
 class Conditions:
@@ -198,7 +199,10 @@ class BoomModel:
             b.L = np.asarray(eff(b, **p), dtype=float)
         for eff, p in self._staged("load"):  # a load effect returns the tip force; the end mass is F/g
             b.F = np.asarray(eff(b, **p), dtype=float)
-            b.M = b.F / self.g
+            # beyond a hundred times the boom's whole mass at its longest, an end mass is no longer a boom
+            # robot's: the model is undefined there (a fit that wanders towards the massless-boom limit
+            # M → ∞, EI → ∞ stops at this wall instead of walking the valley for thousands of steps)
+            b.M = np.where(b.F / self.g <= MAX_END_MASS_PER_RHO_M * self.rho, b.F / self.g, np.nan)
         b.root_c, b.J_h = 0.0, 0.0  # the root: compliance and hub inertia that the base's eigenproblem sees
         for eff, p in self._staged("root"):
             c, J = eff(b, **p)

@@ -32,7 +32,7 @@ import numpy as np
 # mode; the determinant loses digits to cancellation there and Dunkerley's formula is exact
 # to within ~λ⁴·1e-3 (< 1e-10 here), so it is used instead
 _LAMBDA_RIGID = 1e-2
-_TOL = 1e-14
+_TOL = 2e-14
 _MAX_ITER = 100
 
 
@@ -52,26 +52,60 @@ def _det(lam, s, mu, j):
 
 
 def _root(lo, hi, s, mu, j):
-    """The root of the determinant in [lo, hi] (vectorised Illinois regula falsi)."""
-    flo, fhi = _det(lo, s, mu, j), _det(hi, s, mu, j)
-    lo, hi, flo, fhi = (np.array(v, dtype=float, copy=True) for v in (lo, hi, flo, fhi))
+    """The root of the determinant in [lo, hi]: Newton's method, safeguarded by bisection.
+
+    The determinant is analytic in λ, so its derivative is exact by a complex step
+    (Im f(λ + ih)/h); from the middle of the (narrow) bracket Newton converges in a few steps.
+    """
+    lo, hi = np.array(lo, dtype=float, copy=True), np.array(hi, dtype=float, copy=True)
+    flo = np.sign(_det(lo, s, mu, j))
     x = 0.5 * (lo + hi)
-    side = np.zeros(lo.shape, dtype=int)
+    h = 1e-30
+    active = np.ones(x.shape, dtype=bool)  # converged elements are frozen: rounding noise must not move them
     for _ in range(_MAX_ITER):
+        fz = _det(x + 1j * h, s, mu, j)
+        f, df = fz.real, fz.imag / h
+        same = np.sign(f) == flo  # the root is above x
+        lo, hi = np.where(same & active, x, lo), np.where(~same & active, x, hi)
         with np.errstate(invalid="ignore", divide="ignore"):
-            x = np.where(fhi != flo, (lo * fhi - hi * flo) / (fhi - flo), 0.5 * (lo + hi))
-        x = np.where((x > lo) & (x < hi), x, 0.5 * (lo + hi))
-        fx = _det(x, s, mu, j)
-        left = np.sign(fx) == np.sign(flo)  # the root is in [x, hi]
-        # Illinois: halve the retained end's value when the same end is kept twice
-        fhi = np.where(left & (side == 1), 0.5 * fhi, fhi)
-        flo = np.where(~left & (side == -1), 0.5 * flo, flo)
-        lo, flo = np.where(left, x, lo), np.where(left, fx, flo)
-        hi, fhi = np.where(left, hi, x), np.where(left, fhi, fx)
-        side = np.where(left, 1, -1)
-        if np.all(hi - lo <= _TOL * hi) or np.all(fx == 0):
+            step = np.where(df != 0, f / df, 0.0)
+        new = x - step
+        # a step below the tolerance is the root (its sign is rounding noise: no bisection then)
+        close = np.abs(step) <= _TOL * x
+        new = np.where(close | ((new > lo) & (new < hi) & np.isfinite(new)), new, 0.5 * (lo + hi))
+        new = np.where(active & (f != 0), new, x)  # an exact zero is the root
+        active &= ~close & (np.abs(new - x) > _TOL * x)
+        x = new
+        if not active.any():
             break
     return x
+
+
+def _clamped_ratio_table(n: int = 48):
+    """Chebyshev coefficients of λ_b/λ_Rayleigh against t = 1/(1 + μ) ∈ [0, 1] (clamped, end mass).
+
+    The ratio is analytic in t (1 at t = 0, the massless boom, where the static shape is
+    exact; 0.9927 at t = 1, no end mass), so a short series is exact to rounding and saves
+    a root find per model evaluation.
+    """
+    t = 0.5 + 0.5 * np.cos(np.pi * (np.arange(n) + 0.5) / n)
+    mu = np.where(t > 0, (1.0 - t) / np.maximum(t, 1e-300), np.inf)
+    lam_r = (3.0 / (mu + 33.0 / 140.0)) ** 0.25
+    lam_b = _root(lam_r / 1.01, lam_r * (1 + 1e-12), 0.0, mu, 0.0)
+    return np.polynomial.chebyshev.chebfit(2 * t - 1, lam_b / lam_r, n - 1)
+
+
+_CLAMPED = None
+
+
+def clamped_lambda(mu) -> np.ndarray:
+    """λ = βL of the clamped boom's first mode with an end mass μ = M/(ρL) (1.8751 at μ = 0)."""
+    global _CLAMPED
+    if _CLAMPED is None:
+        _CLAMPED = _clamped_ratio_table()
+    mu = np.asarray(mu, dtype=float)
+    t = 1.0 / (1.0 + mu)
+    return (3.0 / (mu + 33.0 / 140.0)) ** 0.25 * np.polynomial.chebyshev.chebval(2 * t - 1, _CLAMPED)
 
 
 def first_mode_omega(L, EI, rho, M, compliance=0.0, hub_inertia=0.0) -> np.ndarray:
@@ -101,9 +135,7 @@ def first_mode_omega(L, EI, rho, M, compliance=0.0, hub_inertia=0.0) -> np.ndarr
         i = np.flatnonzero(flexible)
         mu = M[i] / (rho[i] * L[i])
         scale = np.sqrt(EI[i] / (rho[i] * L[i] ** 4))  # ω = λ²·scale
-        lam_r = np.sqrt(np.sqrt(w_b_rayleigh2[i]) / scale)
-        lam_b = _root(lam_r / 1.01, lam_r * (1 + 1e-12), 0.0, mu, 0.0)
-        w_b2[i] = (lam_b**2 * scale) ** 2
+        w_b2[i] = (clamped_lambda(mu) ** 2 * scale) ** 2
     # ρ = 0 (a massless boom): the Rayleigh shape is the exact static one, so is ω_b
     with np.errstate(divide="ignore", invalid="ignore"):
         w_dunk = 1.0 / np.sqrt(1.0 / w_b2 + 1.0 / w_j2)
