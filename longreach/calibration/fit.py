@@ -8,7 +8,10 @@ effect can start from 'absent' (1/x = 0), and a stiffness whose compliance is
 indistinguishable from zero gets an honest confidence interval reaching ∞.
 
 Uncertainties: covariance s²(JᵀJ)⁻¹ at the optimum in the fitted space, Student-t
-95% intervals mapped back through the scale. Warnings name confounded parameters
+95% intervals mapped back through the scale; for a parameter nearly confounded with
+another (|r| > PROFILE_CORR) the profile likelihood instead, at the threshold of the
+joint region of that confounded group ({u: ΔRSS ≤ q·F(q, n−k)·s²}; for q = 1 and a linear
+model the t-interval), and each parameter says which (``ci_method``). Warnings name confounded parameters
 (|r| > 0.95), parameters at bounds or physically implausible, and uncertainties
 that could not be estimated.
 """
@@ -27,6 +30,7 @@ from ..errors import FitError
 from ..physics.model import BoomModel
 
 CORR_LIMIT = 0.95
+PROFILE_CORR = 0.9  # above this correlation with another parameter the interval is profiled
 
 
 @dataclass
@@ -40,13 +44,15 @@ class FitParam:
     stderr: float
     ci95: tuple[float, float]
     scale: str = "linear"
+    ci_method: str = "jacobian"  # or "profile": the profile likelihood, where the linearisation is unreliable
 
     @property
     def key(self) -> str:
         return f"{self.effect}.{self.name}"
 
     def as_dict(self) -> dict:
-        return {"value": self.value, "ci95": list(self.ci95), "stderr": self.stderr, "unit": self.unit}
+        return {"value": self.value, "ci95": list(self.ci95), "stderr": self.stderr, "unit": self.unit,
+                "ci_method": self.ci_method}
 
 
 @dataclass
@@ -123,6 +129,97 @@ def _interval(u: float, half: float, scale: str) -> tuple[float, float]:
     return -math.inf, 1.0 / lo
 
 
+def _interval_u(lo: float, hi: float, scale: str) -> tuple[float, float]:
+    """A fitted-space interval [lo, hi] of u mapped to the parameter (1/u for a stiffness)."""
+    if scale == "linear":
+        return lo, hi
+    if lo > 0 or hi < 0:
+        return (1.0 / hi if hi != 0 else -math.inf), (1.0 / lo if lo != 0 else math.inf)
+    if hi > 0:
+        return 1.0 / hi, math.inf
+    return -math.inf, (1.0 / lo if lo != 0 else math.inf)
+
+
+def _profile_bounds(resid, best: np.ndarray, i: int, target: float, half: float) -> tuple[float, float]:
+    """Profile-likelihood interval of u_i: the outermost u_i where min over the others of the RSS ≤ ``target``.
+
+    Walks out from the optimum in steps growing from the linearised half-width, re-fitting the
+    other parameters (warm-started) at each u_i. Two nearly equivalent effects leave a long
+    valley with more than one minimum (a negative length offset is a shoulder spring to first
+    order), so the walk goes on past a first crossing until the profile is far above the
+    target, and the last crossing is refined with Brent's method; a side still below the
+    target at 64 half-widths is open (±∞).
+    """
+    k = best.size
+    others = [j for j in range(k) if j != i]
+
+    def full(ui, v):
+        u = np.empty(k)
+        u[i] = ui
+        u[others] = v
+        return u
+
+    def prof(ui, warm):
+        if not others:
+            r = resid(full(ui, warm))
+            return float(r @ r), warm
+        with _warnings.catch_warnings():
+            _warnings.simplefilter("ignore")
+            sol = optimize.least_squares(lambda v: resid(full(ui, v)), warm, method="lm", x_scale="jac",
+                                         xtol=1e-10, ftol=1e-10, max_nfev=100 * k)
+        return float(2 * sol.cost), sol.x
+
+    rss0 = float(resid(best) @ resid(best))
+    far = rss0 + 4.0 * (target - rss0)  # the profile has climbed out of any valley of near-equivalent fits
+    step = half if math.isfinite(half) and half > 0 else max(abs(best[i]), 1e-9) * 0.1
+    bounds = []
+    for sign in (-1.0, 1.0):
+        warm, warm_in = best[others], best[others]
+        a_in, a_out = 0.0, None  # the last step inside the target, the first step outside after it
+        for a in _PROFILE_STEPS:
+            f, warm_new = prof(best[i] + sign * a * step, warm)
+            warm = warm_new
+            if f <= target:
+                a_in, a_out, warm_in = a, None, warm_new
+            elif a_out is None:
+                a_out = a
+            if f > far:
+                break
+        if a_out is None and a_in == _PROFILE_STEPS[-1]:
+            bounds.append(sign * math.inf)
+            continue
+        a_out = a_out if a_out is not None else _PROFILE_STEPS[-1]
+        try:
+            root = optimize.brentq(lambda t: prof(best[i] + sign * t * step, warm_in)[0] - target,
+                                   a_in, a_out, xtol=1e-3 * (a_out - a_in) + 1e-12, maxiter=30)
+        except (ValueError, RuntimeError):
+            root = a_out
+        bounds.append(best[i] + sign * root * step)
+    return bounds[0], bounds[1]
+
+
+_PROFILE_STEPS = (1.0, 1.5, 2.5, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0)
+
+
+def _confounded_groups(corr: np.ndarray, limit: float) -> list[int]:
+    """For each parameter the size of its group: parameters linked by |r| > limit (connected components)."""
+    k = corr.shape[0]
+    group = list(range(k))
+
+    def find(a):
+        while group[a] != a:
+            group[a] = group[group[a]]
+            a = group[a]
+        return a
+
+    for a in range(k):
+        for b in range(a + 1, k):
+            if np.isfinite(corr[a, b]) and abs(corr[a, b]) > limit:
+                group[find(a)] = find(b)
+    roots = [find(a) for a in range(k)]
+    return [roots.count(r) for r in roots]
+
+
 def _central_jacobian(fun, u: np.ndarray, f0: np.ndarray) -> np.ndarray:
     """∂fun/∂u by central differences (step ∝ ε^(1/3), relative to |u|, as scipy's '3-point')."""
     jac = np.empty((f0.size, u.size))
@@ -138,12 +235,16 @@ def _central_jacobian(fun, u: np.ndarray, f0: np.ndarray) -> np.ndarray:
 
 def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, sigma=None,
               fixed: set[str] | frozenset = frozenset(), start: dict[str, float] | None = None,
-              hints: dict[str, str] | None = None) -> FitResult:
+              hints: dict[str, str] | None = None, intervals: str = "auto") -> FitResult:
     """Fit the free parameters of ``model`` to measurements ``y``.
 
     ``predict(model)`` returns predictions shaped like ``y``; ``sigma`` (optional) weights
     residuals; ``fixed`` holds 'effect.param' keys not to fit; ``start`` overrides start values.
+    ``intervals``: "auto" (the Jacobian's, or the profile likelihood for a parameter correlated
+    above PROFILE_CORR with another), "jacobian" or "profile" (every parameter).
     """
+    if intervals not in ("auto", "jacobian", "profile"):
+        raise ValueError(f"intervals must be 'auto', 'jacobian' or 'profile', not {intervals!r}")
     y = np.asarray(y, dtype=float).ravel()
     w = np.ones_like(y) if sigma is None else 1.0 / np.broadcast_to(np.asarray(sigma, dtype=float), y.shape).ravel()
     free = [(e, p) for e, p in model.free_parameters() if f"{e}.{p}" not in fixed]
@@ -229,12 +330,26 @@ def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, s
         corr = cov / np.outer(d, d) if k else np.zeros((0, 0))
 
     params = []
+    # the linearised interval assumes the model is linear in u over the interval; where parameters
+    # trade off strongly (nearly confounded effects) the valley of the RSS is long and curved and
+    # the linearisation can miss the truth by many widths: the profile likelihood is used there
+    # There the interval is the profile's at the threshold of the joint region of the q nearly
+    # confounded parameters (q·F(q, dof)·s², Scheffé's projection): which of them carries the
+    # effect is not separable, so each one's interval must hold for the whole group.
+    profile = intervals == "profile" or (intervals == "auto" and k > 1 and dof > 0)
+    groups = _confounded_groups(corr, PROFILE_CORR) if k else []
     for i, ((e, p), s, m) in enumerate(zip(free, scales, metas)):
         value = _from_fit(float(best[i]), s)
         half = float(tval * se[i]) if np.isfinite(se[i]) else math.inf
         ci = _interval(float(best[i]), half, s)
+        method = "jacobian"
+        if profile and np.isfinite(s2) and (intervals == "profile" or groups[i] > 1):
+            q = groups[i]
+            target = rss_w + q * float(stats.f.ppf(0.95, q, dof)) * s2
+            lo_u, hi_u = _profile_bounds(resid, best, i, target, half)
+            ci, method = _interval_u(lo_u, hi_u, s), "profile"
         stderr = float(se[i] * value**2) if s == "inverse" and math.isfinite(value) else float(se[i])
-        params.append(FitParam(e, p, m.unit, value, stderr, ci, s))
+        params.append(FitParam(e, p, m.unit, value, stderr, ci, s, method))
         fitted.ci95[f"{e}.{p}"] = list(ci)
         key = f"{e}.{p}"
         if value < m.plausible_min:
