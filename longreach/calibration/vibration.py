@@ -739,6 +739,85 @@ def frequency_table(fits: list[RecordFit]) -> pd.DataFrame:
 
 # ---- frequency vs length ------------------------------------------------------------
 
+ADEQUACY_P = 0.01  # lack of fit below this p-value: the model does not explain the data to their noise
+
+
+def frequency_adequacy(length_m, f_hz, predicted_hz, k: int, f_ci95_lo=None, f_ci95_hi=None) -> dict:
+    """Does an f(L) model explain the frequencies to their measurement noise? (relative errors)
+
+    The noise is, in this order: the scatter of replicate records at one length (pure error;
+    the lack-of-fit F-test of the model's length means against it), else the ring-down fits'
+    own f_n intervals (a χ² test of the residuals against them), else unknown. Exact
+    duplicate rows (same length and f_n to 12 digits) count once.
+    Returns the JSON keys ``adequate`` (bool, None if the noise is unknown), ``noise_rel``,
+    ``noise_source``, ``residual_to_noise`` and ``lack_of_fit`` {statistic, p_value, dof}.
+    """
+    from scipy import stats
+
+    L = np.asarray(length_m, dtype=float)
+    f = np.asarray(f_hz, dtype=float)
+    r = (f - np.asarray(predicted_hz, dtype=float)) / f
+    keep = np.ones(len(f), dtype=bool)
+    seen = set()
+    for i in range(len(f)):  # an exact duplicate row (a record listed twice) is not an independent replicate
+        key = (round(L[i], 9), float(f"{f[i]:.12g}"))
+        if key in seen:
+            keep[i] = False
+        seen.add(key)
+    L, f, r = L[keep], f[keep], r[keep]
+    n = len(r)
+    rms = float(np.sqrt(np.mean(r**2))) if n else math.nan
+    groups = {}
+    for i, l in enumerate(np.round(L, 6)):
+        groups.setdefault(l, []).append(i)
+    g = len(groups)
+    df_pe = n - g
+    out = {"adequate": None, "noise_rel": None, "noise_source": "unknown", "residual_to_noise": None,
+           "lack_of_fit": None, "n_independent": n}
+    if df_pe >= 2 and g > k:
+        ss_pe = float(sum(np.sum((r[idx] - r[idx].mean()) ** 2) for idx in groups.values()))
+        ss = float(np.sum(r**2))
+        df_lof = g - k
+        if ss_pe > 0:
+            F = ((ss - ss_pe) / df_lof) / (ss_pe / df_pe)
+            pval = float(stats.f.sf(F, df_lof, df_pe))
+            noise = math.sqrt(ss_pe / df_pe)
+            out.update(adequate=bool(pval >= ADEQUACY_P), noise_rel=noise,
+                       noise_source=f"replicate records ({df_pe + g} at {g} lengths: pure error)",
+                       residual_to_noise=rms / noise,
+                       lack_of_fit={"test": "F (lack of fit against pure error)", "statistic": float(F),
+                                    "p_value": pval, "dof": [df_lof, df_pe]})
+            return out
+    if f_ci95_lo is not None and f_ci95_hi is not None:
+        lo = np.asarray(f_ci95_lo, dtype=float)[keep]
+        hi = np.asarray(f_ci95_hi, dtype=float)[keep]
+        sd = (hi - lo) / (2 * 1.96) / f
+        ok = np.isfinite(sd) & (sd > 0)
+        if ok.sum() > k:
+            chi2 = float(np.sum((r[ok] / sd[ok]) ** 2))
+            dof = int(ok.sum()) - k
+            pval = float(stats.chi2.sf(chi2, dof))
+            noise = float(np.sqrt(np.mean(sd[ok] ** 2)))
+            out.update(adequate=bool(pval >= ADEQUACY_P), noise_rel=noise,
+                       noise_source="the ring-down fits' f_n intervals (no replicate records)",
+                       residual_to_noise=rms / noise,
+                       lack_of_fit={"test": "chi2 (residuals against the f_n intervals)", "statistic": chi2,
+                                    "p_value": pval, "dof": [dof]})
+    return out
+
+
+def adequacy_summary(a: dict) -> str:
+    """One line for the printed summary."""
+    if a.get("adequate") is None:
+        return ("adequacy unknown: no replicate records and no f_n intervals, so the measurement noise is unknown")
+    ratio = a["residual_to_noise"]
+    if a["adequate"]:
+        return (f"adequate: residual {ratio:.2g}× the noise ({100 * a['noise_rel']:.2g}% from "
+                f"{a['noise_source']}; p = {a['lack_of_fit']['p_value']:.2g})")
+    return (f"still missing something: residual {ratio:.2g}× the noise ({100 * a['noise_rel']:.2g}% from "
+            f"{a['noise_source']}; lack of fit p = {a['lack_of_fit']['p_value']:.2g})")
+
+
 @dataclass
 class FrequencyModelFit:
     """A vibration model fitted to f_n(L): the fit result plus relative errors.
@@ -753,6 +832,7 @@ class FrequencyModelFit:
     tip_mass_kg: np.ndarray
     pinned: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    adequacy: dict = field(default_factory=dict)
 
     @property
     def model(self) -> BoomModel:
@@ -790,6 +870,8 @@ class FrequencyModelFit:
             "rho_kg_m": self.model.rho, "tip_mass_kg": sorted({float(m) for m in self.tip_mass_kg}),
             "pinned": list(self.pinned), "warnings": self.result.warnings + self.notes,
             "residuals_rel": [float(v) for v in self.rel_residuals],
+            **{k: self.adequacy.get(k) for k in ("adequate", "noise_rel", "noise_source", "residual_to_noise",
+                                                  "lack_of_fit")},
         }
 
 
@@ -842,7 +924,9 @@ def fit_frequency_model(freqs: pd.DataFrame, model: BoomModel, fixed=frozenset()
                 work.set(p.effect, p.name, model.get(p.effect, p.name))
     for key in pinned:
         res.model.ci95[key] = [math.inf, math.inf]
-    return FrequencyModelFit(res, f, L, M, pinned, notes)
+    ci = [freqs[c].to_numpy(float) if c in freqs else None for c in ("f_ci95_lo_hz", "f_ci95_hi_hz")]
+    adequacy = frequency_adequacy(L, f, res.predicted, res.k, *ci)
+    return FrequencyModelFit(res, f, L, M, pinned, notes, adequacy)
 
 
 def compare_models(freqs: pd.DataFrame, model: BoomModel, source: str = "the frequency measurements"

@@ -19,6 +19,7 @@ from ..analysis.diagnose import DELTA_BIC, CV_FOLDS, diagnose, plot_diagnosis, s
 from ..analysis.history import history_path, history_summary, read_history
 from ..analysis.measurements import Measurements, read_measurements
 from ..analysis.simulate import load_design, simulate_deflection, simulate_vibration, write_measurements
+from ..calibration.vibration import adequacy_summary, frequency_adequacy
 from ..errors import ConfigError
 from ..io import file_sha256, load_toml, provenance
 from ..physics.model import BoomModel, load_model_file, make_registry
@@ -323,6 +324,15 @@ def _params_text(params: dict, skip_base: bool = True) -> str:
     return "; ".join(parts)
 
 
+def _frequency_adequacy(meas, diag) -> dict:
+    """Frequency data: does the selected f(L) model explain them to their noise? (calibration.vibration)"""
+    if meas.kind != "vibration":
+        return {}
+    fr = meas.frame
+    ci = [fr[c].to_numpy(float) if c in fr else None for c in ("f_ci95_lo_hz", "f_ci95_hi_hz")]
+    return frequency_adequacy(meas.length_m, meas.measured, diag.final.predicted, diag.final.k, *ci)
+
+
 @command("diagnose")
 def diagnose_cmd(
     data: Path = typer.Argument(..., help="deflection, frequency or pose measurements (SPEC §4, docs/loop.md)"),
@@ -357,6 +367,9 @@ def diagnose_cmd(
     diag = diagnose(meas, start, candidates=split_names(candidates) or None, threshold=threshold, folds=folds,
                     max_extra_length_m=behind)
     payload = diag.to_dict()
+    adequacy = _frequency_adequacy(meas, diag)
+    for key, value in adequacy.items():  # the general adequacy report, where diagnose has one, takes precedence
+        payload.setdefault(key, value)
     if plot:
         payload["plots"] = [str(p) for p in plot_diagnosis(diag, plot)]
     if save:
@@ -365,6 +378,8 @@ def diagnose_cmd(
         emit_json(payload)
         return
     _print_diagnosis(diag, data)
+    if adequacy:
+        console.print(adequacy_summary(adequacy), highlight=False, markup=False)
     if plot:
         console.print(f"wrote {len(payload['plots'])} figure(s) in {plot}")
     if save:

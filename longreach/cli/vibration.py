@@ -11,7 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..calibration.vibration import (
-    compare_models, fit_record, frequency_table, parse_window, read_record, write_frequencies,
+    adequacy_summary, compare_models, fit_record, frequency_table, parse_window, read_record, write_frequencies,
 )
 from ..errors import ConfigError, DataError, FitError
 from ..io import file_sha256, load_toml, provenance
@@ -71,6 +71,9 @@ def _print_summary(payload: dict) -> None:
                               markup=False)
     if payload.get("improvement") is not None:
         console.print(f"the chosen effects cut the cantilever's relative RMS error {payload['improvement']:.1f}×")
+    if payload["model"].get("noise_source") is not None:
+        console.print(f"{' + '.join([payload['model']['base'], *payload['model']['effects']])}: "
+                      f"{escape(adequacy_summary(payload['model']))}", highlight=False)
     for m in payload["comparison"]:
         for w in m["warnings"]:
             console.print(f"[yellow]warning[/yellow] ({' + '.join([m['base'], *m['effects']])}): {escape(w)}",
