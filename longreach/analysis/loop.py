@@ -47,7 +47,7 @@ from ..experiments.poses import load_design as load_pose_design, poses_from_fram
 from ..experiments.tube import METRIC_TEXT, TubeReport, evaluate_run
 from ..io import provenance, write_parquet
 from ..physics.arm import Arm
-from ..physics.model import BoomModel, load_static_model
+from ..physics.model import BoomModel, load_static_model, save_model
 from ..robot import Robot
 from .diagnose import Diagnosis, diagnose, save_calibration
 from .measurements import measurements_from_poses, read_measurements
@@ -118,6 +118,31 @@ def acceptance(comparison: pd.DataFrame, region: Region = Region(), min_reductio
     return out
 
 
+def oracle_verdict(acc: dict, oracle: dict) -> dict:
+    """Compare the corrected model's reduction with the oracle's: the same grid run with the true model.
+
+    The oracle's reduction is the most any calibration can achieve on this robot and grid;
+    when it is below the target, the target is not reachable at all (the effect is too small
+    against what the dynamics add anyway), and the corrected model's shortfall is not a
+    failure of the diagnosis. Returns ``oracle_reduction``, ``reachable``, ``of_oracle``
+    (the corrected reduction over the oracle's) and ``verdict`` (one sentence).
+    """
+    red, orc, target = acc["reduction_x"], oracle["reduction_x"], acc["min_reduction_x"]
+    reachable = bool(orc >= target)
+    of_oracle = red / orc if orc > 0 and math.isfinite(orc) else math.nan
+    if not reachable:
+        verdict = (f"not reachable: even the true model lowers the median task error only {orc:.2f}× where the "
+                   f"effect matters (target {target:g}×); the effect is too small against the dynamics' error "
+                   f"there (the corrected model: {red:.2f}×)")
+    elif acc["reduction_ok"]:
+        verdict = f"reached: {red:.2f}× of the true model's {orc:.2f}× (target {target:g}×)"
+    else:
+        verdict = (f"reachable but not reached: the corrected model lowers the error {red:.2f}×, the true model "
+                   f"{orc:.2f}× (target {target:g}×): the diagnosed calibration misses part of the effect")
+    return {"oracle_reduction": orc, "oracle_median_after_m": oracle["median_after_m"], "reachable": reachable,
+            "of_oracle": of_oracle, "verdict": verdict}
+
+
 def with_run_spread(comparison: pd.DataFrame, before: ErrorMap, repeat: ErrorMap) -> pd.DataFrame:
     """Add the run-to-run spread (|e| difference between two runs of the same model, other
     seeds) to a ``compare_maps`` table and judge ``worse_than_spread`` against the larger
@@ -179,6 +204,7 @@ class LoopResult:
             "diagnosis": {"selected": d.selected, "rms_before_m": d.rms_before, "rms_after_m": d.rms_after,
                           "params": params, "warnings": d.warnings},
             "acceptance": self.acceptance,
+            "oracle_reduction": self.acceptance.get("oracle_reduction"), "reachable": self.acceptance.get("reachable"),
             # the same numbers over the mid pitch as well (the first mode dominates there)
             "acceptance_pitch_le_45": acceptance(self.comparison, Region(45.0, self.region.min_length_m),
                                                  self.acceptance["min_reduction_x"]),
@@ -191,7 +217,8 @@ class LoopResult:
 def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0, pose_design=None,
              noise_mm: float = 0.5, pose_seed: int = 0, metric: str = "point95", workers: int = 1,
              region: Region = Region(), min_reduction: float = MIN_REDUCTION, candidates=None,
-             resume: bool = False, plots: bool = False, progress=None, repeat: bool = True) -> LoopResult:
+             resume: bool = False, plots: bool = False, progress=None, repeat: bool = True,
+             oracle: bool = True) -> LoopResult:
     """Run the loop (module docstring) for a robot that really is ``truth`` (a truth file).
 
     ``spec``: a grid spec (path or ``GridSpec``); ``start_model``: the calibration the
@@ -201,7 +228,8 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
     ``repeat`` runs the nominal grid a second time with the next seed: the difference
     between the two runs is the run-to-run spread the acceptance measures a worse
     condition against (the spread of one run's repetitions alone is smaller: they share
-    the run's start configurations and model).
+    the run's start configurations and model). ``oracle`` runs the grid once more with the
+    controller believing the truth's own model (``oracle_verdict``: is the target reachable?).
     """
     import time
 
@@ -272,6 +300,22 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
         comparison = with_run_spread(comparison, before_map, repeat_map)
     comparison.to_csv(out / "compare.csv", index=False, float_format="%.6g")
     acc = acceptance(comparison, region, min_reduction)
+    if oracle:
+        oracle_model = out / "oracle.toml"  # the truth's static model as the controller's calibration
+
+        def write_oracle():
+            m = true_robot.static.copy()
+            m.effects_files = [str(f if Path(f).is_absolute() else (truth.parent / f).resolve()) for f in m.effects_files]
+            oracle_model.unlink(missing_ok=True)
+            save_model(oracle_model, m, header="the oracle: the truth's own static model, as a calibration")
+
+        write_oracle()
+        oracle_run = out / "oracle"
+        step("run-grid --model truth (the oracle)", lambda: run_grid(
+            gs, oracle_run, seed=seed, robot_file=robot_file, model_file=oracle_model, truth=truth, resume=resume,
+            workers=workers))
+        _, oracle_map = step("tube-report + build-map (oracle)", lambda: evaluate(oracle_run, metric))
+        acc.update(oracle_verdict(acc, acceptance(compare_maps(before_map, oracle_map), region, min_reduction)))
     result = LoopResult(out=out, truth=str(truth), spec=gs.source, before_run=before_run, after_run=after_run,
                         before_tubes=before_tubes, after_tubes=after_tubes, before_map=before_map,
                         after_map=after_map, poses_file=poses_file, diagnosis=diag, calibration=calibration,

@@ -31,6 +31,7 @@ from ..physics.model import BoomModel
 
 CORR_LIMIT = 0.95
 PROFILE_CORR = 0.9  # above this correlation with another parameter the interval is profiled
+PROFILE_FAR = 25.0  # the walk stops this many thresholds above the optimum: out of any valley of near-equivalent fits
 
 
 @dataclass
@@ -170,7 +171,7 @@ def _profile_bounds(resid, best: np.ndarray, i: int, target: float, half: float)
         return float(2 * sol.cost), sol.x
 
     rss0 = float(resid(best) @ resid(best))
-    far = rss0 + 4.0 * (target - rss0)  # the profile has climbed out of any valley of near-equivalent fits
+    far = rss0 + PROFILE_FAR * (target - rss0)
     step = half if math.isfinite(half) and half > 0 else max(abs(best[i]), 1e-9) * 0.1
     bounds = []
     for sign in (-1.0, 1.0):

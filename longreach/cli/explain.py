@@ -522,7 +522,12 @@ def loop_cmd(
               f"×{a['reduction_x']:.2f} (target ≥ {a['min_reduction_x']:g})")
     t.add_row("whole grid", f"{a['median_before_all_m'] * 1e3:.2f} mm", f"{a['median_after_all_m'] * 1e3:.2f} mm",
               f"×{a['median_before_all_m'] / a['median_after_all_m']:.2f}")
+    if a.get("oracle_reduction") is not None:
+        t.add_row("oracle (the true model)", f"{a['median_before_m'] * 1e3:.2f} mm",
+                  f"{a['oracle_median_after_m'] * 1e3:.2f} mm", f"×{a['oracle_reduction']:.2f}")
     console.print(t)
+    if a.get("verdict"):
+        console.print(f"oracle: {a['verdict']}", highlight=False, markup=False)
     for w in a["worse_than_spread"]:
         console.print(f"worse by more than the run-to-run spread: pitch {w['pitch_deg']:g}°, d3 {w['length_m']:g} m, "
                       f"{w['speed_mm_s']:g} mm/s: {w['e_before_m'] * 1e3:.2f} → {w['e_after_m'] * 1e3:.2f} mm "

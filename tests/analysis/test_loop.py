@@ -192,3 +192,35 @@ def test_run_to_run_spread_decides_what_is_worse():
     judged = with_run_spread(plain, before, repeat_far)
     assert judged["worse_than_spread"].sum() == 0  # a repeated run moves it by 0.5 mm
     assert np.allclose(judged["run_spread_m"], 5e-4)
+
+
+def _table(after_factor):
+    rows = [{"pitch_deg": 0, "length_m": L, "speed_mm_s": 17, "e_before_m": b, "e_after_m": b * after_factor,
+             "ratio": after_factor, "spread_m": 0.001, "worse_than_spread": False}
+            for L, b in ((1.5, 0.012), (1.8, 0.020), (0.6, 0.003))]
+    return pd.DataFrame(rows)
+
+
+def test_oracle_verdict_says_when_the_target_is_reachable():
+    from longreach.analysis.loop import oracle_verdict
+
+    corrected = acceptance(_table(1 / 1.3), LOW_LONG)  # the diagnosed model: 1.3×
+    good_oracle = acceptance(_table(1 / 2.0), LOW_LONG)  # the true model: 2×
+    v = oracle_verdict(corrected, good_oracle)
+    assert v["reachable"] and v["oracle_reduction"] == pytest.approx(2.0)
+    assert v["of_oracle"] == pytest.approx(0.65) and v["verdict"].startswith("reachable but not reached")
+    weak_oracle = acceptance(_table(1 / 1.2), LOW_LONG)  # even the truth gets only 1.2× < 1.5×: unreachable
+    v = oracle_verdict(corrected, weak_oracle)
+    assert not v["reachable"] and v["verdict"].startswith("not reachable")
+    v = oracle_verdict(acceptance(_table(1 / 1.9), LOW_LONG), good_oracle)
+    assert v["reachable"] and v["verdict"].startswith("reached")
+
+
+def test_the_loop_runs_the_oracle_and_it_bounds_the_correction(shoulder):
+    acc = shoulder.acceptance
+    assert (shoulder.out / "oracle").is_dir() and load_static_model(shoulder.out / "oracle.toml").effects
+    # the true model does at least about as well as the diagnosed one, and reaches the target
+    assert acc["reachable"] and acc["oracle_reduction"] >= 1.5
+    assert acc["of_oracle"] > 0.7, acc["verdict"]
+    d = shoulder.to_dict()
+    assert d["oracle_reduction"] == acc["oracle_reduction"] and d["reachable"] is True
