@@ -127,8 +127,9 @@ def first_mode_omega(L, EI, rho, M, compliance=0.0, hub_inertia=0.0) -> np.ndarr
     with np.errstate(divide="ignore", invalid="ignore"):
         w_b_rayleigh2 = 3.0 * EI / ((M + 33.0 / 140.0 * rho * L) * L**3)
         w_j2 = np.where(c > 0, 1.0 / (c * I_root), np.inf)
-    ok = (L > 0) & (EI != 0) & (rho >= 0) & (M >= 0) & (c >= 0) & (J >= 0) & (M + rho > 0)
-    ok &= np.isfinite(L) & np.isfinite(rho) & np.isfinite(M) & np.isfinite(J) & ~np.isnan(EI) & ~np.isnan(c)
+    valid = (L > 0) & (EI != 0) & (rho >= 0) & (M >= 0) & (J >= 0) & (M + rho > 0)
+    valid &= np.isfinite(L) & np.isfinite(rho) & np.isfinite(M) & np.isfinite(J) & ~np.isnan(EI) & ~np.isnan(c)
+    ok = valid & (c >= 0)
     flexible = ok & (u > 0) & (rho > 0)
     w_b2 = np.where(ok, w_b_rayleigh2, np.nan)  # replaced by the exact clamped value below
     if flexible.any():
@@ -165,4 +166,17 @@ def first_mode_omega(L, EI, rho, M, compliance=0.0, hub_inertia=0.0) -> np.ndarr
             out[k] = lam**2 * scale[exact]
         near_rigid[i[~exact]] = True
     out[near_rigid] = w_rigid[near_rigid]
+    # a negative root compliance (no spring is; a fit may explore it before pinning k_j at ∞):
+    # continue the clamped root to first order in s, λ = λ_b − s·(∂D/∂s)/(∂D/∂λ), so that the
+    # model and its slope are continuous through c = 0 (D is linear in s)
+    neg = valid & (c < 0) & (u > 0) & (rho > 0)
+    if neg.any():
+        i = np.flatnonzero(neg)
+        mu, j = M[i] / (rho[i] * L[i]), J[i] / (rho[i] * L[i] ** 3)
+        scale = np.sqrt(EI[i] / (rho[i] * L[i] ** 4))
+        lam_b = clamped_lambda(mu)
+        d_lam = _det(lam_b + 1e-30j, 0.0, mu, j).imag / 1e-30
+        d_s = _det(lam_b, 1.0, mu, j) - _det(lam_b, 0.0, mu, j)
+        lam = lam_b - (c[i] * EI[i] / L[i]) * d_s / d_lam
+        out[i] = np.where(lam > 0, lam**2 * scale, np.nan)
     return out.reshape(shape)
