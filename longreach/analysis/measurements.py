@@ -60,6 +60,9 @@ class Measurements:
     # stated one by more. None = unknown (no limit).
     max_extra_length_m: float | None = None
     poses: "PoseData | None" = None  # the pose reader's object, when kind == "poses"
+    # how fit() computes intervals (calibration.fit_model): a subset is a cross-validation fold,
+    # whose fit only predicts the held-out part, so it skips the profile likelihood's refits
+    intervals: str = "auto"
 
     # -- what the tables and plots use ---------------------------------------------------
     @property
@@ -115,7 +118,8 @@ class Measurements:
         frame = self.frame[mask].reset_index(drop=True)
         return Measurements(self.kind, frame, self.source,
                             self.deflection.subset(mask) if self.deflection is not None else None,
-                            self.max_extra_length_m, self.poses.subset(mask) if self.poses is not None else None)
+                            self.max_extra_length_m, self.poses.subset(mask) if self.poses is not None else None,
+                            intervals="jacobian")
 
     # -- what the fitter uses --------------------------------------------------------------
     def predictor(self):
@@ -148,7 +152,8 @@ class Measurements:
     def fit(self, model: BoomModel, start: dict | None = None, fixed=frozenset()) -> FitResult:
         self.check_model(model)
         try:
-            return fit_model(model, self.predictor(), self.targets(), sigma=self.sigma(), fixed=fixed, start=start)
+            return fit_model(model, self.predictor(), self.targets(), sigma=self.sigma(), fixed=fixed, start=start,
+                             intervals=self.intervals)
         except LongreachError:
             raise
         except Exception as exc:  # a user's effect that cannot be evaluated: say which model, in one line

@@ -167,7 +167,7 @@ def _profile_bounds(resid, best: np.ndarray, i: int, target: float, half: float)
         with _warnings.catch_warnings():
             _warnings.simplefilter("ignore")
             sol = optimize.least_squares(lambda v: resid(full(ui, v)), warm, method="lm", x_scale="jac",
-                                         xtol=1e-10, ftol=1e-10, max_nfev=100 * k)
+                                         xtol=1e-8, ftol=1e-10, max_nfev=100 * k)
         return float(2 * sol.cost), sol.x
 
     rss0 = float(resid(best) @ resid(best))
@@ -192,7 +192,7 @@ def _profile_bounds(resid, best: np.ndarray, i: int, target: float, half: float)
         a_out = a_out if a_out is not None else _PROFILE_STEPS[-1]
         try:
             root = optimize.brentq(lambda t: prof(best[i] + sign * t * step, warm_in)[0] - target,
-                                   a_in, a_out, xtol=1e-3 * (a_out - a_in) + 1e-12, maxiter=30)
+                                   a_in, a_out, xtol=1e-2 * (a_out - a_in) + 1e-12, maxiter=30)
         except (ValueError, RuntimeError):
             root = a_out
         bounds.append(best[i] + sign * root * step)
