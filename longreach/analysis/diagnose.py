@@ -605,6 +605,17 @@ def _confounded_text(data: Measurements, final: FitResult, swap: FitResult, x: s
     return text + (f"; to separate them: {'; '.join(dict.fromkeys(hints))}" if hints else "")
 
 
+def _refit_intervals(data: Measurements, result: FitResult) -> FitResult:
+    """``result`` again with ``data``'s intervals (the profile likelihood where parameters are
+    confounded); the same optimum (pinned parameters held), else ``result`` unchanged."""
+    try:
+        again = data.fit(result.model, fixed=frozenset(_pinned_keys(result)))
+    except FitError:
+        return result
+    same = abs(again.rss - result.rss) <= 1e-6 * max(result.rss, 1e-300) and again.k == result.k
+    return again if same else result
+
+
 def _pinned_keys(result: FitResult) -> list[str]:
     """Model parameters held fixed in ``result`` (at a physical bound), not fitted."""
     free = {p.key for p in result.params}
@@ -743,7 +754,9 @@ def diagnose(data: Measurements, model: BoomModel, candidates: list[str] | None 
     if cv != "none" and not fold_masks:
         warnings.append("cross-validation needs at least 3 distinct lengths; the CV RMS is not reported")
 
-    sel = _Selection(data, model, pool, threshold, fold_masks, cv)
+    # the search compares fits by BIC and CV and needs no intervals: linearised ones (cheap); the
+    # chosen model is refitted below with the honest (profile where confounded) intervals
+    sel = _Selection(replace(data, intervals="jacobian"), model, pool, threshold, fold_masks, cv)
     limit = len(pool) if max_steps is None else max_steps
     seen: set[frozenset] = set()
     for _ in range(MAX_ROUNDS):
@@ -759,6 +772,10 @@ def diagnose(data: Measurements, model: BoomModel, candidates: list[str] | None 
     final = sel.current
     if final is not sel.steps[-1].result:  # the path ended in a removal/exchange: show the model reached
         sel.steps.append(Step(len(sel.steps), final, sel.cv_of(final.model), []))
+    honest = _refit_intervals(data, final)
+    if honest is not final:
+        sel.steps[-1] = replace(sel.steps[-1], result=honest)
+        final = honest
     steps = sel.steps
     final_cv = steps[-1].cv_rms
 
