@@ -91,3 +91,26 @@ def test_noise_sources_in_order_and_duplicates_count_once():
     # every record listed twice is not a replicate: no pure error, no claim
     dup = frequency_adequacy(np.repeat(L[one], 2), np.repeat(f[one], 2), np.repeat(pred[one], 2), 1)
     assert dup["n_independent"] == 4 and dup["noise_source"] == "unknown"
+
+
+def test_diagnose_on_frequencies_reports_adequacy(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from longreach.cli import app
+
+    path = tmp_path / "hub.csv"
+    hub_data(7).drop(columns=["zeta"]).to_csv(path, index=False)
+    runner = CliRunner()
+    out = {}
+    for pool in ("joint_compliance", "joint_compliance,hub_inertia"):
+        res = runner.invoke(app, ["diagnose", str(path), "--candidates", pool, "--tip-mass-kg", "0.5", "--json"])
+        assert res.exit_code == 0, res.output
+        out[pool] = json.loads(res.stdout)
+    built_in = out["joint_compliance"]
+    assert built_in["selected"] == ["joint_compliance"] and built_in["adequate"] is False
+    assert built_in["noise_source"].startswith("replicate records") and built_in["residual_to_noise"] > 3
+    full = out["joint_compliance,hub_inertia"]
+    assert set(full["selected"]) == {"joint_compliance", "hub_inertia"} and full["adequate"] is True
+    assert 0.0015 < full["noise_rel"] < 0.006
