@@ -40,7 +40,8 @@ MAX_END_MASS_PER_RHO_M = 300.0  # m: the vibration model's end-mass ceiling over
 
 
 class Conditions:
-    """What an effect sees: ``L, F, w, c, s, EI, M, rho, g, load, pitch`` (SI)."""
+    """What an effect sees: ``L, F, w, c, s, EI, M, rho, g, load, pitch`` (SI); in a vibration
+    model the base also sees ``root_c``/``J_h``, the root's compliance and hub inertia."""
 
     __slots__ = ("L", "F", "w", "c", "s", "EI", "M", "rho", "g", "load", "pitch", "root_c", "J_h")
 
