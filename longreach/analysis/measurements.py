@@ -62,6 +62,9 @@ class Measurements:
     poses: "PoseData | None" = None  # the pose reader's object, when kind == "poses"
     loss: str = "linear"  # least-squares loss: 'soft_l1' for a robust fit (outliers weigh less)
     f_scale: float = 1.0  # the residual size beyond which a robust loss counts linearly (data units)
+    # how fit() computes intervals (calibration.fit_model): a subset is a cross-validation fold,
+    # whose fit only predicts the held-out part, so it skips the profile likelihood's refits
+    intervals: str = "auto"
 
     # -- what the tables and plots use ---------------------------------------------------
     @property
@@ -118,7 +121,7 @@ class Measurements:
         return Measurements(self.kind, frame, self.source,
                             self.deflection.subset(mask) if self.deflection is not None else None,
                             self.max_extra_length_m, self.poses.subset(mask) if self.poses is not None else None,
-                            self.loss, self.f_scale)
+                            self.loss, self.f_scale, intervals="jacobian")
 
     # -- what the fitter uses --------------------------------------------------------------
     def predictor(self):
@@ -152,7 +155,7 @@ class Measurements:
         self.check_model(model)
         try:
             return fit_model(model, self.predictor(), self.targets(), sigma=self.sigma(), fixed=fixed, start=start,
-                             loss=self.loss, f_scale=self.f_scale)
+                             loss=self.loss, f_scale=self.f_scale, intervals=self.intervals)
         except LongreachError:
             raise
         except Exception as exc:  # a user's effect that cannot be evaluated: say which model, in one line

@@ -19,6 +19,7 @@ from ..analysis.diagnose import DELTA_BIC, CV_FOLDS, diagnose, plot_diagnosis, s
 from ..analysis.history import history_path, history_summary, read_history
 from ..analysis.measurements import Measurements, read_measurements
 from ..analysis.simulate import check_physical, load_design, simulate_deflection, simulate_vibration, write_measurements
+from ..calibration.vibration import adequacy_summary, frequency_adequacy
 from ..errors import ConfigError
 from ..io import file_sha256, provenance
 from ..io.schema import load_checked
@@ -337,6 +338,15 @@ def _params_text(params: dict, skip_base: bool = True) -> str:
     return "; ".join(parts)
 
 
+def _frequency_adequacy(meas, diag) -> dict:
+    """Frequency data: does the selected f(L) model explain them to their noise? (calibration.vibration)"""
+    if meas.kind != "vibration":
+        return {}
+    fr = meas.frame
+    ci = [fr[c].to_numpy(float) if c in fr else None for c in ("f_ci95_lo_hz", "f_ci95_hi_hz")]
+    return frequency_adequacy(meas.length_m, meas.measured, diag.final.predicted, diag.final.k, *ci)
+
+
 @command("diagnose")
 def diagnose_cmd(
     data: Path = typer.Argument(..., help="deflection, frequency or pose measurements (SPEC §4, docs/loop.md)"),
@@ -397,6 +407,9 @@ def diagnose_cmd(
                 "no term of the library explains the residual"
             raise ConfigError(f"--write-effect {write_effect}: nothing written: {why}")
         payload["effect_written"] = str(write_effect_file(diag.form, write_effect))
+    adequacy = _frequency_adequacy(meas, diag)
+    for key, value in adequacy.items():  # the general adequacy report, where diagnose has one, takes precedence
+        payload.setdefault(key, value)
     if plot:
         payload["plots"] = [str(p) for p in plot_diagnosis(diag, plot)]
     if save:
@@ -405,6 +418,8 @@ def diagnose_cmd(
         emit_json(payload)
         return
     _print_diagnosis(diag, data)
+    if adequacy:
+        console.print(adequacy_summary(adequacy), highlight=False, markup=False)
     if plot:
         console.print(f"wrote {len(payload['plots'])} figure(s) in {plot}")
     if save:
@@ -574,7 +589,12 @@ def loop_cmd(
               f"×{a['reduction_x']:.2f} (target ≥ {a['min_reduction_x']:g})")
     t.add_row("whole grid", f"{a['median_before_all_m'] * 1e3:.2f} mm", f"{a['median_after_all_m'] * 1e3:.2f} mm",
               f"×{a['median_before_all_m'] / a['median_after_all_m']:.2f}")
+    if a.get("oracle_reduction") is not None:
+        t.add_row("oracle (the true model)", f"{a['median_before_m'] * 1e3:.2f} mm",
+                  f"{a['oracle_median_after_m'] * 1e3:.2f} mm", f"×{a['oracle_reduction']:.2f}")
     console.print(t)
+    if a.get("verdict"):
+        console.print(f"oracle: {a['verdict']}", highlight=False, markup=False)
     for w in a["worse_than_spread"]:
         console.print(f"worse by more than the run-to-run spread: pitch {w['pitch_deg']:g}°, d3 {w['length_m']:g} m, "
                       f"{w['speed_mm_s']:g} mm/s: {w['e_before_m'] * 1e3:.2f} → {w['e_after_m'] * 1e3:.2f} mm "

@@ -37,12 +37,14 @@ from .builtin import builtin_registry
 from .effects import Effect, Registry, load_effects_file, load_entry_points
 
 BASES = {"static": "gravity_bending", "vibration": "cantilever"}
+MAX_END_MASS_PER_RHO_M = 300.0  # m: the vibration model's end-mass ceiling over ρ (100× a 3 m boom's mass)
 
 
 class Conditions:
-    """What an effect sees: ``L, F, w, c, s, EI, M, rho, g, load, pitch`` (SI)."""
+    """What an effect sees: ``L, F, w, c, s, EI, M, rho, g, load, pitch`` (SI); in a vibration
+    model the base also sees ``root_c``/``J_h``, the root's compliance and hub inertia."""
 
-    __slots__ = ("L", "F", "w", "c", "s", "EI", "M", "rho", "g", "load", "pitch")
+    __slots__ = ("L", "F", "w", "c", "s", "EI", "M", "rho", "g", "load", "pitch", "root_c", "J_h")
 
     def __init__(self, **kw):
         for k in self.__slots__:
@@ -252,8 +254,16 @@ class BoomModel:
                        g=self.g, load=0.0, pitch=0.0)
         for eff, p in self._staged("length"):
             b.L = np.asarray(eff(b, **p), dtype=float)
-        for eff, p in self._staged("load"):
-            b.M = np.asarray(eff(b, **p), dtype=float)
+        for eff, p in self._staged("load"):  # a load effect returns the tip force; the end mass is F/g
+            b.F = np.asarray(eff(b, **p), dtype=float)
+            # beyond a hundred times the boom's whole mass at its longest, an end mass is no longer a boom
+            # robot's: the model is undefined there (a fit that wanders towards the massless-boom limit
+            # M → ∞, EI → ∞ stops at this wall instead of walking the valley for thousands of steps)
+            b.M = np.where(b.F / self.g <= MAX_END_MASS_PER_RHO_M * self.rho, b.F / self.g, np.nan)
+        b.root_c, b.J_h = 0.0, 0.0  # the root: compliance and hub inertia that the base's eigenproblem sees
+        for eff, p in self._staged("root"):
+            c, J = eff(b, **p)
+            b.root_c, b.J_h = b.root_c + np.asarray(c, dtype=float), b.J_h + np.asarray(J, dtype=float)
         inv_w2 = np.asarray(self.effect(self.base)(b, **self.params[self.base]), dtype=float)
         for eff, p in self._staged("flex"):
             inv_w2 = inv_w2 + np.asarray(eff(b, **p), dtype=float)
