@@ -28,6 +28,7 @@ which other trials share its batch.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -42,16 +43,20 @@ BLOCK_S = 10.0  # noise is drawn per trial in blocks of this much plant time
 @_jit
 def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                w2_L0, w2_dL, w2_tab, zeta_L, zeta_v, particip, destab_k, destab_z, g,
-               vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, sample_slot, out):
+               play, preload, comp, zeta_s, rho, mass, zexp,
+               vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, sample_slot, out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
     ``sample_slot[k]`` ≥ 0 stores the state after substep k in ``out[b, slot]``:
-    (true joint vector with the real boom d3, total δ, total φ).
+    (true joint vector with the real boom d3 and the real pitch behind the shoulder's play
+    and spring, total δ, total φ).
     """
     B, n = qm.shape
     nw = w2_tab.shape[0]
     for b in range(B):
         s_p = math.sin(qm[b, pitch_j])
+        # gravity holds a horizontal boom on one flank of the gear: the play left open
+        gap = 0.5 * play * (1.0 - preload * abs(math.cos(qm[b, pitch_j])))
         for k in range(nsub):
             acc_p = 0.0
             ds = 0.0
@@ -66,6 +71,10 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                 step = 0.5 * (vm[b, j] + v_new) * h
                 if j == boom_j:
                     ds = step
+                if j == pitch_j and play > 0.0:
+                    # backlash: the motor crosses the gap before the boom follows
+                    o = po[b] + step
+                    po[b] = gap if o > gap else (-gap if o < -gap else o)
                 qm[b, j] += step
                 vm[b, j] = v_new
             # blossoming: part of the spool's motion goes into (or out of) slack
@@ -89,6 +98,16 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
             t = fi - i0
             w2 = w2_tab[i0] * (1.0 - t) + w2_tab[i0 + 1] * t
             zeta = np.interp(L, zeta_L, zeta_v)
+            if zexp != 0.0:
+                zeta *= (L if L > 0.05 else 0.05) ** (-zexp)
+            if comp > 0.0:
+                # compliant shoulder: the boom (inertia about the pitch axis) on a torsional
+                # spring, driven by the motor's acceleration; semi-implicit Euler (ω h ≪ 1)
+                Ls = r[b] if r[b] > 0.05 else 0.05
+                inertia = rho * Ls * Ls * Ls / 3.0 + mass * Ls * Ls
+                ws2 = 1.0 / (comp * inertia)
+                epsd[b] += h * (-ws2 * eps[b] - 2.0 * zeta_s * math.sqrt(ws2) * epsd[b] - acc_p)
+                eps[b] += h * epsd[b]
             sp = s_p if s_p > 0.0 else 0.0
             arm = r[b] if r[b] > 0.05 else 0.05
             w2e = w2 - destab_k * g * s_p / arm
@@ -118,8 +137,22 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                 for j in range(n):
                     out[b, slot, j] = qm[b, j]
                 out[b, slot, boom_j] = r[b]
+                if play > 0.0 or comp > 0.0:
+                    out[b, slot, pitch_j] = qm[b, pitch_j] - po[b] + eps[b]
                 out[b, slot, n] = z[b]
                 out[b, slot, n + 1] = phi_s[b] + 1.5 * (z[b] - delta_s[b]) / L
+
+
+@dataclass(frozen=True)
+class _State:
+    """What a user's plant effect sees each control tick (arrays over the batch, SI)."""
+
+    t_s: float
+    pitch_rad: np.ndarray
+    length_m: np.ndarray
+    z_m: np.ndarray
+    zd_m_s: np.ndarray
+    g: float
 
 
 def _rot_exp(w):
@@ -216,6 +249,9 @@ class Plant:
             "cam_occ": ((int(BLOCK_S * p.camera_rate_hz), self.n_tags), "uniform"),
         }
         self.t = 0.0
+        from .dynamics import get as _effect
+
+        self._user = [(_effect(name).fn, dict(params)) for name, params in getattr(truth, "user_effects", ())]
 
     def set_load(self, load_n: float) -> None:
         """Static tip load (N) from now on: the quasi-static deflection the boom settles to."""
@@ -246,6 +282,9 @@ class Plant:
         ds, ps = self._static(q[:, self.pitch], d3)
         self.z = ds.copy()
         self.zd = np.zeros(B)
+        self.po = np.zeros(B)  # backlash: motor minus boom pitch, inside ±gap
+        self.eps = np.zeros(B)  # shoulder spring: boom pitch minus gear output, and its rate
+        self.epsd = np.zeros(B)
         self.t = 0.0
         self.step_count = 0  # plant substeps since reset
         self.tick_count = 0
@@ -276,6 +315,11 @@ class Plant:
         delta_s, phi_s = self._static(self.qm[:, self.pitch], self.r)
         dist = self.streams.take("disturbance", self.tick_count).copy()
         dist *= p.disturbance_m_s2 * (1.0 + p.disturbance_vertical_gain * np.clip(np.sin(self.qm[:, self.pitch]), 0, None))
+        if self._user:
+            c = _State(self.t, self.qm[:, self.pitch].copy(), self.r.copy(), self.z.copy(), self.zd.copy(),
+                       self.truth.static.g)
+            for fn, params in self._user:
+                dist = dist + np.broadcast_to(np.asarray(fn(c, **params), float), (B,))
         slots = np.full(self.nsub, -1, dtype=np.int64)
         kinds = []
         for k in range(self.nsub):
@@ -288,8 +332,10 @@ class Plant:
         plant_tick(self.nsub, self.h, self.pitch, self.boom, self.robot.boom_length_offset_m, self._tau,
                    p.blossom_beta, p.blossom_slack_m, p.blossom_tau_s, self._w2[1], self._w2[2], self._w2[0],
                    self._zeta[0], self._zeta[1], p.participation, p.destab_stiffness, p.destab_damping,
-                   self.truth.static.g, self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
-                   self.r, self.z, self.zd, slots, out)
+                   self.truth.static.g, p.pitch_play_rad, p.play_preload, p.shoulder_compliance_rad_Nm,
+                   p.shoulder_zeta, self.truth.static.rho, self.truth.static.end_mass, p.zeta_length_exp,
+                   self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
+                   self.r, self.z, self.zd, self.po, self.eps, self.epsd, slots, out)
         self.step_count += self.nsub
         self.tick_count += 1
         self.t = self.tick_count * self.period_s

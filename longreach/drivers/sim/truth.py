@@ -53,6 +53,12 @@ class PlantParams:
     tag_placement_m: float = 3e-4
     mocap_rate_hz: float = 120.0
     mocap_noise_m: float = 2e-4
+    # dynamic effects that are absent by default (drivers/sim/dynamics.py names them)
+    shoulder_compliance_rad_Nm: float = 0.0
+    shoulder_zeta: float = 0.1
+    pitch_play_rad: float = 0.0
+    play_preload: float = 0.0
+    zeta_length_exp: float = 0.0
 
     def updated(self, where: str = "plant options", **changes) -> "PlantParams":
         names = {f.name: f for f in fields(self)}
@@ -89,6 +95,10 @@ class PlantParams:
             raise ConfigError(f"{where}: blossom_slack_m must be > 0 (use blossom_beta = 0 for no blossoming)")
         if min(self.servo_tau_s) < 0:
             raise ConfigError(f"{where}: servo_tau_s must be >= 0")
+        if min(self.shoulder_compliance_rad_Nm, self.pitch_play_rad, self.shoulder_zeta) < 0 or \
+                not 0 <= self.play_preload <= 1:
+            raise ConfigError(f"{where}: shoulder_compliance_rad_Nm, shoulder_zeta and pitch_play_rad must be >= 0, "
+                              "play_preload in [0, 1]")
         if self.camera_latency_s < 0:
             raise ConfigError(f"{where}: camera_latency_s must be >= 0")
         if not (0 <= self.camera_occlusion_p <= 1 and 0 <= self.camera_recovery_p <= 1):
@@ -105,6 +115,7 @@ class Truth:
     vibration: BoomModel
     plant: PlantParams = field(default_factory=PlantParams)
     source: str = ""
+    user_effects: tuple = ()  # ((plant effect name, {param: value}), …) from [plant.effects] (dynamics.py)
 
     def with_plant(self, **changes) -> "Truth":
         return replace(self, plant=self.plant.updated(**changes))
@@ -160,9 +171,16 @@ def _load_file(path: Path, default: Truth | None) -> Truth:
     if not isinstance(plant_table, dict):
         raise ConfigError(f"{path}: [plant] must be a table")
     base_plant = default.plant if default is not None else PlantParams()
+    plant_table = dict(plant_table)
+    effects = plant_table.pop("effects", {})
     plant = base_plant.updated(where=f"{path} [plant]", **plant_table)
+    user = ()
+    if effects:
+        from .dynamics import apply_effects
+
+        plant, user = apply_effects(plant, effects, where=f"{path} [plant.effects]")
     static = models["static"] or (default.static if default else None)
     vibration = models["vibration"] or (default.vibration if default else None)
     if static is None or vibration is None:
         raise ConfigError(f"{path}: the default truth needs both [static] and [vibration]")
-    return Truth(static=static, vibration=vibration, plant=plant, source=str(path))
+    return Truth(static=static, vibration=vibration, plant=plant, source=str(path), user_effects=user)

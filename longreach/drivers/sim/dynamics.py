@@ -1,0 +1,250 @@
+"""The plant's dynamic effects: named mechanisms with parameters, units, bounds and plausibility.
+
+The simulated plant (``plant.py``) is a base — servos, spool and wheel, the first
+bending mode about the truth's static deflection, camera and motion capture — plus
+these effects, exactly as a static boom model is a base plus effects
+(``physics/effects.py``). A built-in effect names a few ``PlantParams`` fields and
+gives each a physical parameter (unit, bounds, plausible range, one line of physics);
+its mechanism lives in the compiled plant kernel. A user's effect (``--effects-file``)
+is a Python function decorated with ``@plant_effect`` that returns an extra tip
+acceleration per control tick from the trial's state (vectorised over the batch, so
+lockstep trials stay bit-identical to single ones)::
+
+    from longreach.drivers.sim.dynamics import plant_effect
+
+    @plant_effect(params={"a_m_s2": ("m/s^2", 0.1, 0.0, 2.0), "f_hz": ("Hz", 3.0, 0.1, 20.0)})
+    def motor_ripple(c, a_m_s2, f_hz):
+        \"\"\"Cogging of the pitch motor: a tip acceleration at a fixed frequency.\"\"\"
+        return a_m_s2 * np.sin(2 * np.pi * f_hz * c.t_s) * np.ones_like(c.length_m)
+
+A truth file sets effects in its ``[plant]`` table, by field (``camera_latency_s =
+0.1``) or by effect::
+
+    [plant.effects.shoulder_spring]
+    compliance_rad_Nm = 0.004
+    zeta = 0.1
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from ...errors import ConfigError
+from ...physics.effects import Param, _as_param
+
+
+@dataclass(frozen=True)
+class PlantEffect:
+    """A dynamic mechanism of the plant: parameters → ``PlantParams`` fields (built-in) or a force (user)."""
+
+    name: str
+    doc: str
+    params: tuple  # Param, …
+    fields: dict = field(default_factory=dict)  # param name → (PlantParams field, index or None)
+    plausible: dict = field(default_factory=dict)  # param name → (lo, hi)
+    off: dict = field(default_factory=dict)  # param values with which the mechanism is absent
+    fn: Callable | None = None  # user effects: fn(c, **params) → extra tip acceleration (B,)
+    source: str = "built-in"
+
+    @property
+    def param_names(self) -> tuple:
+        return tuple(p.name for p in self.params)
+
+    def param(self, name: str) -> Param:
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise ConfigError(f"plant effect '{self.name}' has no parameter '{name}' "
+                          f"(it has: {', '.join(self.param_names)})")
+
+    def values(self, plant) -> dict:
+        """This effect's parameter values in ``plant`` (a PlantParams)."""
+        out = {}
+        for p in self.params:
+            fname, idx = self.fields[p.name]
+            v = getattr(plant, fname)
+            out[p.name] = float(v[idx] if idx is not None else v)
+        return out
+
+    def describe(self) -> dict:
+        return {"effect": self.name, "doc": self.doc, "source": self.source,
+                "params": {p.name: {"unit": p.unit, "default": p.default, "lower": p.lower, "upper": p.upper,
+                                    "plausible": list(self.plausible.get(p.name, (p.lower, p.upper))),
+                                    "field": self.fields.get(p.name, (None,))[0]}
+                           for p in self.params}}
+
+
+REGISTRY: dict[str, PlantEffect] = {}
+
+
+def _builtin(name, doc, params, off=None):
+    plist, fields_, plaus = [], {}, {}
+    for pname, (unit, default, lo, hi, plo, phi, fname) in params.items():
+        fname, _, idx = fname.partition("[")
+        plist.append(Param(pname, unit, float(default), float(lo), float(hi), doc=""))
+        fields_[pname] = (fname, int(idx.rstrip("]")) if idx else None)
+        plaus[pname] = (float(plo), float(phi))
+    REGISTRY[name] = PlantEffect(name, doc, tuple(plist), fields_, plaus, dict(off or {}))
+
+
+# Today's calibrated pieces (docs/sim.md), now named mechanisms with their parameters.
+_builtin("base_disturbance", "Torque ripple of the base joints: white tip acceleration held per 10 ms tick, "
+         "growing toward vertical by (1 + vertical_gain·sinθ2).",
+         {"level_m_s2": ("m/s^2", 0.35, 0.0, 3.0, 0.01, 1.5, "disturbance_m_s2"),
+          "vertical_gain": ("1", 1.0, 0.0, 6.0, 0.0, 4.0, "disturbance_vertical_gain")}, off={"level_m_s2": 0.0})
+_builtin("vertical_destabilisation", "Toward vertical gravity stops restoring the mode (inverted pendulum "
+         "k·g·sinθ2/d3 off ω²) and the unloaded gear trains lose damping (ζ·(1 − c·sinθ2)).",
+         {"stiffness_k": ("1", 3.0, 0.0, 12.0, 0.5, 6.0, "destab_stiffness"),
+          "damping_loss": ("1", 0.3, 0.0, 0.95, 0.0, 0.8, "destab_damping")},
+         off={"stiffness_k": 0.0, "damping_loss": 0.0})
+_builtin("blossoming", "Slack between spool and boom (Duhem hysteresis dσ = β·ds·(1 − sign(ds)σ/σ_h)) "
+         "and the boom's first-order lag behind the spool.",
+         {"beta": ("1", 0.5, 0.0, 0.95, 0.2, 0.7, "blossom_beta"),
+          "slack_m": ("m", 0.11, 0.005, 0.5, 0.05, 0.2, "blossom_slack_m"),
+          "lag_s": ("s", 0.1, 1e-4, 2.0, 0.01, 1.0, "blossom_tau_s")}, off={"beta": 0.0})
+_builtin("camera_latency", "Time from the camera's exposure to the pose reaching the controller.",
+         {"latency_s": ("s", 0.07, 0.0, 0.5, 0.02, 0.25, "camera_latency_s")}, off={"latency_s": 0.0})
+_builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (the motor drives' current "
+         "and velocity loops).",
+         {"pitch_s": ("s", 0.05, 0.0, 0.5, 0.005, 0.2, "servo_tau_s[1]"),
+          "boom_s": ("s", 0.04, 0.0, 0.5, 0.005, 0.2, "servo_tau_s[2]")})
+# Mechanisms the paper's discussion and the data point to (absent by default).
+_builtin("shoulder_spring", "Compliant shoulder: the boom rotates on a torsional spring about the pitch axis, "
+         "a mode of ω² = 1/(C·(ρL³/3 + ML²)) the motor's acceleration excites; the tip moves L·ε.",
+         {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.2, 0.0, 0.05, "shoulder_compliance_rad_Nm"),
+          "zeta": ("1", 0.1, 0.005, 1.0, 0.01, 0.5, "shoulder_zeta")}, off={"compliance_rad_Nm": 0.0})
+_builtin("shoulder_backlash", "Play in the pitch gear train: the boom stays put while the motor crosses the "
+         "gap; gravity closes the gap by preload·|cosθ2| (a horizontal boom rests on one flank).",
+         {"play_rad": ("rad", 0.0, 0.0, 0.05, 0.0, 0.02, "pitch_play_rad"),
+          "preload": ("1", 0.0, 0.0, 1.0, 0.0, 1.0, "play_preload")}, off={"play_rad": 0.0})
+_builtin("damping_length", "Damping of the bending mode changing with length: ζ(L)·(L/1 m)^(−n) "
+         "(the deployer's friction matters less on a long boom).",
+         {"exponent": ("1", 0.0, -3.0, 3.0, -2.0, 2.0, "zeta_length_exp")}, off={"exponent": 0.0})
+
+BUILTIN = tuple(REGISTRY)
+
+
+def plant_effect(fn: Callable | None = None, *, params: dict | None = None, name: str | None = None):
+    """A user's dynamic effect: ``fn(c, **params)`` → extra tip acceleration (m/s², shape (B,)).
+
+    ``c`` has ``t_s`` (float), ``pitch_rad``, ``length_m`` (real boom coordinate),
+    ``z_m``/``zd_m_s`` (the mode's tip deflection and rate), all (B,) arrays, and ``g``.
+    """
+    import inspect
+
+    def make(f):
+        names = list(inspect.signature(f).parameters)[1:]
+        spec = dict(params or {})
+        plist = []
+        for n in names:
+            if n not in spec:
+                raise ConfigError(f"plant effect {f.__name__}: parameter '{n}' needs (unit, default, lower, upper)")
+            plist.append(_as_param(n, spec[n]))
+        doc = (inspect.getdoc(f) or "").splitlines()
+        return PlantEffect(name or f.__name__, doc[0] if doc else "", tuple(plist), fn=f,
+                           plausible={p.name: (p.lower, p.upper) for p in plist},
+                           source=getattr(f, "__module__", "user"))
+
+    return make(fn) if fn is not None else make
+
+
+def get(name: str) -> PlantEffect:
+    eff = REGISTRY.get(name)
+    if eff is None:
+        raise ConfigError(f"unknown plant effect '{name}' (available: {', '.join(REGISTRY)}); user effects come "
+                          "from --effects-file FILE.py")
+    return eff
+
+
+def load_plant_effects_file(path: str | os.PathLike) -> list[PlantEffect]:
+    """Import a user's Python file and register every ``PlantEffect`` in it."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such effects file")
+    mod_name = f"longreach_user_plant_effects_{abs(hash(str(path.resolve())))}"
+    spec = importlib.util.spec_from_file_location(mod_name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[mod_name] = module
+    try:
+        spec.loader.exec_module(module)
+    except ConfigError:
+        raise
+    except Exception as exc:  # a user's file: its error in one line
+        raise ConfigError(f"{path}: the effects file failed to import: {type(exc).__name__}: {exc}") from None
+    found = [v for v in vars(module).values() if isinstance(v, PlantEffect)]
+    if not found:
+        raise ConfigError(f"{path}: defines no plant effect (decorate a function with @plant_effect)")
+    for eff in found:
+        old = REGISTRY.get(eff.name)
+        if old is not None and old.source == "built-in":
+            raise ConfigError(f"{path}: plant effect '{eff.name}' clashes with the built-in of that name; rename it")
+        eff = PlantEffect(eff.name, eff.doc, eff.params, eff.fields, eff.plausible, eff.off, eff.fn, str(path))
+        REGISTRY[eff.name] = eff
+    return found
+
+
+def apply_effects(plant, effects: dict, where: str = "[plant.effects]"):
+    """``plant`` (PlantParams) with the built-in effects' parameters set, and the user effects
+    as ((name, {param: value}), …)."""
+    if not isinstance(effects, dict):
+        raise ConfigError(f"{where} must be a table of effect tables")
+    changes: dict = {}
+    user = []
+    for name, values in effects.items():
+        eff = get(name)
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}.{name} must be a table of parameters ({', '.join(eff.param_names)})")
+        full = {p.name: p.default for p in eff.params} if eff.fn is not None else {}
+        for pname, v in values.items():
+            p = eff.param(pname)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{where}.{name}.{pname} = {v!r} is not a number") from None
+            if not (p.lower <= v <= p.upper):
+                raise ConfigError(f"{where}.{name}.{pname} = {v:g} {p.unit} is outside its bounds "
+                                  f"[{p.lower:g}, {p.upper:g}]")
+            if eff.fn is not None:
+                full[pname] = v
+                continue
+            fname, idx = eff.fields[pname]
+            if idx is None:
+                changes[fname] = v
+            else:
+                cur = list(changes.get(fname, getattr(plant, fname)))
+                cur[idx] = v
+                changes[fname] = cur
+        if eff.fn is not None:
+            user.append((name, full))
+    return (plant.updated(where=where, **changes) if changes else plant), tuple(user)
+
+
+def set_params(plant, values: dict):
+    """``plant`` with ``{"effect.param": value}`` set (the names fit-plant uses)."""
+    tables: dict = {}
+    for key, v in values.items():
+        name, _, pname = key.partition(".")
+        tables.setdefault(name, {})[pname] = v
+    return apply_effects(plant, tables, where="plant parameters")[0]
+
+
+def effect_table(plant) -> dict:
+    """Every built-in effect's parameter values in ``plant``: {effect: {param: value}}."""
+    return {name: eff.values(plant) for name, eff in REGISTRY.items() if eff.fn is None}
+
+
+def plausibility_warnings(values: dict) -> list[str]:
+    out = []
+    for key, v in values.items():
+        name, _, pname = key.partition(".")
+        eff = get(name)
+        lo, hi = eff.plausible.get(pname, (-math.inf, math.inf))
+        if not (lo <= v <= hi):
+            out.append(f"{key} = {v:.4g} {eff.param(pname).unit} is outside its plausible range [{lo:g}, {hi:g}]")
+    return out
