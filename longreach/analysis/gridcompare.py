@@ -221,8 +221,9 @@ class GridComparison:
 def monotone_agreement(cells: pd.DataFrame, col: str = "pred_point95_m", ref: str = "meas_point95_m") -> dict:
     """Neighbouring pairs along length and speed where the measured error rises: in how many does
     the model's rise too (the acceptance's "increases wherever the measured grid does")."""
-    n = agree = 0
+    out = {}
     for axis, other in (("length_m", "speed_mm_s"), ("speed_mm_s", "length_m")):
+        n = agree = 0
         for (p, o), g in cells.groupby(["pitch_deg", other]):
             g = g.sort_values(axis)
             m, q = g[ref].to_numpy(float), g[col].to_numpy(float)
@@ -230,7 +231,10 @@ def monotone_agreement(cells: pd.DataFrame, col: str = "pred_point95_m", ref: st
                 if m[i + 1] > m[i]:
                     n += 1
                     agree += int(q[i + 1] > q[i])
-    return {"pairs": n, "agree": agree, "fraction": agree / n if n else math.nan}
+        out[axis] = {"pairs": n, "agree": agree}
+    n = sum(v["pairs"] for v in out.values())
+    agree = sum(v["agree"] for v in out.values())
+    return {"pairs": n, "agree": agree, "fraction": agree / n if n else math.nan, "by_axis": out}
 
 
 def _trend_finding(cells: pd.DataFrame, var: str) -> str | None:

@@ -117,7 +117,7 @@ _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (t
 # Mechanisms the paper's discussion and the data point to (absent by default).
 _builtin("shoulder_spring", "Compliant shoulder: the boom rotates on a torsional spring about the pitch axis, "
          "a mode of ω² = 1/(C·(ρL³/3 + ML²)) the motor's acceleration excites; the tip moves L·ε.",
-         {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.2, 0.0, 0.05, "shoulder_compliance_rad_Nm"),
+         {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.05, 0.0, 0.03, "shoulder_compliance_rad_Nm"),
           "zeta": ("1", 0.1, 0.005, 1.0, 0.01, 0.5, "shoulder_zeta")}, off={"compliance_rad_Nm": 0.0})
 _builtin("shoulder_backlash", "Play in the pitch gear train: the boom stays put while the motor crosses the "
          "gap; gravity closes the gap by preload·|cosθ2| (a horizontal boom rests on one flank).",

@@ -102,12 +102,17 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                 zeta *= (L if L > 0.05 else 0.05) ** (-zexp)
             if comp > 0.0:
                 # compliant shoulder: the boom (inertia about the pitch axis) on a torsional
-                # spring, driven by the motor's acceleration; semi-implicit Euler (ω h ≪ 1)
+                # spring, driven by the motor's acceleration; semi-implicit Euler while ω h ≪ 1,
+                # the quasi-static deflection when the spring is too stiff to ring at this step
                 Ls = r[b] if r[b] > 0.05 else 0.05
                 inertia = rho * Ls * Ls * Ls / 3.0 + mass * Ls * Ls
                 ws2 = 1.0 / (comp * inertia)
-                epsd[b] += h * (-ws2 * eps[b] - 2.0 * zeta_s * math.sqrt(ws2) * epsd[b] - acc_p)
-                eps[b] += h * epsd[b]
+                if ws2 * h * h > 0.04:
+                    eps[b] = -acc_p / ws2
+                    epsd[b] = 0.0
+                else:
+                    epsd[b] += h * (-ws2 * eps[b] - 2.0 * zeta_s * math.sqrt(ws2) * epsd[b] - acc_p)
+                    eps[b] += h * epsd[b]
             sp = s_p if s_p > 0.0 else 0.0
             arm = r[b] if r[b] > 0.05 else 0.05
             w2e = w2 - destab_k * g * s_p / arm

@@ -1,0 +1,358 @@
+"""Identify the simulated plant from measured trials: fit-plant.
+
+The plant's parameters (``drivers/sim/dynamics.py``: named effects, each parameter
+with unit and bounds) are fitted by *simulating* the measured conditions and
+comparing task errors, the way a user decides: residuals are, per condition,
+``log(predicted point95 / measured point95)`` plus, with a smaller weight, the
+log-ratios of two trajectory features that a clock-free measurement gives (the
+corner-cut lag and the oscillation amplitude about the path, see ``gridcompare``).
+
+* The simulation uses common random numbers (one run seed, a reduced number of
+  repetitions per condition), so the objective is a deterministic function of the
+  parameters and finite differences are meaningful.
+* Each parameter is fitted on its bounds mapped to [0, 1] (``scipy.optimize.least_squares``,
+  trust-region reflective, forward differences of 5 % of the range: a simulated
+  lap is not smooth at the scale of round-off).
+* 95 % intervals from the local sensitivity: cov = s²·(JᵀJ)⁻¹ with s² = RSS/(n − k);
+  a parameter the data do not constrain gets an interval reaching its bounds and a
+  warning.
+* Stepwise selection (``select_effects``): from a base set, each candidate effect's
+  parameters are fitted with the rest held, ΔBIC = n·ln(RSS₁/RSS₀) + Δk·ln n; the
+  best candidate with ΔBIC < −2 is added and everything refitted, until none helps.
+* Cross-validation (``hold_out``): fit on every pitch but one, predict that pitch.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+
+from ..errors import ConfigError, DataError
+from .gridcompare import (FEATURES, KEYS, GridData, compare_grids, condition_errors, grid_features,
+                          monotone_agreement, simulate_conditions)
+
+log = logging.getLogger(__name__)
+
+# what fit-plant fits when nothing is named: the calibrated pieces of the hand-tuned plant
+# and the mechanism the paper's discussion names for error growing with length
+DEFAULT_PARAMS = ("base_disturbance.level_m_s2", "base_disturbance.vertical_gain", "blossoming.lag_s",
+                  "blossoming.beta", "shoulder_spring.compliance_rad_Nm", "shoulder_spring.zeta")
+CANDIDATES = {
+    "shoulder_spring": ("shoulder_spring.compliance_rad_Nm", "shoulder_spring.zeta"),
+    "shoulder_backlash": ("shoulder_backlash.play_rad",),
+    "damping_length": ("damping_length.exponent",),
+    "servo_lag": ("servo_lag.pitch_s", "servo_lag.boom_s"),
+    "camera_latency": ("camera_latency.latency_s",),
+    "vertical_destabilisation": ("vertical_destabilisation.stiffness_k", "vertical_destabilisation.damping_loss"),
+}
+FEATURE_WEIGHT = 0.3
+FIT_FEATURES = ("lag_s", "osc_amp_m")
+DIFF_STEP = 0.05
+
+
+def _param(key: str):
+    from ..drivers.sim.dynamics import get
+
+    name, _, pname = key.partition(".")
+    if not pname:
+        raise ConfigError(f"plant parameter '{key}' must be EFFECT.PARAM (e.g. shoulder_spring.compliance_rad_Nm)")
+    return get(name).param(pname)
+
+
+def current_values(truth, keys) -> dict:
+    from ..drivers.sim.dynamics import get
+
+    out = {}
+    for key in keys:
+        name, _, pname = key.partition(".")
+        out[key] = get(name).values(truth.plant)[pname]
+    return out
+
+
+def with_values(truth, values: dict):
+    from ..drivers.sim.dynamics import set_params
+
+    return replace(truth, plant=set_params(truth.plant, values))
+
+
+@dataclass
+class Target:
+    """What is fitted: the measured conditions' task errors and features."""
+
+    data: GridData
+    cells: pd.DataFrame  # KEYS, point95_m, + FIT_FEATURES
+
+    @classmethod
+    def from_data(cls, data: GridData) -> "Target":
+        ce, _ = condition_errors(data)
+        fe, _ = grid_features(data)
+        cells = ce[KEYS + ["point95_m"]].merge(fe[KEYS + list(FIT_FEATURES)], on=KEYS, how="left") if len(fe) else \
+            ce[KEYS + ["point95_m"]].assign(**{f: np.nan for f in FIT_FEATURES})
+        cells = cells[np.isfinite(cells["point95_m"]) & (cells["point95_m"] > 0)].reset_index(drop=True)
+        if cells.empty:
+            raise DataError(f"{data.source}: no condition with a task error to fit")
+        return cls(data, cells)
+
+    def subset(self, pitches) -> "Target":
+        keep = np.isin(self.cells["pitch_deg"].round(6), np.round(np.asarray(pitches, float), 6))
+        tr = self.data.trials[np.isin(self.data.trials["pitch_deg"].astype(float).round(6),
+                                      np.round(np.asarray(pitches, float), 6))]
+        return Target(replace(self.data, trials=tr), self.cells[keep].reset_index(drop=True))
+
+
+@dataclass
+class Simulator:
+    """Simulates a truth on a target's conditions (common random numbers) and scores it."""
+
+    target: Target
+    repetitions: int = 1
+    seed: int = 0
+    spec: object = None
+    feature_weight: float = FEATURE_WEIGHT
+    n_evals: int = 0
+
+    def predict(self, truth) -> pd.DataFrame:
+        self.n_evals += 1
+        sim = simulate_conditions(truth, self.target.cells, repetitions=self.repetitions, seed=self.seed,
+                                  spec=self.spec)
+        bad = sim.trials["status"].astype(str) == "failed"
+        if bad.any():
+            log.info("fit-plant: %d simulated trial(s) failed (%s)", int(bad.sum()),
+                     "; ".join(sim.trials.loc[bad, "reason"].astype(str).unique()[:3]))
+        if bad.all():  # every trial diverged: no task error at all, a large miss everywhere
+            return self.target.cells[KEYS].assign(point95_m=np.nan, tube95_m=np.nan, **{f: np.nan for f in FEATURES})
+        ce, _ = condition_errors(sim)
+        fe, _ = grid_features(sim)
+        out = ce[KEYS + ["point95_m", "tube95_m"]].merge(fe[KEYS + list(FEATURES)], on=KEYS, how="left")
+        return out
+
+    def residuals(self, truth) -> tuple[np.ndarray, pd.DataFrame]:
+        pred = self.predict(truth)
+        m = self.target.cells.merge(pred, on=KEYS, suffixes=("_meas", "_pred"), how="left")
+        r = [np.log(np.clip(m["point95_m_pred"].to_numpy(float), 1e-5, None) / m["point95_m_meas"].to_numpy(float))]
+        for f in FIT_FEATURES:
+            a, b = m[f"{f}_pred"].to_numpy(float), m[f"{f}_meas"].to_numpy(float)
+            ok = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
+            rf = np.zeros(len(m))
+            rf[ok] = np.log(a[ok] / b[ok])
+            r.append(self.feature_weight * rf)
+        r = np.concatenate(r)
+        r[~np.isfinite(r)] = 3.0  # a failed (diverged) condition: a large, finite miss
+        return r, m
+
+
+@dataclass
+class PlantFit:
+    """A fitted plant: values with 95 % intervals, the fit's statistics and its predictions."""
+
+    truth: object
+    values: dict
+    ci95: dict
+    start: dict
+    n: int
+    k: int
+    rss: float
+    cells: pd.DataFrame  # per condition: KEYS, meas/pred point95, ratio, log_ratio
+    n_evals: int
+    warnings: list = field(default_factory=list)
+    steps: list = field(default_factory=list)  # stepwise selection log
+
+    @property
+    def bic(self) -> float:
+        return self.n * math.log(max(self.rss, 1e-300) / self.n) + self.k * math.log(self.n)
+
+    @property
+    def effects(self) -> list:
+        return sorted({k.partition(".")[0] for k in self.values})
+
+    def summary(self) -> dict:
+        c = self.cells
+        lr = c["log_ratio"].to_numpy(float)
+        return {"n_cells": int(len(c)), "within_25pct": int((np.abs(c["ratio"] - 1) <= 0.25).sum()),
+                "within_35pct": int((np.abs(c["ratio"] - 1) <= 0.35).sum()),
+                "log_ratio_rms": float(np.sqrt(np.mean(lr ** 2))),
+                "monotone": monotone_agreement(c)}
+
+    def to_dict(self) -> dict:
+        params = {}
+        for key, v in self.values.items():
+            p = _param(key)
+            params[key] = {"value": v, "unit": p.unit, "ci95": list(self.ci95[key]), "start": self.start.get(key)}
+        return {"params": params, "effects": self.effects, "n": self.n, "k": self.k, "rss": self.rss,
+                "bic": self.bic, "n_simulations": self.n_evals, "summary": self.summary(),
+                "warnings": self.warnings, "steps": self.steps, "conditions": self.cells.to_dict("records")}
+
+
+def _cells(m: pd.DataFrame) -> pd.DataFrame:
+    out = m[KEYS].copy()
+    out["meas_point95_m"] = m["point95_m_meas"]
+    out["pred_point95_m"] = m["point95_m_pred"]
+    out["ratio"] = out["pred_point95_m"] / out["meas_point95_m"]
+    out["log_ratio"] = np.log(out["ratio"])
+    return out
+
+
+def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0, spec=None,
+              max_evals: int = 60, feature_weight: float = FEATURE_WEIGHT, fixed: dict | None = None) -> PlantFit:
+    """Least-squares fit of ``params`` ("effect.param") of ``truth`` to ``target``; see the module."""
+    from scipy.optimize import least_squares
+
+    from ..drivers.sim.dynamics import plausibility_warnings
+    from ..drivers.sim.truth import load_truth
+
+    truth = load_truth(truth)
+    if fixed:
+        truth = with_values(truth, fixed)
+    params = list(dict.fromkeys(params))
+    if not params:
+        raise ConfigError("fit-plant: no parameter to fit")
+    specs = [_param(k) for k in params]
+    lo = np.array([p.lower for p in specs])
+    hi = np.array([p.upper for p in specs])
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        raise ConfigError("fit-plant: every fitted parameter needs finite bounds")
+    start = current_values(truth, params)
+    x0 = np.clip((np.array([start[k] for k in params]) - lo) / (hi - lo), 0.0, 1.0)
+    sim = Simulator(target, repetitions, seed, spec, feature_weight)
+    cache: dict = {}
+
+    def values_of(x):
+        return {k: float(lo[i] + (hi[i] - lo[i]) * x[i]) for i, k in enumerate(params)}
+
+    def fun(x):
+        key = tuple(np.round(x, 12))
+        if key not in cache:
+            cache[key] = sim.residuals(with_values(truth, values_of(x)))
+            log.info("fit-plant: eval %d, cost %.4f at %s", sim.n_evals, float(cache[key][0] @ cache[key][0]),
+                     {k: f"{v:.4g}" for k, v in values_of(x).items()})
+        return cache[key][0]
+
+    def jac(x):
+        # forward differences of a fixed share of each range (scipy's relative steps vanish at
+        # a zero start, where an absent effect begins), stepping inward at an upper bound
+        f0 = fun(x)
+        J = np.empty((len(f0), len(x)))
+        for i in range(len(x)):
+            h = DIFF_STEP if x[i] + DIFF_STEP <= 1.0 else -DIFF_STEP
+            xi = x.copy()
+            xi[i] += h
+            J[:, i] = (fun(xi) - f0) / h
+        return J
+
+    res = least_squares(fun, x0, jac=jac, bounds=(0.0, 1.0), method="trf", max_nfev=max_evals, x_scale=1.0,
+                        xtol=1e-3, ftol=1e-3)
+    x = res.x
+    fun(x)
+    r, m = cache[tuple(np.round(x, 12))]
+    n, k = len(r), len(params)
+    rss = float(r @ r)
+    J = res.jac * (hi - lo)[None, :] ** -1  # d r / d value
+    warnings = []
+    ci = {}
+    try:
+        cov = np.linalg.pinv(J.T @ J) * rss / max(n - k, 1)
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        sd = np.full(k, np.inf)
+    vals = values_of(x)
+    for i, key in enumerate(params):
+        a, b = vals[key] - 1.96 * sd[i], vals[key] + 1.96 * sd[i]
+        ci[key] = (max(a, lo[i]), min(b, hi[i]))
+        if not np.isfinite(sd[i]) or (a <= lo[i] and b >= hi[i]):
+            warnings.append(f"{key}: not constrained by these data (its 95 % interval spans its bounds)")
+    warnings += plausibility_warnings(vals)
+    fitted = with_values(truth, vals)
+    return PlantFit(fitted, vals, ci, start, n, k, rss, _cells(m), sim.n_evals, warnings)
+
+
+def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=None) -> pd.DataFrame:
+    """Per condition: measured and predicted point95 of ``truth`` on ``target``'s conditions."""
+    _, m = Simulator(target, repetitions, seed, spec).residuals(truth)
+    return _cells(m)
+
+
+def select_effects(target: Target, truth, base, candidates=None, repetitions: int = 1, seed: int = 0, spec=None,
+                   max_evals: int = 40, max_steps: int = 2) -> PlantFit:
+    """Forward stepwise selection by ΔBIC: base parameters, then the candidate effects that help."""
+    cands = dict(CANDIDATES if candidates is None else candidates)
+    fit = fit_plant(target, truth, base, repetitions, seed, spec, max_evals)
+    steps = [{"step": 0, "effects": fit.effects, "bic": fit.bic, "rss": fit.rss, "k": fit.k}]
+    chosen = list(base)
+    for step in range(1, max_steps + 1):
+        trials = []
+        for name, keys in cands.items():
+            new = [k for k in keys if k not in chosen]
+            if not new:
+                continue
+            # the candidate's own parameters with the rest held at the current fit: cheap and honest about ΔBIC
+            f = fit_plant(target, fit.truth, new, repetitions, seed, spec, max(8, max_evals // 3))
+            dbic = fit.n * math.log(max(f.rss, 1e-300) / max(fit.rss, 1e-300)) + len(new) * math.log(fit.n)
+            trials.append((dbic, name, new, f))
+            log.info("fit-plant: candidate %s ΔBIC %.1f", name, dbic)
+        if not trials:
+            break
+        trials.sort(key=lambda t: t[0])
+        steps.append({"step": step, "candidates": {t[1]: t[0] for t in trials}})
+        dbic, name, new, f = trials[0]
+        if dbic >= -2.0:
+            steps[-1]["added"] = None
+            break
+        steps[-1]["added"] = name
+        chosen += new
+        fit = fit_plant(target, f.truth, chosen, repetitions, seed, spec, max_evals)
+        steps[-1]["bic"] = fit.bic
+    fit.steps = steps
+    return fit
+
+
+def hold_out(target: Target, truth, params, pitch: float, repetitions: int = 1, seed: int = 0, spec=None,
+             max_evals: int = 60) -> tuple[PlantFit, pd.DataFrame]:
+    """Fit on every pitch but ``pitch``; predict ``pitch`` with the fitted plant."""
+    pitches = sorted(target.cells["pitch_deg"].unique())
+    if not np.any(np.isclose(pitches, pitch)):
+        raise DataError(f"hold-out pitch {pitch:g}° is not in the measured run (it has {pitches})")
+    rest = [p for p in pitches if not np.isclose(p, pitch)]
+    if not rest:
+        raise DataError("cross-validation needs at least two pitches in the measured run")
+    fit = fit_plant(target.subset(rest), truth, params, repetitions, seed, spec, max_evals)
+    return fit, predict(target.subset([pitch]), fit.truth, repetitions, seed, spec)
+
+
+def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dict:
+    """The truth file's content: the base truth's tables, [plant.effects] with the fitted values."""
+    from ..drivers.sim.dynamics import get
+    from ..io import load_toml
+
+    data = copy.deepcopy(load_toml(base_file)) if base_file else {}
+    plant = data.setdefault("plant", {})
+    eff = plant.setdefault("effects", {})
+    for key, v in fit.values.items():
+        name, _, pname = key.partition(".")
+        eff.setdefault(name, {})[pname] = float(v)
+        # a field the base file sets directly would fight the effect table: the fitted value wins
+        fname, idx = get(name).fields[pname]
+        if fname in plant and idx is None:
+            del plant[fname]
+    return data
+
+
+def save_truth(path, fit: PlantFit, base_file=None, data_file=None, note: str = "") -> None:
+    """Write the fitted truth file and append a version to its history (``analysis/history``)."""
+    from types import SimpleNamespace
+
+    from ..io import save_toml
+    from .history import append_history
+
+    save_toml(path, truth_table(fit, base_file),
+              header="longreach fit-plant: a truth file (the simulated plant fitted to measured trials); SI units\n"
+                     f"fitted: {', '.join(fit.values)}; log-ratio RMS {fit.summary()['log_ratio_rms']:.3f}")
+    model = SimpleNamespace(kind="plant", effects=fit.effects,
+                            describe=lambda: {k: {"value": v} for k, v in fit.values.items()},
+                            ci95={k: list(v) for k, v in fit.ci95.items()})
+    res = SimpleNamespace(model=model, n=fit.n, k=fit.k, rms=fit.summary()["log_ratio_rms"], bic=fit.bic)
+    append_history(path, res, data_file, command="fit-plant", note=note, rms_unit="log")

@@ -1,0 +1,152 @@
+"""compare-grid: trajectory features with known answers, a model that misses a known trend,
+the authors' grid against itself, and bad input (one line, exit 2, nothing written)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from longreach.analysis.gridcompare import (GridData, compare_grids, load_grid, monotone_agreement,
+                                            trial_features)
+from longreach.cli import app
+from longreach.experiments.tube import square_path
+
+runner = CliRunner()
+ROOT = Path(__file__).resolve().parents[2]
+MAPPING = ROOT / "experiments" / "giraf_grid.toml"
+REF = square_path(0.1, (0.0, 0.0, -0.278), "xy", 200)
+
+
+def lagged_lap(speed, tau, dt=1e-3, osc=(0.0, 1.0), laps=1.0):
+    """A first-order lag τ behind a point running the reference square at ``speed`` (settled on
+    a previous lap), plus an optional oscillation across the path (amplitude m, frequency Hz)."""
+    per = 0.4
+    T = per / speed
+    t = np.arange(-T, laps * T, dt)
+    s = np.mod(t * speed, per)
+    k = np.floor(s / 0.1).astype(int)
+    f = (s - 0.1 * k) / 0.1
+    c = np.array([[-0.05, -0.05], [0.05, -0.05], [0.05, 0.05], [-0.05, 0.05], [-0.05, -0.05]])
+    r = c[k] + (c[k + 1] - c[k]) * f[:, None]
+    p = np.empty_like(r)
+    p[0] = r[0]
+    a = 1 - np.exp(-dt / tau)
+    for i in range(1, len(r)):
+        p[i] = p[i - 1] + a * (r[i] - p[i - 1])
+    keep = t >= 0
+    p, t = p[keep], t[keep]
+    amp, fq = osc
+    if amp:
+        # across the side being run: a point on the ±x sides moves in x, on ±y sides in y
+        on_x = np.abs(p[:, 0]) > np.abs(p[:, 1])
+        w = amp * np.sin(2 * np.pi * fq * t)
+        p[on_x, 0] += w[on_x] * np.sign(p[on_x, 0])
+        p[~on_x, 1] += w[~on_x] * np.sign(p[~on_x, 1])
+    xyz = np.column_stack([p, np.full(len(p), -0.278)])
+    return t, xyz
+
+
+@pytest.mark.parametrize("tau", [0.05, 0.2])
+def test_lag_feature_recovers_a_first_order_lag(tau):
+    t, xyz = lagged_lap(0.05, tau)
+    f = trial_features(xyz, t, REF, 0.05)
+    assert f["lag_s"] == pytest.approx(tau, rel=0.1)
+    # a lag rounds the corners inward: nothing goes outside the square
+    assert f["corner_overshoot_m"] < 1e-4
+    # the clock-free estimate (time spread evenly over the lap) agrees where the clock is regular
+    g = trial_features(xyz, None, REF, 0.05)
+    assert g["lag_s"] == pytest.approx(f["lag_s"], rel=1e-9)
+
+
+def test_oscillation_amplitude_and_frequency():
+    t, xyz = lagged_lap(0.05, 0.02, osc=(0.002, 3.0))
+    f = trial_features(xyz, t, REF, 0.05)
+    assert f["osc_freq_hz"] == pytest.approx(3.0, abs=0.2)
+    assert f["osc_amp_m"] == pytest.approx(0.002, rel=0.25)
+    quiet = trial_features(lagged_lap(0.05, 0.02)[1], None, REF, 0.05)
+    assert quiet["osc_amp_m"] < 0.3 * f["osc_amp_m"]
+
+
+def test_too_few_points_give_no_features():
+    t, xyz = lagged_lap(0.05, 0.05)
+    f = trial_features(xyz[:20], t[:20], REF, 0.05)
+    assert all(np.isnan(v) for v in f.values())
+
+
+def synthetic_grid(gain_fn, source, seed=0):
+    """Trials whose error across the path (a lag) grows as gain_fn(L, v): a known structure."""
+    rng = np.random.default_rng(seed)
+    rows, samples = [], []
+    for L in (0.6, 0.9, 1.2, 1.5, 1.8):
+        for v in (50.0, 80.0):
+            for rep in range(2):
+                tid = f"L{L}_s{v}_r{rep}"
+                tau = gain_fn(L, v)
+                t, xyz = lagged_lap(v / 1000, tau, dt=1 / 120)
+                xyz = xyz + rng.normal(0, 2e-4, xyz.shape)
+                rows.append({"trial_id": tid, "pitch_deg": 0.0, "length_m": L, "speed_mm_s": v, "rep": rep,
+                             "status": "ok", "reference_id": "square"})
+                samples.append(pd.DataFrame({"trial_id": tid, "t_s": t, "x_m": xyz[:, 0], "y_m": xyz[:, 1],
+                                             "z_m": xyz[:, 2]}))
+    return GridData(pd.DataFrame(rows), pd.concat(samples, ignore_index=True), {"square": REF}, source)
+
+
+def test_a_model_missing_the_length_trend_is_caught():
+    measured = synthetic_grid(lambda L, v: 0.05 + 0.1 * L, "measured")
+    model = synthetic_grid(lambda L, v: 0.11, "model", seed=1)   # right at 0.6 m, flat in length
+    cmp = compare_grids(measured, model)
+    c = cmp.cells
+    worst = c.iloc[0]
+    assert worst["length_m"] == 1.8 and worst["ratio"] < 0.75   # worst first: the long boom
+    short = c[c["length_m"] == 0.6]
+    assert np.all(np.abs(short["ratio"] - 1) < 0.25)
+    assert any("under-predicts the task error at large length_m" in f for f in cmp.findings)
+    # the lag feature says why: the model's corner cut is the same at every length
+    long_ = c[c["length_m"] == 1.8]
+    assert np.all(long_["meas_lag_s"] > 1.4 * long_["pred_lag_s"])
+    mono = monotone_agreement(c)
+    along = mono["by_axis"]["length_m"]
+    assert along["pairs"] == 8   # the measured error rises with length everywhere …
+    assert along["agree"] < 8    # … a flat model only where its noise happens to (fixed seeds)
+    assert monotone_agreement(c, "meas_point95_m")["fraction"] == 1.0
+
+
+@pytest.fixture(scope="module")
+def giraf_run(giraf, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("giraf_cmp")
+    files = sorted(str(p) for p in (giraf / "grid" / "processed").glob("*.csv"))
+    res = runner.invoke(app, ["import-trials", *files, "--mapping", str(MAPPING), "--out", str(tmp / "RUN")])
+    assert res.exit_code == 0, res.output
+    return tmp / "RUN"
+
+
+def test_the_authors_grid_against_itself(giraf_run, tmp_path):
+    out = tmp_path / "cmp.json"
+    res = runner.invoke(app, ["compare-grid", str(giraf_run), "--model", str(giraf_run), "--out", str(out),
+                              "--plot", str(tmp_path / "plots"), "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["summary"]["n_cells"] == 50 and d["summary"]["within_25pct"] == 50
+    assert d["summary"]["log_ratio_rms"] == pytest.approx(0.0, abs=1e-12)
+    assert not any("predicts" in f for f in d["findings"])
+    assert "inferred" in d["time_basis"]["measured"]   # CONVERTED files: no clock, said so
+    cell = next(c for c in d["conditions"] if c["pitch_deg"] == 90 and c["length_m"] == 1.8 and c["speed_mm_s"] == 80)
+    assert cell["meas_point95_m"] == pytest.approx(0.09073, abs=5e-5)   # the data README's number
+    for f in ("lag_s", "osc_amp_m", "err_axis_rms_m", "err_across_rms_m", "mean_offset_m", "corner_overshoot_m"):
+        assert np.isfinite(cell[f"meas_{f}"])
+    assert json.loads(out.read_text())["summary"] == d["summary"]
+    assert len(list((tmp_path / "plots").glob("compare_grid_pitch*.png"))) == 2
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path, giraf_run):
+    res = runner.invoke(app, ["compare-grid", str(tmp_path / "nope")])
+    assert res.exit_code == 2 and "no such RUN" in res.output and "Traceback" not in res.output
+    res = runner.invoke(app, ["compare-grid", str(giraf_run), "--model", str(tmp_path / "missing.toml"),
+                              "--out", str(tmp_path / "o.json")])
+    assert res.exit_code == 2 and "missing.toml" in res.output and len(res.output.strip().splitlines()) == 1
+    assert not (tmp_path / "o.json").exists()
+    res = runner.invoke(app, ["compare-grid", str(giraf_run), "--reps", "0"])
+    assert res.exit_code == 2 and "--reps" in res.output
