@@ -10,9 +10,11 @@ corner-cut lag and the oscillation amplitude about the path, see ``gridcompare``
 * The simulation uses common random numbers (one run seed, a reduced number of
   repetitions per condition), so the objective is a deterministic function of the
   parameters and finite differences are meaningful.
-* Each parameter is fitted on its bounds mapped to [0, 1] (``scipy.optimize.least_squares``,
-  trust-region reflective, forward differences of 5 % of the range: a simulated
-  lap is not smooth at the scale of round-off).
+* Each parameter is fitted on its bounds mapped to [0, 1]: one coordinate pass over a
+  coarse grid (``scan`` points per parameter; corners excite modes whose ringing
+  interferes, so the objective has local minima), then ``scipy.optimize.least_squares``
+  (dogbox, forward differences of 5 % of the range: a simulated lap is not smooth at
+  the scale of round-off).
 * 95 % intervals from the local sensitivity: cov = s²·(JᵀJ)⁻¹ with s² = RSS/(n − k);
   a parameter the data do not constrain gets an interval reaching its bounds and a
   warning.
@@ -198,7 +200,8 @@ def _cells(m: pd.DataFrame) -> pd.DataFrame:
 
 
 def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0, spec=None,
-              max_evals: int = 60, feature_weight: float = FEATURE_WEIGHT, fixed: dict | None = None) -> PlantFit:
+              max_evals: int = 60, feature_weight: float = FEATURE_WEIGHT, fixed: dict | None = None,
+              scan: int = 5, scan_passes: int = 1) -> PlantFit:
     """Least-squares fit of ``params`` ("effect.param") of ``truth`` to ``target``; see the module."""
     from scipy.optimize import least_squares
 
@@ -244,7 +247,20 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
             J[:, i] = (fun(xi) - f0) / h
         return J
 
-    res = least_squares(fun, x0, jac=jac, bounds=(0.0, 1.0), method="trf", max_nfev=max_evals, x_scale=1.0,
+    # a simulated lap responds to a mode's frequency with interference between corners: the
+    # objective has local minima, so one coordinate pass over a coarse grid picks the basin
+    x0 = x0.copy()
+    for _ in range(max(0, int(scan_passes))):
+        for i in range(len(x0)):
+            best = (float(fun(x0) @ fun(x0)), x0[i])
+            for g in np.linspace(0.0, 1.0, int(scan)):
+                xi = x0.copy()
+                xi[i] = g
+                c = float(fun(xi) @ fun(xi))
+                if c < best[0]:
+                    best = (c, g)
+            x0[i] = best[1]
+    res = least_squares(fun, x0, jac=jac, bounds=(0.0, 1.0), method="dogbox", max_nfev=max_evals, x_scale=1.0,
                         xtol=1e-3, ftol=1e-3)
     x = res.x
     fun(x)

@@ -115,3 +115,115 @@ def compare_grid_cmd(
         console.print(f"plot {p}")
     if out:
         console.print(f"→ {out}")
+
+
+def _fit_table(fit) -> Table:
+    t = Table(title="fitted plant parameters (95 % interval from the local sensitivity)")
+    for col in ("parameter", "start", "value", "95 % interval", "unit"):
+        t.add_column(col, no_wrap=True)
+    from ..analysis.plantfit import _param
+
+    for key, v in fit.values.items():
+        lo, hi = fit.ci95[key]
+        t.add_row(key, f"{fit.start.get(key, float('nan')):.4g}", f"{v:.4g}", f"[{lo:.4g}, {hi:.4g}]", _param(key).unit)
+    return t
+
+
+@command("fit-plant")
+def fit_plant_cmd(
+    runs: List[Path] = typer.Argument(..., help="measured RUN(s) (import-trials or run-grid --backend hardware)"),
+    out: Path = typer.Option(..., "--out", help="truth TOML to write (run-grid --truth, route, loop take it)"),
+    params: Optional[str] = typer.Option(None, "--params", help="EFFECT.PARAM,… to fit (default: the base "
+                                         "disturbance, blossoming and the shoulder spring)"),
+    effects: Optional[str] = typer.Option(None, "--effects", help="candidate effects for stepwise selection by "
+                                          "ΔBIC (e.g. shoulder_spring,shoulder_backlash,damping_length)"),
+    truth: Optional[Path] = typer.Option(None, "--truth", help="start from this truth file (default: the built-in)"),
+    effects_file: Optional[Path] = typer.Option(None, "--effects-file", help="Python file of user plant effects"),
+    pitches: Optional[str] = typer.Option(None, "--pitch-deg", help="fit only these pitches (comma-separated)"),
+    hold_out: Optional[float] = typer.Option(None, "--hold-out-pitch", help="cross-validate: fit without this "
+                                             "pitch, then predict it"),
+    reps: int = typer.Option(1, "--reps", help="simulated repetitions per condition (common random numbers)"),
+    seed: int = typer.Option(0, "--seed", help="simulation seed"),
+    max_evals: int = typer.Option(12, "--max-iter", help="most least-squares iterations"),
+    scan: int = typer.Option(5, "--scan", help="grid points per parameter of the coarse pass before the "
+                             "least squares (0: none)"),
+    spec: Optional[Path] = typer.Option(None, "--spec", help="grid spec for the path, timing and controller"),
+    json_out: bool = JsonOpt,
+):
+    """Fit the simulated plant's dynamic effects to measured trials by simulating them."""
+    from ..analysis import plantfit as pf
+    from ..analysis.gridcompare import GridData, load_grid
+
+    if reps < 1 or max_evals < 1:
+        raise ConfigError("--reps and --max-iter must be >= 1")
+    if out.suffix != ".toml":
+        raise ConfigError(f"--out {out}: the truth file must end in .toml")
+    datas = [load_grid(r) for r in runs]
+    if len(datas) > 1:
+        import pandas as pd
+
+        backends = {str(b) for d in datas for b in d.trials.get("backend", pd.Series(["?"])).unique()}
+        data = GridData(pd.concat([d.trials for d in datas], ignore_index=True),
+                        pd.concat([d.samples for d in datas], ignore_index=True),
+                        {k: v for d in datas for k, v in d.references.items()}, ",".join(str(r) for r in runs),
+                        datas[0].time_basis)
+        if data.trials["trial_id"].duplicated().any():
+            raise DataError("the runs share trial ids: give runs of different trials (one robot, one set-up)")
+        if len(backends) > 1:
+            err_console.print(f"longreach fit-plant: warning: the runs come from different backends "
+                              f"({', '.join(sorted(backends))})", markup=False)
+    else:
+        data = datas[0]
+    t0 = _truth(truth, effects_file)
+    target = pf.Target.from_data(data)
+    if pitches:
+        want = [float(p) for p in split_names(pitches)]
+        missing = [p for p in want if not np.isclose(target.cells["pitch_deg"], p).any()]
+        if missing:
+            raise DataError(f"--pitch-deg {', '.join(f'{p:g}' for p in missing)}: not in the measured run")
+        target = target.subset(want)
+    keys = split_names(params) or list(pf.DEFAULT_PARAMS)
+    for k in keys:
+        pf._param(k)
+    cands = None
+    if effects:
+        cands = {}
+        for name in split_names(effects):
+            if name not in pf.CANDIDATES:
+                from ..drivers.sim.dynamics import get
+
+                eff = get(name)
+                cands[name] = tuple(f"{name}.{p}" for p in eff.param_names)
+            else:
+                cands[name] = pf.CANDIDATES[name]
+    held = None
+    if hold_out is not None:
+        fit, held = pf.hold_out(target, t0, keys, hold_out, reps, seed, spec, max_evals)
+    elif cands:
+        fit = pf.select_effects(target, t0, keys, cands, reps, seed, spec, max_evals)
+    else:
+        fit = pf.fit_plant(target, t0, keys, reps, seed, spec, max_evals, scan=max(scan, 1), scan_passes=int(scan > 1))
+    pf.save_truth(out, fit, base_file=truth, data_file=None, note=f"fit-plant {' '.join(str(r) for r in runs)}")
+    payload = {"out": str(out), "runs": [str(r) for r in runs], **fit.to_dict()}
+    if held is not None:
+        lr = held["log_ratio"].to_numpy(float)
+        payload["held_out"] = {"pitch_deg": hold_out, "within_25pct": int((np.abs(held["ratio"] - 1) <= 0.25).sum()),
+                               "within_35pct": int((np.abs(held["ratio"] - 1) <= 0.35).sum()), "n_cells": len(held),
+                               "log_ratio_rms": float(np.sqrt(np.mean(lr ** 2))),
+                               "conditions": held.to_dict("records")}
+    _warn("fit-plant", fit.warnings)
+    if json_out:
+        emit_json(payload)
+        return
+    console.print(_fit_table(fit))
+    s = fit.summary()
+    console.print(f"fitted cells within ±25 %: {s['within_25pct']}/{s['n_cells']}, log-ratio RMS "
+                  f"{s['log_ratio_rms']:.3f}, {fit.n_evals} simulations; BIC {fit.bic:.1f}")
+    for st in fit.steps[1:]:
+        cand = ", ".join(f"{k} ΔBIC {v:+.1f}" for k, v in st.get("candidates", {}).items())
+        console.print(f"step {st['step']}: {cand} → added {st.get('added') or 'nothing'}")
+    if held is not None:
+        h = payload["held_out"]
+        console.print(f"held-out pitch {hold_out:g}°: within ±25 % {h['within_25pct']}/{h['n_cells']}, ±35 % "
+                      f"{h['within_35pct']}/{h['n_cells']}, log-ratio RMS {h['log_ratio_rms']:.3f}")
+    console.print(f"→ {out}")

@@ -96,8 +96,8 @@ def _builtin(name, doc, params, off=None):
 # Today's calibrated pieces (docs/sim.md), now named mechanisms with their parameters.
 _builtin("base_disturbance", "Torque ripple of the base joints: white tip acceleration held per 10 ms tick, "
          "growing toward vertical by (1 + vertical_gain·sinθ2).",
-         {"level_m_s2": ("m/s^2", 0.35, 0.0, 3.0, 0.01, 1.5, "disturbance_m_s2"),
-          "vertical_gain": ("1", 1.0, 0.0, 6.0, 0.0, 4.0, "disturbance_vertical_gain")}, off={"level_m_s2": 0.0})
+         {"level_m_s2": ("m/s^2", 0.35, 0.0, 1.5, 0.01, 1.0, "disturbance_m_s2"),
+          "vertical_gain": ("1", 1.0, 0.0, 4.0, 0.0, 3.0, "disturbance_vertical_gain")}, off={"level_m_s2": 0.0})
 _builtin("vertical_destabilisation", "Toward vertical gravity stops restoring the mode (inverted pendulum "
          "k·g·sinθ2/d3 off ω²) and the unloaded gear trains lose damping (ζ·(1 − c·sinθ2)).",
          {"stiffness_k": ("1", 3.0, 0.0, 12.0, 0.5, 6.0, "destab_stiffness"),
@@ -109,7 +109,7 @@ _builtin("blossoming", "Slack between spool and boom (Duhem hysteresis dσ = β�
           "slack_m": ("m", 0.11, 0.005, 0.5, 0.05, 0.2, "blossom_slack_m"),
           "lag_s": ("s", 0.1, 1e-4, 2.0, 0.01, 1.0, "blossom_tau_s")}, off={"beta": 0.0})
 _builtin("camera_latency", "Time from the camera's exposure to the pose reaching the controller.",
-         {"latency_s": ("s", 0.07, 0.0, 0.5, 0.02, 0.25, "camera_latency_s")}, off={"latency_s": 0.0})
+         {"latency_s": ("s", 0.07, 0.0, 0.25, 0.02, 0.2, "camera_latency_s")}, off={"latency_s": 0.0})
 _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (the motor drives' current "
          "and velocity loops).",
          {"pitch_s": ("s", 0.05, 0.0, 0.5, 0.005, 0.2, "servo_tau_s[1]"),
@@ -117,7 +117,7 @@ _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (t
 # Mechanisms the paper's discussion and the data point to (absent by default).
 _builtin("shoulder_spring", "Compliant shoulder: the boom rotates on a torsional spring about the pitch axis, "
          "a mode of ω² = 1/(C·(ρL³/3 + ML²)) the motor's acceleration excites; the tip moves L·ε.",
-         {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.05, 0.0, 0.03, "shoulder_compliance_rad_Nm"),
+         {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.03, 0.0, 0.02, "shoulder_compliance_rad_Nm"),
           "zeta": ("1", 0.1, 0.005, 1.0, 0.01, 0.5, "shoulder_zeta")}, off={"compliance_rad_Nm": 0.0})
 _builtin("shoulder_backlash", "Play in the pitch gear train: the boom stays put while the motor crosses the "
          "gap; gravity closes the gap by preload·|cosθ2| (a horizontal boom rests on one flank).",
@@ -197,12 +197,18 @@ def apply_effects(plant, effects: dict, where: str = "[plant.effects]"):
     changes: dict = {}
     user = []
     for name, values in effects.items():
-        eff = get(name)
+        try:
+            eff = get(name)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
         if not isinstance(values, dict):
             raise ConfigError(f"{where}.{name} must be a table of parameters ({', '.join(eff.param_names)})")
         full = {p.name: p.default for p in eff.params} if eff.fn is not None else {}
         for pname, v in values.items():
-            p = eff.param(pname)
+            try:
+                p = eff.param(pname)
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: {exc}") from None
             try:
                 v = float(v)
             except (TypeError, ValueError):

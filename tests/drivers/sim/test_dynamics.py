@@ -1,0 +1,131 @@
+"""The plant's named dynamic effects: registry metadata, truth files, user effects, lockstep
+bit-identity with every effect on, and what each mechanism does to the task error."""
+
+import math
+import textwrap
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from longreach.analysis.gridcompare import condition_errors, simulate_conditions
+from longreach.drivers.sim import dynamics
+from longreach.drivers.sim.truth import PlantParams, load_truth
+from longreach.errors import ConfigError
+
+
+def test_every_builtin_effect_is_documented_with_units_bounds_and_plausibility():
+    assert {"base_disturbance", "vertical_destabilisation", "blossoming", "camera_latency", "servo_lag",
+            "shoulder_spring", "shoulder_backlash", "damping_length"} <= set(dynamics.BUILTIN)
+    plant = PlantParams()
+    for name in dynamics.BUILTIN:
+        eff = dynamics.get(name)
+        assert eff.doc and "\n" not in eff.doc
+        values = eff.values(plant)
+        for p in eff.params:
+            assert p.unit
+            assert p.lower <= p.default <= p.upper
+            lo, hi = eff.plausible[p.name]
+            assert p.lower <= lo <= hi <= p.upper
+            # the registry's default is what the default truth really has
+            assert values[p.name] == pytest.approx(p.default)
+
+
+def test_set_params_reaches_the_plant_fields_and_bad_names_are_errors():
+    p = dynamics.set_params(PlantParams(), {"shoulder_spring.compliance_rad_Nm": 0.01, "servo_lag.pitch_s": 0.08,
+                                            "blossoming.lag_s": 0.5})
+    assert p.shoulder_compliance_rad_Nm == 0.01 and p.servo_tau_s[1] == 0.08 and p.blossom_tau_s == 0.5
+    assert p.servo_tau_s[2] == PlantParams().servo_tau_s[2]
+    with pytest.raises(ConfigError, match="unknown plant effect 'shoulder_sprung'"):
+        dynamics.set_params(PlantParams(), {"shoulder_sprung.compliance_rad_Nm": 0.01})
+    with pytest.raises(ConfigError, match="has no parameter 'k'"):
+        dynamics.set_params(PlantParams(), {"shoulder_spring.k": 0.01})
+    with pytest.raises(ConfigError, match="outside its bounds"):
+        dynamics.set_params(PlantParams(), {"camera_latency.latency_s": -0.1})
+
+
+def test_truth_file_effect_tables(tmp_path):
+    f = tmp_path / "truth.toml"
+    f.write_text(textwrap.dedent("""
+        [plant]
+        camera_latency_s = 0.09
+        [plant.effects.shoulder_backlash]
+        play_rad = 0.004
+        preload = 1.0
+        [plant.effects.damping_length]
+        exponent = 0.5
+    """))
+    t = load_truth(f)
+    assert t.plant.camera_latency_s == 0.09 and t.plant.pitch_play_rad == 0.004 and t.plant.play_preload == 1.0
+    assert t.plant.zeta_length_exp == 0.5
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[plant.effects.shoulder_backlash]\nplay = 0.004\n")
+    with pytest.raises(ConfigError, match=r"bad.toml.*shoulder_backlash.*no parameter 'play'"):
+        load_truth(bad)
+
+
+COND = pd.DataFrame([(0.0, 0.6, 80.0), (0.0, 1.8, 80.0), (90.0, 1.8, 80.0)],
+                    columns=["pitch_deg", "length_m", "speed_mm_s"])
+
+
+def user_effects_file(tmp_path):
+    f = tmp_path / "ripple.py"
+    f.write_text(textwrap.dedent('''
+        import numpy as np
+        from longreach.drivers.sim.dynamics import plant_effect
+
+        @plant_effect(params={"a_m_s2": ("m/s^2", 0.5, 0.0, 5.0), "f_hz": ("Hz", 2.0, 0.1, 20.0)})
+        def motor_ripple(c, a_m_s2, f_hz):
+            """Cogging of the pitch motor: a tip acceleration at a fixed frequency, stronger on a long boom."""
+            return a_m_s2 * np.sin(2 * np.pi * f_hz * c.t_s) * c.length_m
+    '''))
+    return f
+
+
+def test_lockstep_batch_is_bit_identical_with_every_effect_on(tmp_path):
+    dynamics.load_plant_effects_file(user_effects_file(tmp_path))
+    f = tmp_path / "all.toml"
+    f.write_text(textwrap.dedent("""
+        [plant.effects.shoulder_spring]
+        compliance_rad_Nm = 0.01
+        [plant.effects.shoulder_backlash]
+        play_rad = 0.003
+        preload = 0.5
+        [plant.effects.damping_length]
+        exponent = 0.7
+        [plant.effects.motor_ripple]
+        a_m_s2 = 0.3
+    """))
+    truth = load_truth(f)
+    assert truth.user_effects == (("motor_ripple", {"a_m_s2": 0.3, "f_hz": 2.0}),)
+    together = simulate_conditions(truth, COND, repetitions=1)       # one chunk of three trials
+    alone = simulate_conditions(truth, COND.iloc[[1]], repetitions=1)
+    tid = alone.trials["trial_id"].iloc[0]
+    a = alone.samples[alone.samples["trial_id"] == tid][["x_m", "y_m", "z_m"]].to_numpy()
+    b = together.samples[together.samples["trial_id"] == tid][["x_m", "y_m", "z_m"]].to_numpy()
+    assert a.shape == b.shape and np.array_equal(a, b)
+    plain = simulate_conditions(None, COND.iloc[[1]], repetitions=1)
+    c = plain.samples[["x_m", "y_m", "z_m"]].to_numpy()
+    assert c.shape == a.shape and not np.array_equal(a, c)   # the effects did act
+
+
+def _e(truth, cond=COND):
+    ce, _ = condition_errors(simulate_conditions(truth, cond, repetitions=1))
+    return {(r.pitch_deg, r.length_m): r.point95_m for r in ce.itertuples()}
+
+
+def test_a_compliant_shoulder_costs_the_long_boom_more_than_the_short():
+    base = _e(None)
+    soft = _e(load_truth(None).with_plant(shoulder_compliance_rad_Nm=0.01))
+    # the shoulder mode's frequency falls with the boom's inertia: a long boom rings at the corners
+    assert soft[(0.0, 1.8)] > 1.3 * base[(0.0, 1.8)]
+    assert soft[(0.0, 0.6)] == pytest.approx(base[(0.0, 0.6)], rel=0.1)
+
+
+def test_gravity_preloaded_backlash_opens_only_toward_vertical():
+    cond = COND.iloc[[1, 2]]
+    base = _e(None, cond)
+    play = _e(load_truth(None).with_plant(pitch_play_rad=0.01, play_preload=1.0), cond)
+    # horizontal: gravity closes the gap (all but the cos of the square's few degrees of pitch)
+    assert play[(0.0, 1.8)] == pytest.approx(base[(0.0, 1.8)], rel=1e-3)
+    assert play[(90.0, 1.8)] != pytest.approx(base[(90.0, 1.8)], rel=0.02)
