@@ -42,8 +42,8 @@ log = logging.getLogger(__name__)
 
 # what fit-plant fits when nothing is named: the calibrated pieces of the hand-tuned plant
 # and the mechanism the paper's discussion names for error growing with length
-DEFAULT_PARAMS = ("base_disturbance.level_m_s2", "base_disturbance.vertical_gain", "blossoming.lag_s",
-                  "blossoming.beta", "shoulder_spring.compliance_rad_Nm", "shoulder_spring.zeta")
+DEFAULT_PARAMS = ("base_disturbance.level_m_s2", "base_disturbance.vertical_gain", "blossoming.beta",
+                  "camera_latency.latency_s", "shoulder_spring.compliance_rad_Nm")
 CANDIDATES = {
     "shoulder_spring": ("shoulder_spring.compliance_rad_Nm", "shoulder_spring.zeta"),
     "shoulder_backlash": ("shoulder_backlash.play_rad",),

@@ -16,6 +16,14 @@ from ..errors import ConfigError, DataError
 from .app import command, console, emit_json, err_console, split_names
 from .options import JsonOpt
 
+def _effects_help() -> str:
+    from ..drivers.sim.dynamics import REGISTRY
+
+    return "; ".join(f"{n}: {', '.join(f'{p.name} [{p.unit}]' for p in e.params)}" for n, e in REGISTRY.items())
+
+
+EFFECTS_HELP = _effects_help()
+
 
 def _warn(cmd: str, warnings: list[str]) -> None:
     for w in warnings:
@@ -134,7 +142,9 @@ def fit_plant_cmd(
     runs: List[Path] = typer.Argument(..., help="measured RUN(s) (import-trials or run-grid --backend hardware)"),
     out: Path = typer.Option(..., "--out", help="truth TOML to write (run-grid --truth, route, loop take it)"),
     params: Optional[str] = typer.Option(None, "--params", help="EFFECT.PARAM,… to fit (default: the base "
-                                         "disturbance, blossoming and the shoulder spring)"),
+                                         "disturbance and its vertical gain, blossoming β, camera latency, the "
+                                         "shoulder spring's compliance). Plant effects: "
+                                         + EFFECTS_HELP),
     effects: Optional[str] = typer.Option(None, "--effects", help="candidate effects for stepwise selection by "
                                           "ΔBIC (e.g. shoulder_spring,shoulder_backlash,damping_length)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="start from this truth file (default: the built-in)"),
