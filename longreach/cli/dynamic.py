@@ -217,9 +217,11 @@ def fit_plant_cmd(
     payload = {"out": str(out), "runs": [str(r) for r in runs], **fit.to_dict()}
     if held is not None:
         lr = held["log_ratio"].to_numpy(float)
+        ok = np.isfinite(lr)  # a condition whose simulated trials all diverged has no prediction
         payload["held_out"] = {"pitch_deg": hold_out, "within_25pct": int((np.abs(held["ratio"] - 1) <= 0.25).sum()),
                                "within_35pct": int((np.abs(held["ratio"] - 1) <= 0.35).sum()), "n_cells": len(held),
-                               "log_ratio_rms": float(np.sqrt(np.mean(lr ** 2))),
+                               "n_diverged": int((~ok).sum()),
+                               "log_ratio_rms": float(np.sqrt(np.mean(lr[ok] ** 2))) if ok.any() else None,
                                "conditions": held.to_dict("records")}
     _warn("fit-plant", fit.warnings)
     if json_out:
@@ -234,6 +236,8 @@ def fit_plant_cmd(
         console.print(f"step {st['step']}: {cand} → added {st.get('added') or 'nothing'}")
     if held is not None:
         h = payload["held_out"]
+        rms = "n/a" if h["log_ratio_rms"] is None else f"{h['log_ratio_rms']:.3f}"
         console.print(f"held-out pitch {hold_out:g}°: within ±25 % {h['within_25pct']}/{h['n_cells']}, ±35 % "
-                      f"{h['within_35pct']}/{h['n_cells']}, log-ratio RMS {h['log_ratio_rms']:.3f}")
+                      f"{h['within_35pct']}/{h['n_cells']}, log-ratio RMS {rms} over the "
+                      f"{h['n_cells'] - h['n_diverged']} cells whose simulated trials did not diverge")
     console.print(f"→ {out}")
