@@ -102,3 +102,24 @@ def test_fit_plant_bad_input(tiny_run):
         assert not out.exists()
     res = runner.invoke(app, ["fit-plant", str(tmp / "nope"), "--out", str(out)])
     assert res.exit_code == 2 and "no such RUN" in res.output and not out.exists()
+
+
+def test_fit_plant_cli_holds_out_a_pitch(tmp_path):
+    spec = tmp_path / "two.toml"
+    text = (ROOT / "experiments" / "grid_375.toml").read_text()
+    text = text.replace("pitch_deg = [0, 45, 90]", "pitch_deg = [0, 90]").replace(
+        "length_m = [0.6, 0.9, 1.2, 1.5, 1.8]", "length_m = [1.2]").replace(
+        "speed_mm_s = [17, 33, 50, 67, 80]", "speed_mm_s = [80]").replace("repetitions = 5", "repetitions = 1")
+    spec.write_text(text)
+    res = runner.invoke(app, ["run-grid", "--spec", str(spec), "--out", str(tmp_path / "RUN"), "--json"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["fit-plant", str(tmp_path / "RUN"), "--out", str(tmp_path / "t.toml"), "--spec",
+                              str(spec), "--params", "camera_latency.latency_s", "--hold-out-pitch", "90",
+                              "--scan", "3", "--max-iter", "1", "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout.strip().splitlines()[-1])
+    h = d["held_out"]
+    assert h["pitch_deg"] == 90 and h["n_cells"] == 1 and h["n_diverged"] == 0
+    assert [c["pitch_deg"] for c in h["conditions"]] == [90.0]
+    assert d["summary"]["n_cells"] == 1   # fitted on 0° alone
+    assert np.isfinite(h["log_ratio_rms"])
