@@ -86,11 +86,16 @@ def compare_grid_cmd(
     effects_file: Optional[Path] = typer.Option(None, "--effects-file", help="Python file of user plant effects"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write measured/predicted/ratio maps per pitch here"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the comparison (JSON, SI units) here"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ):
     """A simulated grid against a measured one: task error and trajectory features per condition."""
     from ..analysis.gridcompare import compare_grids, load_grid, plot_grid_comparison
+    from . import checks
 
+    checks.number("--reps", reps, ge=1)
+    checks.output_dir("--plot", plot)
+    checks.output_file("--out", out, overwrite, suffixes=(".json",))
     meas = load_grid(measured)
     sim = _model_grid(model, meas, reps, seed, spec, effects_file)
     cmp = compare_grids(meas, sim)

@@ -252,7 +252,10 @@ def _dataclass_table(cls, name: str, number=float) -> type[_Table]:
 def _plant_table():
     from ..drivers.sim.truth import PlantParams
 
-    return _dataclass_table(PlantParams, "PlantTable")
+    # [plant.effects.NAME] tables: the plant's named dynamic effects (drivers/sim/dynamics.py checks
+    # names and parameters against its registry, which a user's --effects-file may extend)
+    return create_model("PlantTable", __base__=_dataclass_table(PlantParams, "PlantParamsTable"),
+                        effects=(dict[str, dict[str, Any]], {}))
 
 
 def _model_file():

@@ -293,6 +293,19 @@ CASES = [
     ("pick-hooks-bad", ["pick-speed", "--map", MAP, "--max-error-mm", "10", "--hooks", "{D}/hooks_bad.csv"],
      "hooks_bad.csv", []),
     ("pick-ebar-type", ["pick-speed", "--map", MAP, "--max-error-mm", "ten"], "--max-error-mm", []),
+    # ---- compare-grid
+    ("cgrid-missing", ["compare-grid", "{T}/nope"], "nope", []),
+    ("cgrid-not-a-run", ["compare-grid", "{D}/RUNEMPTY"], "RUNEMPTY", []),
+    ("cgrid-model-missing", ["compare-grid", "{D}/RUN", "--model", "{T}/nope.toml"], "nope.toml", []),
+    ("cgrid-reps-zero", ["compare-grid", "{D}/RUN", "--reps", "0"], "--reps", []),
+    ("cgrid-plot-is-file", ["compare-grid", "{D}/RUN", "--plot", "{D}/afile.txt"], "--plot", []),
+    # ---- fit-plant
+    ("fitplant-missing", ["fit-plant", "{T}/nope", "--out", "{T}/twin.toml"], "nope", []),
+    ("fitplant-not-a-run", ["fit-plant", "{D}/RUNEMPTY", "--out", "{T}/twin.toml"], "RUNEMPTY", []),
+    ("fitplant-out-not-toml", ["fit-plant", "{D}/RUN", "--out", "{T}/twin.csv"], "--out", []),
+    ("fitplant-unknown-param", ["fit-plant", "{D}/RUN", "--out", "{T}/twin.toml", "--params", "warp.drive"],
+     "warp", []),
+    ("fitplant-reps-zero", ["fit-plant", "{D}/RUN", "--out", "{T}/twin.toml", "--reps", "0"], "--reps", []),
     # ---- compare-maps
     ("cmaps-before-missing", ["compare-maps", "{T}/nope.parquet", MAP], "nope.parquet", []),
     ("cmaps-after-binary", ["compare-maps", MAP, "{D}/binary.csv"], "binary.csv", []),
