@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
 from ..errors import ConfigError
+from ..io.files import is_own  # the one test of "the toolkit wrote this"
 
 
 class OptionError(ConfigError):
@@ -110,18 +111,6 @@ def output_dir(option: str, path: Optional[Path]) -> Optional[Path]:
     return path
 
 
-def is_own_output(path: Path) -> bool:
-    """Whether ``path`` is a file this toolkit wrote (parquet with longreach metadata)."""
-    if path.suffix.lower() not in (".parquet", ".pq"):
-        return False
-    try:
-        import pyarrow.parquet as pq
-
-        return b"longreach" in (pq.read_schema(path).metadata or {})
-    except Exception:  # not parquet, truncated, unreadable: not ours
-        return False
-
-
 def output_file(option: str, path: Optional[Path], overwrite: bool, suffixes: Sequence[str] | None = None,
                 default: bool = False) -> Optional[Path]:
     """A file to write: not a folder, not under a file, of a known suffix, and not an
@@ -136,6 +125,6 @@ def output_file(option: str, path: Optional[Path], overwrite: bool, suffixes: Se
     if suffixes is not None and path.suffix.lower() not in suffixes:
         raise OptionError(f"{option} {path}: unknown output format '{path.suffix}' "
                           f"(use {' or '.join(sorted(set(suffixes)))})")
-    if path.exists() and not overwrite and not (default and is_own_output(path)):
+    if path.exists() and not overwrite and not (default and is_own(path)):
         raise OptionError(f"{option} {path}: exists; pass --overwrite to replace it, or choose another path")
     return path
