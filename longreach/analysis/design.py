@@ -19,9 +19,11 @@ points, information M = J_oldᵀJ_old/σ² of the old data), B's extra squared e
 (refit-aware: a difference that B's EI or offset can soak up earns nothing; without
 the refit this is the plain Σ(f_A − f_B)²/σ²). The expected BIC of B minus that of A
 on the augmented data follows from the residual sums (n log RSS_B/RSS_A + Δk log n),
-so the data already in hand count too. Points are added greedily to maximise the
-*worst* ordered pair (either rival may be the truth); each grid point is used once (a
-plan repeats no condition). The first N of the greedy sequence is the plan for N, so
+so the data already in hand count too. Either rival may be the truth, so every ordered
+pair is scored; points are added greedily to maximise the sum over pairs of
+min(ΔBIC, 10) — a soft maximin: a pair counts until it is decided, and a pair that no
+reading within the limits can separate does not freeze the plan. The reported figure
+is the worst pair's. Each grid point is used once (a plan repeats no condition). The first N of the greedy sequence is the plan for N, so
 the smallest N whose worst-pair expected ΔBIC reaches 10 is read off the same run.
 
 Noise σ: the best rival's residual RMS (n − k degrees of freedom), floored at the
@@ -349,6 +351,31 @@ def _bic_gap(pair: _Pair, extra, n_after: int):
     return n_after * np.log(rss_r / rss_t) + pair.dk * math.log(n_after)
 
 
+def expected_extra_chi2(data: Measurements, truth: Rival, rival: Rival, conditions: pd.DataFrame, sigma: float,
+                        refit: bool = True) -> float:
+    """χ²_extra (in units of σ²) that ``rival`` pays on new readings at ``conditions`` if ``truth`` is true:
+    dᵀ(I + J M⁻¹ Jᵀ)⁻¹d with the rival refitted (linearised), Σd² without (module docstring)."""
+    L, P = conditions["length_m"].to_numpy(float), conditions["load_n"].to_numpy(float)
+    T = np.radians(conditions["pitch_deg"].to_numpy(float))
+    s_old = data.sigma()
+
+    def on_new(model):
+        return np.asarray(model.deflection(L, P, T)[0], dtype=float)
+
+    def on_data(model):
+        p = np.asarray(data.predictor()(model), dtype=float)
+        return p if s_old is None else p / s_old
+
+    d = (on_new(truth.fit.model) - on_new(rival.fit.model)) / sigma
+    if not refit or not rival.free:
+        return float(d @ d)
+    J = _jacobian(rival.fit.model, rival.free, on_new) / sigma
+    Jo = _jacobian(rival.fit.model, rival.free, on_data) / sigma
+    A = Jo.T @ Jo + J.T @ J
+    b = J.T @ d
+    return float(d @ d - b @ np.linalg.solve(A, b))
+
+
 @dataclass
 class Plan:
     """The proposed readings, each rival's prediction there, and the expected ΔBIC as they are added."""
@@ -396,7 +423,8 @@ class Plan:
 
 def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame, sigma: float, n: int,
                      refit: bool = True, n_max: int = MAX_PLAN, target: float = TARGET_DELTA_BIC):
-    """Greedy worst-pair expected-ΔBIC design over ``grid``: (chosen grid rows, curve, hardest pairs)."""
+    """Greedy design over ``grid``: (chosen grid rows, worst-pair expected ΔBIC curve, hardest pairs,
+    worst-pair ΔBIC now, each rival's grid predictions, the rivals planned against)."""
     if len(rivals) < 2:
         raise FitError("only one model explains these data within ΔBIC "
                        f"{target:g}: there is nothing to separate (name rivals with --between)")
@@ -414,6 +442,16 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
 
     preds = [on_grid(r.fit.model) for r in rivals]
     ok = np.all([np.isfinite(p) for p in preds], axis=0)
+    # A rival that predicts what a better one predicts everywhere (beam-column at pitch 0 is the
+    # base) is the same model here: no reading can separate them, so it is not planned against.
+    keep = []
+    for i in range(len(rivals)):
+        if all(np.nanmax(np.abs(preds[i] - preds[j])) > 1e-3 * sigma for j in keep):
+            keep.append(i)
+    rivals, preds = [rivals[i] for i in keep], [preds[i] for i in keep]
+    if len(rivals) < 2:
+        raise FitError("the rival models predict the same deflections everywhere within the limits: no reading "
+                       "separates them (widen the limits, e.g. --pitch-deg 0,45,90)")
     n_old = int(np.asarray(data.targets()).size)
     pairs = []
     for a, ra in enumerate(rivals):
@@ -432,8 +470,11 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
     for step in range(steps):
         scores = np.stack([_pair_scores(p, st, n_old + step + 1, refit) for p, st in zip(pairs, states)])
         worst = scores.min(axis=0)
-        worst[used] = -np.inf
-        i = int(np.argmax(worst))
+        # Each pair counts until it reaches the target (a capped sum, a soft maximin): a pair that no
+        # reading here can separate does not freeze the plan, the others are still worked on.
+        value = np.minimum(scores, target).sum(axis=0) + 1e-6 * worst
+        value[used] = -np.inf
+        i = int(np.argmax(value))
         chosen.append(i)
         used[i] = True
         curve.append(float(worst[i]))
@@ -442,7 +483,7 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
         states = [(S + p.d[i] ** 2, b + p.J[i] * p.d[i], A + np.outer(p.J[i], p.J[i]))
                   for p, (S, b, A) in zip(pairs, states)]
     now = min(float(_bic_gap(p, 0.0, n_old)) for p in pairs)
-    return chosen, np.asarray(curve), hardest, now, preds
+    return chosen, np.asarray(curve), hardest, now, preds, rivals
 
 
 def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits, between: list[str] | None = None,
@@ -461,8 +502,8 @@ def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits
     grid = candidate_grid(rivals[0].fit.model, limits)
     if len(grid) < n:
         raise ConfigError(f"--n {n}: only {len(grid)} distinct admissible conditions on the planning grid")
-    chosen, curve, hardest, now, preds = plan_from_rivals(data, rivals, grid, sigma, n, refit=refit,
-                                                          target=threshold)
+    chosen, curve, hardest, now, preds, rivals = plan_from_rivals(data, rivals, grid, sigma, n, refit=refit,
+                                                                  target=threshold)
     pts = grid.iloc[chosen[:n]].reset_index(drop=True)
     for i, p in enumerate(preds):
         pts[f"pred_{i}_m"] = p[chosen[:n]]

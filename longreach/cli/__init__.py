@@ -11,6 +11,7 @@ from . import evaluate  # noqa: F401,E402  import-trials, tube-report, build-map
 from . import grid  # noqa: F401,E402  run-grid, boom-test
 from . import route  # noqa: F401,E402  route
 from . import hardware  # noqa: F401,E402  doctor, measure-poses
+from . import design  # noqa: F401,E402  design
 
 
 def main() -> None:

@@ -78,14 +78,26 @@ def simulate_deflection_cmd(
     resolution_mm: float = typer.Option(0.0, "--resolution-mm", help="round readings to this step (0 = off)"),
     rotation_noise_mrad: Optional[float] = typer.Option(None, "--rotation-noise-mrad",
                                                         help="also measure tip rotation, with this noise"),
+    at: Optional[Path] = typer.Option(None, "--at", help="a plan (longreach design --out): measure exactly its "
+                                      "conditions, checked against the robot's limits"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     json_out: bool = JsonOpt,
 ):
     """Static deflection measurements of the truth model ([static] table) over a design, with noise."""
     truth = _truth_path(truth, truth_opt)
     _check_out(out)
+    if at is not None and design is not None:
+        raise ConfigError("--at and --design both given; give one")
     model = _truth(truth, "static", effects_file)
-    d = load_design(design, "static")
+    if at is not None:
+        from ..analysis.design import read_plan, robot_limits
+        from ..analysis.simulate import DeflectionDesign
+
+        lo, hi, plo, phi = robot_limits(Robot.load())
+        design = at
+        d = DeflectionDesign(rows=read_plan(at, _plan_limits(lo, hi, plo, phi)))
+    else:
+        d = load_design(design, "static")
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
                              rotation_noise_rad=None if rotation_noise_mrad is None else rotation_noise_mrad * 1e-3,
                              resolution_m=resolution_mm * 1e-3)
@@ -100,6 +112,12 @@ def simulate_deflection_cmd(
     else:
         console.print(f"wrote {out}: {len(df)} deflection measurements of {truth} "
                       f"({', '.join(model.effects) or 'base only'}), noise {noise_mm:g} mm, seed {seed}")
+
+
+def _plan_limits(lo, hi, plo, phi):
+    from ..analysis.design import Limits
+
+    return Limits(lo, hi, 0.0, 1.0, min_pitch_deg=plo, max_pitch_deg=phi)
 
 
 @simulate_command("vibration")
@@ -325,7 +343,8 @@ def _params_text(params: dict, skip_base: bool = True) -> str:
 
 @command("diagnose")
 def diagnose_cmd(
-    data: Path = typer.Argument(..., help="deflection, frequency or pose measurements (SPEC §4, docs/loop.md)"),
+    data: List[Path] = typer.Argument(..., help="deflection, frequency or pose measurements (SPEC §4, docs/loop.md); "
+                                      "several files (e.g. the data and a design's results) are one data set"),
     model: Optional[Path] = typer.Option(None, "--model", help="start from this calibration TOML (default: the "
                                          "robot's base model)"),
     robot: Optional[Path] = RobotOpt,
@@ -346,7 +365,10 @@ def diagnose_cmd(
     _check_save(save)
     if folds < 2:
         raise ConfigError(f"--folds must be ≥ 2, not {folds}")
-    meas = read_measurements(data, robot=Robot.load(robot))
+    from ..analysis.design import read_measurement_files
+
+    meas = read_measurement_files(data, robot=Robot.load(robot))
+    data = data[0] if len(data) == 1 else " + ".join(str(p) for p in data)
     if model:
         start = _model_from_file(model, meas, effects_file, tip_mass_kg, rho_kg_m, effects)
     else:

@@ -1,0 +1,110 @@
+"""``longreach design``: the next deflection readings that separate the rival models."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.table import Table
+
+from ..analysis.design import limits_for, plan_deflection, read_measurement_files, write_plan
+from ..errors import ConfigError
+from ..io import provenance
+from ..robot import Robot
+from .app import command, console, emit_json, split_names
+from .explain import _base_model, _model_from_file
+from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt
+
+
+def _floats(text: Optional[str], option: str) -> list[float]:
+    try:
+        return [float(v) for v in split_names(text)]
+    except ValueError:
+        raise ConfigError(f"{option} '{text}': give numbers separated by commas") from None
+
+
+@command("design")
+def design_cmd(
+    data: List[Path] = typer.Argument(..., help="deflection measurements in hand (several files are one data set)"),
+    n: int = typer.Option(..., "--n", help="how many new readings to plan"),
+    out: Path = typer.Option(..., "--out", help="plan file to write (.csv or .parquet: length_m, load_n, pitch_deg)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out"),
+    between: Optional[str] = typer.Option(None, "--between", help="separate these effects (comma-separated); "
+                                          "default: every model within ΔBIC 10 of the best"),
+    model: Optional[Path] = typer.Option(None, "--model", help="start from this calibration TOML"),
+    robot: Optional[Path] = RobotOpt,
+    effects: Optional[str] = EffectsOpt,
+    effects_file: Optional[List[Path]] = EffectsFileOpt,
+    tip_mass_kg: Optional[float] = TipMassOpt,
+    rho_kg_m: Optional[float] = RhoOpt,
+    min_length_m: Optional[float] = typer.Option(None, "--min-length-m", help="shortest cantilever length "
+                                                 "(default: the robot's d3 minimum − boom_length_offset_m)"),
+    max_length_m: Optional[float] = typer.Option(None, "--max-length-m", help="longest cantilever length "
+                                                 "(default: the robot's d3 maximum − boom_length_offset_m)"),
+    max_load_n: Optional[float] = typer.Option(None, "--max-load-n", help="largest tip load (default: the data's)"),
+    max_deflection_ratio: Optional[float] = typer.Option(None, "--max-deflection-ratio",
+                                                         help="no load bending the boom past this × L (default: the "
+                                                         "data's largest deflection/length)"),
+    pitch_deg: Optional[str] = typer.Option(None, "--pitch-deg", help="pitches to plan at, comma-separated "
+                                            "(default 0)"),
+    no_refit: bool = typer.Option(False, "--no-refit", help="plain T-optimal score: rivals not refitted to the new "
+                                  "readings (optimistic)"),
+    json_out: bool = JsonOpt,
+):
+    """The next N deflection readings (length, load, pitch) that best separate the candidate models."""
+    if n <= 0:
+        raise ConfigError(f"--n must be ≥ 1, not {n}")
+    if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
+        raise ConfigError(f"--out {out}: unknown plan format '{out.suffix}' (use .csv or .parquet)")
+    if out.exists() and not overwrite:
+        raise ConfigError(f"--out {out}: exists; pass --overwrite to replace it")
+    rob = Robot.load(robot)
+    meas = read_measurement_files(data, robot=rob)
+    if meas.kind != "static":
+        raise ConfigError(f"{meas.source}: design plans deflection measurements; these are {meas.what} data")
+    if model:
+        start = _model_from_file(model, meas, effects_file, tip_mass_kg, rho_kg_m, effects)
+    else:
+        start = _base_model("static", robot, effects, effects_file, tip_mass_kg, rho_kg_m)
+    limits = limits_for(rob, meas, min_length_m, max_length_m, max_load_n, max_deflection_ratio,
+                        _floats(pitch_deg, "--pitch-deg") or None)
+    names = split_names(between) or None
+    if between is not None and not names:
+        raise ConfigError("--between is empty: name at least two effects")
+    plan = plan_deflection(meas, start, n, limits, between=names, refit=not no_refit,
+                           max_extra_length_m=rob.boom_length_offset_m)
+    write_plan(plan, out, overwrite=overwrite,
+               provenance=provenance(list(data) + ([model] if model else []), n=n, between=between or ""))
+    payload = {"out": str(out), **plan.to_dict()}
+    if json_out:
+        emit_json(payload)
+        return
+    console.print(f"design {meas.source}: {len(meas)} readings; noise σ = {plan.sigma_m * 1e3:.3f} mm "
+                  f"({plan.noise_source})", highlight=False)
+    t = Table(title="rival models (fitted to the data in hand)")
+    for col in ("model", "ΔBIC to best", "RMS", "parameters"):
+        t.add_column(col)
+    for r in plan.rivals:
+        params = "; ".join(f"{p.key} {p.value:.4g} {p.unit}" for p in r.fit.params)
+        t.add_row(r.name, f"{r.bic - plan.rivals[0].bic:+.1f}", f"{r.fit.rms * 1e3:.3f} mm", params)
+    console.print(t)
+    t = Table(title=f"plan: {len(plan.points)} readings (worst-pair expected ΔBIC after each)")
+    for col in ["#", "length", "load", "pitch"] + [f"{r.name} [mm]" for r in plan.rivals] + ["ΔBIC"]:
+        t.add_column(col)
+    for i, row in plan.points.iterrows():
+        t.add_row(str(i + 1), f"{row['length_m']:.3f} m", f"{row['load_n']:.2f} N", f"{row['pitch_deg']:g}°",
+                  *[f"{row[f'pred_{j}_m'] * 1e3:.1f}" for j in range(len(plan.rivals))],
+                  f"{row['expected_delta_bic']:+.1f}")
+    console.print(t)
+    d = plan.to_dict()
+    console.print(f"worst-pair ΔBIC now {plan.delta_bic_now:+.1f} → expected {d['expected_delta_bic']:+.1f} after "
+                  f"these {len(plan.points)} readings (hardest: {d['hardest_pair'][0]} true, "
+                  f"{d['hardest_pair'][1]} refitted)", highlight=False)
+    if plan.n_needed is not None:
+        console.print(f"smallest N expected to reach ΔBIC ≥ {plan.target:g}: {plan.n_needed}")
+    else:
+        console.print(f"ΔBIC ≥ {plan.target:g} is not expected within {len(plan.curve)} readings in these limits "
+                      "(widen them: --max-load-n, --pitch-deg, lengths)")
+    console.print(f"wrote {out}; measure it (or `simulate deflection TRUTH --at {out}`), then "
+                  f"`diagnose {' '.join(str(p) for p in data)} RESULTS.csv`", highlight=False)
