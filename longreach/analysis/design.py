@@ -261,15 +261,18 @@ def rival_models(data: Measurements, start: BoomModel, between: list[str] | None
 # ---- noise -----------------------------------------------------------------------------------
 
 def reading_resolution(values) -> float:
-    """The step readings were taken in (e.g. 1 mm), 0 if they are not on a grid."""
-    v = np.unique(np.round(np.asarray(values, dtype=float)[np.isfinite(values)], 12))
-    if v.size < 3:
+    """The step readings were taken in (1, 2 or 5 × 10ⁿ m, down to 10 µm; e.g. whole mm), 0 if none fits."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size < 3 or not np.any(v):
         return 0.0
-    step = float(np.min(np.diff(v)))
-    if step <= 0:
-        return 0.0
-    k = v / step
-    return step if np.allclose(k, np.round(k), atol=1e-6) else 0.0
+    for exp in range(-2, -6, -1):
+        for mant in (5.0, 2.0, 1.0):
+            step = mant * 10.0**exp
+            k = v / step
+            if np.allclose(k, np.round(k), rtol=0, atol=1e-6):
+                return step
+    return 0.0
 
 
 def noise_estimate(data: Measurements, fit: FitResult) -> tuple[float, str]:

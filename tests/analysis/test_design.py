@@ -1,0 +1,196 @@
+"""``design``: planning the deflection readings that separate rival models (issue 15).
+
+Known answers: a shoulder spring's extra sag c·L·(F L + w L²/2)/k grows with length and
+load and falls with pitch, so against the base model the best first reading is the
+longest length under the largest load, horizontal; the refit-aware χ² equals the RSS a
+rival really gains when it is refitted to old + new readings (exact for models linear in
+their compliances); and on confounded simulated truths measuring the plan makes diagnose
+select the truth (the full count is bench/bench_design.py).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from longreach.analysis.design import (Limits, Rival, candidate_grid, expected_extra_chi2, limits_for,
+                                       plan_from_rivals, read_plan, reading_resolution)
+from longreach.analysis.measurements import measurements_from_frame
+from longreach.analysis.simulate import DeflectionDesign, simulate_deflection
+from longreach.cli import app
+from longreach.errors import DataError
+from longreach.physics import BoomModel
+from longreach.robot import Robot
+
+ROOT = Path(__file__).resolve().parents[2]
+AUTHORS = ROOT.parent / "shared" / "data" / "giraf" / "cantilever_deflection" / "deflection_test_040425.csv"
+needs_authors = pytest.mark.skipif(not AUTHORS.is_file(), reason="the authors' data folder is absent")
+runner = CliRunner()
+
+
+def base(end_mass=0.025484) -> BoomModel:
+    return BoomModel("static", end_mass=end_mass, rho=0.188, params={"gravity_bending": {"EI": 91.246}})
+
+
+def some_data(model, seed=0, noise=0.5e-3):
+    rows = pd.DataFrame({"length_m": np.repeat([0.3, 0.8, 1.3, 1.8], 3), "load_n": np.tile([0.0, 2.0, 4.0], 4),
+                         "pitch_deg": 0.0})
+    return measurements_from_frame(simulate_deflection(model, DeflectionDesign(rows=rows), noise_m=noise, seed=seed),
+                                   "static")
+
+
+def fixed_rival(data, model, effects):
+    keys = frozenset(f"{e}.{p}" for e, p in model.free_parameters())
+    return Rival(effects, data.fit(model, fixed=keys))
+
+
+def test_first_point_is_where_the_rivals_differ_most():
+    """Base vs base + shoulder spring: the difference grows with L and F and with cos θ2."""
+    spring = base().with_effect("shoulder_compliance", {"k": 500.0})
+    data = some_data(spring)
+    rivals = [fixed_rival(data, base(), []), fixed_rival(data, spring, ["shoulder_compliance"])]
+    limits = Limits(0.135, 2.745, 20.0, 10.0, pitches_deg=(0.0, 45.0))  # no deflection cap: the corner is allowed
+    grid = candidate_grid(rivals[0].fit.model, limits)
+    chosen, curve, *_ = plan_from_rivals(data, rivals, grid, 0.5e-3, 3, refit=False)
+    first = grid.iloc[chosen[0]]
+    assert (first["length_m"], first["load_n"], first["pitch_deg"]) == (2.745, 20.0, 0.0)
+    assert np.all(np.diff(curve) > 0)  # every reading adds evidence
+    assert len(set(chosen)) == len(chosen)  # no condition twice
+
+
+def test_refit_aware_chi2_is_what_a_real_refit_gains():
+    """shoulder spring true, shear the rival (both linear in their compliances and 1/EI): the linearised
+    χ²_extra equals the rival's RSS increase when it is refitted to old + new noise-free readings."""
+    truth = base().with_effect("shoulder_compliance", {"k": 600.0})
+    old = some_data(truth, noise=0.0)
+    noisy = some_data(truth, seed=3)  # the rival fitted to noisy data: its old RSS is not zero
+    rival_model = base().with_effect("shear")
+    rival = Rival(["shear"], noisy.fit(rival_model))
+    true = Rival(["shoulder_compliance"], noisy.fit(base().with_effect("shoulder_compliance")))
+    new = pd.DataFrame({"length_m": [0.2, 2.5, 2.7], "load_n": [20.0, 1.0, 0.0], "pitch_deg": 0.0})
+    sigma = 1e-3
+    predicted = expected_extra_chi2(noisy, true, rival, new, sigma) * sigma**2
+    # the real thing: the noisy old data plus new readings that are exactly the truth rival's predictions
+    y_new = true.fit.model.deflection(new["length_m"].to_numpy(), new["load_n"].to_numpy(), 0.0)[0]
+    both = measurements_from_frame(pd.concat([noisy.frame, new.assign(deflection_m=y_new)], ignore_index=True),
+                                   "static")
+    refit = both.fit(rival_model)
+    # the truth rival misses nothing on the new readings, so the rival's gain over its old RSS is the χ²
+    assert refit.rss - rival.fit.rss == pytest.approx(predicted, rel=1e-3)
+    no_refit = expected_extra_chi2(noisy, true, rival, new, sigma, refit=False) * sigma**2
+    assert no_refit > predicted  # refitting lets EI and GA absorb part of the difference
+    assert old is not None
+
+
+def test_reading_resolution_and_limits():
+    assert reading_resolution(np.array([0.0, 0.004, 0.013, 0.216])) == pytest.approx(0.001)
+    assert reading_resolution(np.array([0.0012345, 0.0457891, 0.1])) == 0.0
+    lo, hi = limits_for(Robot.load()).min_length_m, limits_for(Robot.load()).max_length_m
+    assert (lo, hi) == pytest.approx((0.39 - 0.255, 3.0 - 0.255))
+
+
+def test_bad_plans_are_refused(tmp_path):
+    limits = limits_for(Robot.load())
+    cases = {"empty.csv": "length_m,load_n,pitch_deg\n", "dup.csv": "length_m,load_n\n1.0,2\n1.5,0\n1.0,2\n",
+             "long.csv": "length_m,load_n\n1.0,2\n4.0,0\n", "neg.csv": "length_m,load_n\n1.0,-2\n",
+             "nolen.csv": "load_n\n1\n"}
+    for name, text in cases.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(DataError) as exc:
+            read_plan(tmp_path / name, limits)
+        assert name in str(exc.value) and "\n" not in str(exc.value)
+    assert "row 4 repeats the condition of row 2" in _err(read_plan, tmp_path / "dup.csv", limits)
+    assert "row 3, column 'length_m'" in _err(read_plan, tmp_path / "long.csv", limits)
+
+
+def _err(fn, *args):
+    try:
+        fn(*args)
+    except DataError as exc:
+        return str(exc)
+    return ""
+
+
+def _one_line_exit_2(result):
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def test_cli_bad_inputs_exit_2_and_write_nothing(tmp_path):
+    data = tmp_path / "d.csv"
+    simulate_deflection(base().with_effect("shear", {"GA": 2000.0}), noise_m=0.5e-3).to_csv(data, index=False)
+    out = tmp_path / "plan.csv"
+    for args in (["--n", "0"], ["--n", "3", "--between", "shear,no_such_effect"], ["--n", "3", "--between", "shear"],
+                 ["--n", "3", "--min-length-m", "2.0", "--max-length-m", "1.0"], ["--n", "3", "--max-load-n", "-1"],
+                 ["--n", "3", "--max-length-m", "5"], ["--n", "3", "--pitch-deg", "120"]):
+        _one_line_exit_2(runner.invoke(app, ["design", str(data), "--out", str(out), *args]))
+        assert not out.exists()
+    out.write_text("keep me\n")
+    _one_line_exit_2(runner.invoke(app, ["design", str(data), "--out", str(out), "--n", "3"]))
+    assert out.read_text() == "keep me\n"
+    bad = tmp_path / "bad_plan.csv"
+    bad.write_text("length_m,load_n\n1.0,2\n1.0,2\n")
+    truth = tmp_path / "t.toml"
+    truth.write_text('[static]\nbase = "gravity_bending"\n[static.effects.gravity_bending]\nEI = 91.246\n'
+                     '[static.effects.shear]\nGA = 2000.0\n')
+    res = runner.invoke(app, ["simulate", "deflection", str(truth), "--at", str(bad), "--out", str(tmp_path / "r.csv")])
+    _one_line_exit_2(res)
+    assert not (tmp_path / "r.csv").exists()
+
+
+@needs_authors
+def test_authors_file_plan_simulate_and_diagnose(tmp_path):
+    """The real file's near-equal candidates: a plan within the limits, filled from a truth, decided by diagnose."""
+    plan = tmp_path / "plan.csv"
+    res = runner.invoke(app, ["design", str(AUTHORS), "--tip-mass-kg", "0.025484", "--n", "8", "--out", str(plan),
+                              "--between", "shear,shoulder_compliance,length_offset", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert {r["name"] for r in out["rivals"]} == {"precurvature + shear", "precurvature + shoulder_compliance",
+                                                  "precurvature + length_offset"}
+    assert out["noise_m"] == pytest.approx(1.77e-3, rel=0.05)  # the best model's residual RMS, above 1 mm / √12
+    assert out["expected_delta_bic"] > out["delta_bic_now"]
+    assert len(out["expected_delta_bic_by_n"]) >= 8 and all(np.diff(out["expected_delta_bic_by_n"]) > -1e-9)
+    df = read_plan(plan, limits_for(Robot.load()))
+    assert len(df) == 8 and list(df.columns) == ["length_m", "load_n", "pitch_deg"]
+    for p in out["points"]:  # no load bends the boom past the data's largest deflection/length (10.7 %)
+        assert max(p["predicted_m"].values()) <= 0.1074 * p["length_m"] * 1.02
+    truth = tmp_path / "t.toml"
+    truth.write_text('[static]\nbase = "gravity_bending"\nrho_kg_m = 0.188\nend_mass_kg = 0.025484\n'
+                     '[static.effects.gravity_bending]\nEI = 114.46\n[static.effects.precurvature]\nkappa0 = 0.0126\n'
+                     '[static.effects.shear]\nGA = 1911.0\n')
+    results = tmp_path / "results.csv"
+    res = runner.invoke(app, ["simulate", "deflection", str(truth), "--at", str(plan), "--out", str(results),
+                              "--noise-mm", "1.77", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["n"] == 8
+    res = runner.invoke(app, ["diagnose", str(AUTHORS), str(results), "--tip-mass-kg", "0.025484", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["n"] == 53 + 8
+
+
+# ---- acceptance, sized for a loaded machine (the full count: bench/bench_design.py) -------------
+
+def test_measuring_the_plan_finds_confounded_truths():
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from bench_design import AUTHORS as BENCH_AUTHORS, CASES, trial
+    finally:
+        sys.path.pop(0)
+    if not BENCH_AUTHORS.is_file():
+        pytest.skip("the authors' data folder is absent")
+    from longreach.analysis.measurements import read_measurements
+
+    conditions = read_measurements(BENCH_AUTHORS).frame[["length_m", "load_n", "pitch_deg"]]
+    rows = [trial(effect, seed, 12, conditions) for effect in CASES for seed in (0, 1)]
+    planned = sum(r["planned"] for r in rows)
+    randomly = sum(r["random"] for r in rows)
+    assert planned >= len(rows) - 1, rows
+    assert planned >= randomly, rows
