@@ -396,6 +396,7 @@ class Plan:
     n_grid: int
     refit: bool = True
     target: float = TARGET_DELTA_BIC
+    pair_curves: tuple = ((), None)  # ([(truth, refitted rival)…], expected ΔBIC per step × pair)
 
     @property
     def conditions(self) -> pd.DataFrame:
@@ -416,6 +417,8 @@ class Plan:
             "n_needed": self.n_needed,
             "expected_delta_bic_by_n": [float(v) for v in self.curve],
             "hardest_pair": list(self.worst_pair[n - 1]) if n else None,
+            "pairs": [{"truth": a, "rival_refitted": b, "expected_delta_bic": float(self.pair_curves[1][n - 1, j])}
+                      for j, (a, b) in enumerate(self.pair_curves[0])] if n else [],
             "n_grid": self.n_grid,
             "points": [{**{c: float(row[c]) for c in PLAN_COLUMNS},
                         "predicted_m": {r.name: float(row[f"pred_{i}_m"]) for i, r in enumerate(self.rivals)},
@@ -468,7 +471,7 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
             pairs.append(pr)
     states = [(0.0, np.zeros(p.J.shape[1]), p.M.copy()) for p in pairs]
     used = ~ok
-    chosen, curve, hardest = [], [], []
+    chosen, curve, hardest, by_pair = [], [], [], []
     steps = min(max(n, n_max), int((~used).sum()))
     for step in range(steps):
         scores = np.stack([_pair_scores(p, st, n_old + step + 1, refit) for p, st in zip(pairs, states)])
@@ -481,12 +484,14 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
         chosen.append(i)
         used[i] = True
         curve.append(float(worst[i]))
+        by_pair.append(scores[:, i].copy())
         w = int(np.argmin(scores[:, i]))
         hardest.append((rivals[pairs[w].truth].name, rivals[pairs[w].refit].name))
         states = [(S + p.d[i] ** 2, b + p.J[i] * p.d[i], A + np.outer(p.J[i], p.J[i]))
                   for p, (S, b, A) in zip(pairs, states)]
     now = min(float(_bic_gap(p, 0.0, n_old)) for p in pairs)
-    return chosen, np.asarray(curve), hardest, now, preds, rivals
+    names = [(rivals[p.truth].name, rivals[p.refit].name) for p in pairs]
+    return chosen, np.asarray(curve), hardest, now, preds, rivals, (names, np.asarray(by_pair))
 
 
 def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits, between: list[str] | None = None,
@@ -505,7 +510,7 @@ def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits
     grid = candidate_grid(rivals[0].fit.model, limits)
     if len(grid) < n:
         raise ConfigError(f"--n {n}: only {len(grid)} distinct admissible conditions on the planning grid")
-    chosen, curve, hardest, now, preds, rivals = plan_from_rivals(data, rivals, grid, sigma, n, refit=refit,
+    chosen, curve, hardest, now, preds, rivals, pair_curves = plan_from_rivals(data, rivals, grid, sigma, n, refit=refit,
                                                                   target=threshold)
     pts = grid.iloc[chosen[:n]].reset_index(drop=True)
     for i, p in enumerate(preds):
@@ -516,7 +521,7 @@ def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits
     log.info("design: %d rivals, σ = %.3g m, worst-pair ΔBIC %.1f now → %.1f after %d points", len(rivals), sigma,
              now, curve[n - 1], n)
     return Plan(pts, rivals, list(selected or []), sigma, source, limits, curve, hardest, n_needed, now, len(grid),
-                refit, threshold)
+                refit, threshold, pair_curves)
 
 
 def random_plan(model: BoomModel, limits: Limits, n: int, seed: int = 0) -> pd.DataFrame:

@@ -98,6 +98,12 @@ def design_cmd(
                   f"{row['expected_delta_bic']:+.1f}")
     console.print(t)
     d = plan.to_dict()
+    t = Table(title=f"expected ΔBIC after these {len(plan.points)} readings, if each rival were the truth")
+    for col in ("truth", "rival (refitted)", "expected ΔBIC"):
+        t.add_column(col)
+    for p in sorted(d["pairs"], key=lambda p: p["expected_delta_bic"]):
+        t.add_row(p["truth"], p["rival_refitted"], f"{p['expected_delta_bic']:+.1f}")
+    console.print(t)
     console.print(f"worst-pair ΔBIC now {plan.delta_bic_now:+.1f} → expected {d['expected_delta_bic']:+.1f} after "
                   f"these {len(plan.points)} readings (hardest: {d['hardest_pair'][0]} true, "
                   f"{d['hardest_pair'][1]} refitted)", highlight=False)
