@@ -90,11 +90,12 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=12)
     ap.add_argument("--between", action="store_true", help="plan between the truth and its named rival only")
     ap.add_argument("--weak", action="store_true", help="half-size effects (more often confounded)")
+    ap.add_argument("--cases", default=",".join(CASES), help="truth effects to run, comma-separated")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     conditions = read_measurements(AUTHORS).frame[["length_m", "load_n", "pitch_deg"]]
     t0 = time.time()
-    rows = [trial(e, s, args.n, conditions, args.between, args.weak) for e in CASES for s in range(args.seeds)]
+    rows = [trial(e, s, args.n, conditions, args.between, args.weak) for e in args.cases.split(",") for s in range(args.seeds)]
     df = pd.DataFrame(rows)
     summary = {}
     for e, g in df.groupby("effect", sort=False):

@@ -66,9 +66,9 @@ def test_first_point_is_where_the_rivals_differ_most():
 
 def test_refit_aware_chi2_is_what_a_real_refit_gains():
     """shoulder spring true, shear the rival (both linear in their compliances and 1/EI): the linearised
-    χ²_extra equals the rival's RSS increase when it is refitted to old + new noise-free readings."""
+    χ²_extra equals the rival's RSS increase when it is refitted to the old readings plus new ones that
+    are exactly the true rival's predictions."""
     truth = base().with_effect("shoulder_compliance", {"k": 600.0})
-    old = some_data(truth, noise=0.0)
     noisy = some_data(truth, seed=3)  # the rival fitted to noisy data: its old RSS is not zero
     rival_model = base().with_effect("shear")
     rival = Rival(["shear"], noisy.fit(rival_model))
@@ -85,7 +85,6 @@ def test_refit_aware_chi2_is_what_a_real_refit_gains():
     assert refit.rss - rival.fit.rss == pytest.approx(predicted, rel=1e-3)
     no_refit = expected_extra_chi2(noisy, true, rival, new, sigma, refit=False) * sigma**2
     assert no_refit > predicted  # refitting lets EI and GA absorb part of the difference
-    assert old is not None
 
 
 def test_reading_resolution_and_limits():
