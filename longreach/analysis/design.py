@@ -623,3 +623,43 @@ def read_measurement_files(paths, robot=None) -> Measurements:
     keep = [c for c in frames[0].columns if c in cols]
     df = pd.concat([f[keep] for f in frames], ignore_index=True)
     return measurements_from_frame(df, first.kind, source=" + ".join(str(p) for p in paths))
+
+
+# ---- the figure ---------------------------------------------------------------------------------
+
+def plot_plan(plan: Plan, out_dir, stem: str = "design") -> list:
+    """Left: each rival's deflection minus the best rival's over length, with no load and with the
+    largest allowed load (pitch = the first planned pitch), the planned readings marked. Right: the
+    worst-pair expected ΔBIC as readings are added."""
+    from ..plotting import new_figure, save_figure
+
+    out_dir = Path(out_dir)
+    best = plan.rivals[0].fit.model
+    pitch = float(plan.limits.pitches_deg[0])
+    L = np.linspace(plan.limits.min_length_m, plan.limits.max_length_m, 200)
+    Fmax = np.nan_to_num(load_limit(best, L, pitch, plan.limits))
+    fig, axes = new_figure(ncols=2)
+    ax = axes[0][0]
+    th = math.radians(pitch)
+    for i, r in enumerate(plan.rivals[1:], start=1):
+        for F, ls, what in ((0.0, "--", "no load"), (Fmax, "-", "largest load")):
+            diff = r.fit.model.deflection(L, F, th)[0] - best.deflection(L, F, th)[0]
+            ax.plot(L, diff * 1e3, ls, color=f"C{i}", label=f"{r.name} ({what})")
+    pts = plan.points
+    for i, r in enumerate(plan.rivals[1:], start=1):
+        ax.plot(pts["length_m"], (pts[f"pred_{i}_m"] - pts["pred_0_m"]) * 1e3, "o", color=f"C{i}", ms=5)
+    ax.axhline(plan.sigma_m * 1e3, color="k", lw=0.6, ls=":", label=f"±σ = {plan.sigma_m * 1e3:.2f} mm")
+    ax.axhline(-plan.sigma_m * 1e3, color="k", lw=0.6, ls=":")
+    ax.set_xlabel("cantilever length L [m]")
+    ax.set_ylabel(f"rival − {plan.rivals[0].name} [mm]")
+    ax.set_title(f"where the rivals differ (pitch {pitch:g}°; dots: the plan)", fontsize=9)
+    ax.legend(fontsize=6)
+    ax = axes[0][1]
+    n = np.arange(1, len(plan.curve) + 1)
+    ax.plot(n, plan.curve, "o-", ms=3)
+    ax.axhline(plan.target, color="k", lw=0.8, ls="--", label=f"ΔBIC = {plan.target:g}")
+    ax.axvline(len(plan.points), color="C3", lw=0.8, label=f"the plan: {len(plan.points)} readings")
+    ax.set_xlabel("readings added (greedy order)")
+    ax.set_ylabel("expected ΔBIC, worst pair")
+    ax.legend(fontsize=8)
+    return [save_figure(fig, out_dir / f"{stem}.png")]

@@ -8,7 +8,7 @@ from typing import List, Optional
 import typer
 from rich.table import Table
 
-from ..analysis.design import limits_for, plan_deflection, read_measurement_files, write_plan
+from ..analysis.design import limits_for, plan_deflection, plot_plan, read_measurement_files, write_plan
 from ..errors import ConfigError
 from ..io import provenance
 from ..robot import Robot
@@ -50,6 +50,8 @@ def design_cmd(
                                             "(default 0)"),
     no_refit: bool = typer.Option(False, "--no-refit", help="plain T-optimal score: rivals not refitted to the new "
                                   "readings (optimistic)"),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="write the figure (rivals over length, the plan, "
+                                        "ΔBIC against N) into this folder"),
     json_out: bool = JsonOpt,
 ):
     """The next N deflection readings (length, load, pitch) that best separate the candidate models."""
@@ -59,6 +61,8 @@ def design_cmd(
         raise ConfigError(f"--out {out}: unknown plan format '{out.suffix}' (use .csv or .parquet)")
     if out.exists() and not overwrite:
         raise ConfigError(f"--out {out}: exists; pass --overwrite to replace it")
+    if plot is not None and plot.exists() and not plot.is_dir():
+        raise ConfigError(f"--plot {plot}: exists and is not a folder")
     rob = Robot.load(robot)
     meas = read_measurement_files(data, robot=rob)
     if meas.kind != "static":
@@ -77,6 +81,8 @@ def design_cmd(
     write_plan(plan, out, overwrite=overwrite,
                provenance=provenance(list(data) + ([model] if model else []), n=n, between=between or ""))
     payload = {"out": str(out), **plan.to_dict()}
+    if plot is not None:
+        payload["plots"] = [str(p) for p in plot_plan(plan, plot)]
     if json_out:
         emit_json(payload)
         return
@@ -112,5 +118,7 @@ def design_cmd(
     else:
         console.print(f"ΔBIC ≥ {plan.target:g} is not expected within {len(plan.curve)} readings in these limits "
                       "(widen them: --max-load-n, --pitch-deg, lengths)")
+    if plot is not None:
+        console.print(f"wrote {len(payload['plots'])} figure(s) in {plot}")
     console.print(f"wrote {out}; measure it (or `simulate deflection TRUTH --at {out}`), then "
                   f"`diagnose {' '.join(str(p) for p in data)} RESULTS.csv`", highlight=False)

@@ -149,9 +149,11 @@ def test_authors_file_plan_simulate_and_diagnose(tmp_path):
     """The real file's near-equal candidates: a plan within the limits, filled from a truth, decided by diagnose."""
     plan = tmp_path / "plan.csv"
     res = runner.invoke(app, ["design", str(AUTHORS), "--tip-mass-kg", "0.025484", "--n", "8", "--out", str(plan),
-                              "--between", "shear,shoulder_compliance,length_offset", "--json"])
+                              "--between", "shear,shoulder_compliance,length_offset", "--json",
+                              "--plot", str(tmp_path / "figs")])
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
+    assert [Path(p).name for p in out["plots"]] == ["design.png"] and Path(out["plots"][0]).stat().st_size > 0
     assert {r["name"] for r in out["rivals"]} == {"precurvature + shear", "precurvature + shoulder_compliance",
                                                   "precurvature + length_offset"}
     assert out["noise_m"] == pytest.approx(1.77e-3, rel=0.05)  # the best model's residual RMS, above 1 mm / √12
