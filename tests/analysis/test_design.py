@@ -144,6 +144,19 @@ def test_cli_bad_inputs_exit_2_and_write_nothing(tmp_path):
     assert not (tmp_path / "r.csv").exists()
 
 
+def test_diagnose_reads_several_files_of_one_kind(tmp_path):
+    a, b, f = tmp_path / "a.csv", tmp_path / "b.csv", tmp_path / "f.csv"
+    df = simulate_deflection(base().with_effect("shear", {"GA": 2000.0}), noise_m=0.5e-3)
+    df.iloc[:60].to_csv(a, index=False)
+    df.iloc[60:].to_csv(b, index=False)
+    pd.DataFrame({"length_m": [0.5, 1.0, 1.5], "f_hz": [9.0, 3.0, 1.5]}).to_csv(f, index=False)
+    res = runner.invoke(app, ["diagnose", str(a), str(b), "--tip-mass-kg", "0.025484", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert out["n"] == len(df) and out["selected"] == ["shear"]
+    _one_line_exit_2(runner.invoke(app, ["diagnose", str(a), str(f)]))
+
+
 @needs_authors
 def test_authors_file_plan_simulate_and_diagnose(tmp_path):
     """The real file's near-equal candidates: a plan within the limits, filled from a truth, decided by diagnose."""
