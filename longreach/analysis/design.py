@@ -109,6 +109,12 @@ def robot_limits(robot) -> tuple[float, float, float, float]:
             float(np.degrees(robot.lower[pitch])), float(np.degrees(robot.upper[pitch])))
 
 
+def plan_limits(robot) -> Limits:
+    """The robot's lengths and pitches only (what a plan file is checked against)."""
+    lo, hi, plo, phi = robot_limits(robot)
+    return Limits(lo, hi, 0.0, 1.0, min_pitch_deg=plo, max_pitch_deg=phi)
+
+
 def limits_for(robot, data: Measurements | None = None, min_length_m=None, max_length_m=None, max_load_n=None,
                max_deflection_ratio=None, pitches_deg=None) -> Limits:
     """The design space from the robot file and (for the load defaults) the data in hand."""

@@ -90,12 +90,11 @@ def simulate_deflection_cmd(
         raise ConfigError("--at and --design both given; give one")
     model = _truth(truth, "static", effects_file)
     if at is not None:
-        from ..analysis.design import read_plan, robot_limits
+        from ..analysis.design import plan_limits, read_plan
         from ..analysis.simulate import DeflectionDesign
 
-        lo, hi, plo, phi = robot_limits(Robot.load())
         design = at
-        d = DeflectionDesign(rows=read_plan(at, _plan_limits(lo, hi, plo, phi)))
+        d = DeflectionDesign(rows=read_plan(at, plan_limits(Robot.load())))
     else:
         d = load_design(design, "static")
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
@@ -112,12 +111,6 @@ def simulate_deflection_cmd(
     else:
         console.print(f"wrote {out}: {len(df)} deflection measurements of {truth} "
                       f"({', '.join(model.effects) or 'base only'}), noise {noise_mm:g} mm, seed {seed}")
-
-
-def _plan_limits(lo, hi, plo, phi):
-    from ..analysis.design import Limits
-
-    return Limits(lo, hi, 0.0, 1.0, min_pitch_deg=plo, max_pitch_deg=phi)
 
 
 @simulate_command("vibration")
