@@ -12,6 +12,7 @@ from . import grid  # noqa: F401,E402  run-grid, boom-test
 from . import route  # noqa: F401,E402  route
 from . import hardware  # noqa: F401,E402  doctor, measure-poses
 from . import dynamic  # noqa: F401,E402  compare-grid, fit-plant
+from . import design  # noqa: F401,E402  design
 
 
 def main() -> None:

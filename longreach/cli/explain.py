@@ -85,6 +85,8 @@ def simulate_deflection_cmd(
     resolution_mm: float = typer.Option(0.0, "--resolution-mm", help="round readings to this step (0 = off)"),
     rotation_noise_mrad: Optional[float] = typer.Option(None, "--rotation-noise-mrad",
                                                         help="also measure tip rotation, with this noise"),
+    at: Optional[Path] = typer.Option(None, "--at", help="a plan (longreach design --out): measure exactly its "
+                                      "conditions, checked against the robot's limits"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
     overwrite: bool = OverwriteOpt,
@@ -97,9 +99,19 @@ def simulate_deflection_cmd(
     checks.nonnegative("--resolution-mm", resolution_mm, "mm")
     checks.nonnegative("--rotation-noise-mrad", rotation_noise_mrad, "mrad")
     checks.input_file("TRUTH", truth, "truth file")
+    checks.input_file("--at", at, "plan")
     _check_out(out, overwrite)
+    if at is not None and design is not None:
+        raise ConfigError("--at and --design both given; give one")
     model = _truth(truth, "static")
-    d = load_design(design, "static")
+    if at is not None:
+        from ..analysis.design import plan_limits, read_plan
+        from ..analysis.simulate import DeflectionDesign
+
+        design = at
+        d = DeflectionDesign(rows=read_plan(at, plan_limits(Robot.load())))
+    else:
+        d = load_design(design, "static")
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
                              rotation_noise_rad=None if rotation_noise_mrad is None else rotation_noise_mrad * 1e-3,
                              resolution_m=resolution_mm * 1e-3, source=str(truth))
@@ -349,7 +361,8 @@ def _frequency_adequacy(meas, diag) -> dict:
 
 @command("diagnose")
 def diagnose_cmd(
-    data: Path = typer.Argument(..., help="deflection, frequency or pose measurements (SPEC §4, docs/loop.md)"),
+    data: List[Path] = typer.Argument(..., help="deflection, frequency or pose measurements (SPEC §4, docs/loop.md); "
+                                      "several files (e.g. the data and a design's results) are one data set"),
     model: Optional[Path] = typer.Option(None, "--model", help="start from this calibration TOML (default: the "
                                          "robot's base model)"),
     robot: Optional[Path] = RobotOpt,
@@ -381,13 +394,16 @@ def diagnose_cmd(
         raise ConfigError(f"--folds must be ≥ 2, not {folds}")
     checks.model_options(tip_mass_kg, rho_kg_m)
     checks.number("--min-delta-bic", threshold, ge=0)
-    checks.input_file("DATA", data, "measurements file")
+    checks.input_files("DATA", data, "measurements file")
     checks.input_file("--model", model, "calibration file")
     checks.number("--noise-mm", noise_mm, gt=0, unit="mm")
     if write_effect is not None and (write_effect.suffix != ".py" or not write_effect.stem.isidentifier()):
         raise ConfigError(f"--write-effect {write_effect}: give a .py file whose name is a Python identifier "
                           "(it names the effect), e.g. missing_term.py")
-    meas = read_measurements(data, robot=Robot.load(robot))
+    from ..analysis.design import read_measurement_files
+
+    meas = read_measurement_files(data, robot=Robot.load(robot))
+    data = data[0] if len(data) == 1 else " + ".join(str(p) for p in data)
     if model:
         start = _model_from_file(model, meas, effects_file, tip_mass_kg, rho_kg_m, effects)
     else:

@@ -293,6 +293,16 @@ CASES = [
     ("pick-hooks-bad", ["pick-speed", "--map", MAP, "--max-error-mm", "10", "--hooks", "{D}/hooks_bad.csv"],
      "hooks_bad.csv", []),
     ("pick-ebar-type", ["pick-speed", "--map", MAP, "--max-error-mm", "ten"], "--max-error-mm", []),
+    # ---- design
+    ("design-data-missing", ["design", "{T}/nope.csv", "--n", "4", "--out", "{T}/plan.csv"], "nope.csv", []),
+    ("design-n-zero", ["design", "{G}/cantilever_deflection/deflection_test_040425.csv", "--n", "0",
+                       "--out", "{T}/plan.csv"], "--n", []),
+    ("design-between-unknown", ["design", "{G}/cantilever_deflection/deflection_test_040425.csv", "--n", "4",
+                                "--between", "shear,warp_drive", "--out", "{T}/plan.csv"], "warp_drive", []),
+    ("design-out-is-dir", ["design", "{G}/cantilever_deflection/deflection_test_040425.csv", "--n", "4",
+                           "--out", "{D}/adir.csv"], "--out", []),
+    ("design-out-exists", ["design", "{G}/cantilever_deflection/deflection_test_040425.csv", "--n", "4",
+                           "--out", "{T}/plan.csv"], "--overwrite", ["plan.csv"]),
     # ---- compare-grid
     ("cgrid-missing", ["compare-grid", "{T}/nope"], "nope", []),
     ("cgrid-not-a-run", ["compare-grid", "{D}/RUNEMPTY"], "RUNEMPTY", []),
