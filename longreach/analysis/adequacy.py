@@ -456,7 +456,15 @@ def sensitivities(data, model) -> np.ndarray:
             col = (data.residuals(m2) - base) / h
         if np.all(np.isfinite(col)):
             cols.append(col)
-    return np.column_stack(cols) if cols else np.zeros((len(base), 0))
+    J = np.column_stack(cols) if cols else np.zeros((len(base), 0))
+    if getattr(data, "kind", "") == "vibration" and J.size:
+        # relative residuals (f − f̂)/f: ∂r/∂θ = −(∂f̂/∂θ)/f carries each reading's own noise
+        # through 1/f, and f̂ is homogeneous in its stiffnesses (f̂ ∝ √stiffness), so
+        # 1 − r = f̂/f lies exactly in the span of [1, J]: a score test would "explain" pure
+        # noise. The sensitivity of the relative error to the model, −(∂f̂/∂θ)/f̂, is smooth.
+        with np.errstate(all="ignore"):
+            J = J / (1.0 - base)[:, None]
+    return J
 
 
 def assess_fit(data, result, noise: float | None = None) -> Adequacy:

@@ -140,7 +140,7 @@ def test_authors_vibration_selects_joint_compliance_over_the_cantilever(giraf, t
     # without that geometric limit the length offset is still not chosen: an offset of 0.52 m
     # is more than the plausible range of a clamp error (half the shortest length)
     free = diagnose(data, BoomModel("vibration", end_mass=0.5, rho=0.188), cv="none")
-    assert free.selected == ["joint_compliance"]
+    assert free.selected == ["joint_compliance", "hub_inertia"]
     lo = [c for c in free.ranking if c.effect == "length_offset"][0]
     assert lo.status == "implausible" and "shortest length" in lo.note
 

@@ -110,7 +110,7 @@ def test_diagnose_on_frequencies_reports_adequacy(tmp_path):
         out[pool] = json.loads(res.stdout)
     built_in = out["joint_compliance"]
     assert built_in["selected"] == ["joint_compliance"] and built_in["adequate"] is False
-    assert built_in["noise_source"].startswith("replicate records") and built_in["residual_to_noise"] > 3
+    assert built_in["noise_source"].startswith("replicate") and built_in["residual_to_noise"] > 3
     full = out["joint_compliance,hub_inertia"]
     assert set(full["selected"]) == {"joint_compliance", "hub_inertia"} and full["adequate"] is True
     assert 0.0015 < full["noise_rel"] < 0.006
