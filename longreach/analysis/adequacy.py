@@ -440,9 +440,10 @@ def assess(residuals, design: pd.DataFrame, n_params: int, measured=None, noise:
                     replicate_groups=info["groups"], unit=unit, n=n, k=k, scatter=scatter)
 
 
-def sensitivities(data, model) -> np.ndarray:
-    """∂(residual per row)/∂(fitted parameter) of ``model`` on ``data`` (compliance for stiffnesses)."""
-    base = data.residuals(model)
+def parameter_columns(f, model) -> np.ndarray:
+    """∂f(model)/∂(fitted parameter) by forward differences (compliance for stiffnesses),
+    one column per free parameter that gives a finite one."""
+    base = f(model)
     cols = []
     for e, p in model.free_parameters():
         meta = model.effect(e).param(p)
@@ -453,10 +454,16 @@ def sensitivities(data, model) -> np.ndarray:
         m2 = model.copy()
         m2.set(e, p, (1.0 / (u + h) if u + h != 0 else math.inf) if inv else u + h)
         with np.errstate(all="ignore"):
-            col = (data.residuals(m2) - base) / h
+            col = (f(m2) - base) / h
         if np.all(np.isfinite(col)):
             cols.append(col)
-    J = np.column_stack(cols) if cols else np.zeros((len(base), 0))
+    return np.column_stack(cols) if cols else np.zeros((len(base), 0))
+
+
+def sensitivities(data, model) -> np.ndarray:
+    """∂(residual per row)/∂(fitted parameter) of ``model`` on ``data`` (compliance for stiffnesses)."""
+    base = data.residuals(model)
+    J = parameter_columns(data.residuals, model)
     if getattr(data, "kind", "") == "vibration" and J.size:
         # relative residuals (f − f̂)/f: ∂r/∂θ = −(∂f̂/∂θ)/f carries each reading's own noise
         # through 1/f, and f̂ is homogeneous in its stiffnesses (f̂ ∝ √stiffness), so

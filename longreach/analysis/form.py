@@ -248,21 +248,9 @@ def _conditions(data, model):
 
 def _jacobian(data, model) -> np.ndarray:
     """∂(predicted deflection)/∂(fitted parameter) at the model (compliance for stiffnesses)."""
-    base = data.predicted(model)
-    cols = []
-    for e, p in model.free_parameters():
-        meta = model.effect(e).param(p)
-        v = model.get(e, p)
-        inv = meta.scale == "inverse"
-        u = (1.0 / v if math.isfinite(v) and v != 0 else 0.0) if inv else v
-        h = 1e-6 * max(abs(u), 1e-6 if inv else 1e-3)
-        m2 = model.copy()
-        x = (1.0 / (u + h) if u + h != 0 else math.inf) if inv else u + h
-        m2.set(e, p, x)
-        col = (data.predicted(m2) - base) / h
-        if np.all(np.isfinite(col)):
-            cols.append(col)
-    return np.column_stack(cols) if cols else np.zeros((len(data), 0))
+    from .adequacy import parameter_columns
+
+    return parameter_columns(data.predicted, model)
 
 
 def _ols(X: np.ndarray, r: np.ndarray):
