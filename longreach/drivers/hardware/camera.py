@@ -96,6 +96,9 @@ class CameraWorker:
         return self
 
     def _run(self) -> None:
+        from .priority import join
+
+        join()  # the loop's priority (priority.py)
         failures = 0
         while not self._stop.is_set():
             try:

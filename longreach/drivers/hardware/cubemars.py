@@ -252,6 +252,7 @@ class AKBus:
         self.bus = bus
         self.timeout_s = float(timeout_s)
         self.lock = threading.RLock()
+        self._sent = threading.local()  # per thread: when its last request was sent
 
     @classmethod
     def open(cls, interface: str, channel, bitrate: int = 1_000_000, timeout_s: float = 0.05, **kw) -> "AKBus":
@@ -275,6 +276,10 @@ class AKBus:
             # replies left over from an earlier timed-out request would be taken for this one
             while self.bus.recv(timeout=0.0) is not None:
                 pass
+            # the instant the motor samples its state is the request's, give or take its ~1 ms of
+            # processing; the reply's arrival is later by however long this thread waited for a
+            # core or the GIL after it came in (tens of ms behind a busy CPU: millimetres of tip)
+            self._sent.t = time.monotonic()
             try:
                 self.bus.send(msg, timeout=self.timeout_s)
             except Exception as exc:
@@ -294,6 +299,10 @@ class AKBus:
                     continue
                 if rx.data[0] == (motor_id & 0xFF):
                     return unpack_reply(rx.data, model)
+
+    def sent_t(self) -> float:
+        """When this thread's last request went out (``time.monotonic``): the reading's instant."""
+        return getattr(self._sent, "t", time.monotonic())
 
     def shutdown(self) -> None:
         try:
@@ -319,7 +328,8 @@ class AKMotor:
     def _check(self, reply: MotorReply | None) -> MotorReply | None:
         if reply is None:
             return None
-        self.last, self.last_t = reply, time.monotonic()
+        sent = getattr(self.bus, "sent_t", None)
+        self.last, self.last_t = reply, sent() if sent is not None else time.monotonic()
         if reply.error:
             raise HardwareError(
                 f"CAN motor {self.name} (id {self.motor_id}) reports error {reply.error} ({reply.error_text}); "

@@ -134,6 +134,7 @@ class MocapStream:
         self._table: np.ndarray | None = None
         self._new: list = []
         self._lock = threading.Lock()
+        self._joined = threading.local()
         self.client = None
 
     def start(self) -> "MocapStream":
@@ -162,6 +163,11 @@ class MocapStream:
     def on_frame(self, frame) -> None:
         """Handle one NatNet data frame (called from the client's thread)."""
         t = self.clock()
+        if not getattr(self._joined, "done", False):  # the client's own thread: the loop's priority
+            from .priority import join
+
+            join()
+            self._joined.done = True
         stamp = getattr(getattr(frame, "suffix", None), "timestamp", float("nan"))
         bodies = {}
         for rb in getattr(frame, "rigid_bodies", ()) or ():

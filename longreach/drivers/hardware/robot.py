@@ -53,6 +53,8 @@ from ..base import JointState, RobotDriver, Sensors
 from .config import HardwareConfig, parse_hardware
 from .cubemars import AKBus, AKMotor
 from .dynamixel import (MODE_POSITION, DynamixelBus, EncoderWheel, ServoGroup, TICKS_PER_REV)
+from . import priority as _priority
+from .priority import check_policy
 from .safety import SafetyLimits, Watchdog
 
 log = logging.getLogger(__name__)
@@ -62,7 +64,7 @@ EMULATED_TIMEOUT_S = 0.3  # how long an emulated device may take to answer (see 
 OVERRIDES = {"can_interface", "can_channel", "can_protocol", "serial_port", "baudrate", "start_d3_m",
              "mocap_server", "watchdog_periods"}
 OPTIONS = {"period_s", "emulate", "emulate_camera", "camera", "mocap", "mocap_frame", "mocap_client_factory",
-           "config"}
+           "config", "priority"}
 
 
 def _flag(value, name: str):
@@ -86,7 +88,7 @@ class HardwareRobot(RobotDriver):
 
     def __init__(self, robot, period_s: float | None = None, *, emulate: bool = False, camera="config",
                  mocap="auto", mocap_frame: str = "task", mocap_client_factory=None, config: dict | None = None,
-                 emulate_camera: str = "project", **options):
+                 emulate_camera: str = "project", priority: str = "rr", **options):
         unknown = set(options) - OVERRIDES
         if unknown:
             raise ConfigError(f"hardware backend: unknown option(s) {', '.join(sorted(unknown))} "
@@ -101,6 +103,8 @@ class HardwareRobot(RobotDriver):
         if emulate_camera not in ("render", "project"):
             raise ConfigError(f"hardware backend: emulate_camera must be 'render' or 'project', not {emulate_camera!r}")
         self.emulate_camera = emulate_camera
+        self.priority = check_policy(priority)  # of the loop and the device threads: priority.py
+        self._priority_token = None  # the enabling thread's policy before enable (priority.release)
         if mocap_frame not in ("task", "base"):
             raise ConfigError(f"hardware backend: mocap_frame must be 'task' or 'base', not {mocap_frame!r}")
         self.mocap_frame = mocap_frame
@@ -284,6 +288,9 @@ class HardwareRobot(RobotDriver):
         # alive now is moved out of its reach until shutdown, so the collections stay short.
         gc.freeze()
         self._frozen = True
+        if self._priority_token is None:
+            # before any device thread starts (each joins it): priority.py says why and how
+            self._priority_token = _priority.request(self.priority)
         try:
             with self._io:
                 self._open_devices()
@@ -620,6 +627,8 @@ class HardwareRobot(RobotDriver):
                 self._dxl.close()
                 self._dxl = None
         self._stop_emulators()
+        _priority.release(self._priority_token)
+        self._priority_token = None
 
     # ---- extras ---------------------------------------------------------------------------
     def mocap_recording(self):

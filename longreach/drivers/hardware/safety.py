@@ -141,6 +141,9 @@ class Watchdog:
             return time.monotonic() - self._last - self.limit_s
 
     def _run(self) -> None:
+        from .priority import join
+
+        join()  # the loop's priority: a watchdog starved by a busy CPU would trip late
         step = max(self.period_s / 4, 0.001)
         while not self._stop.wait(step):
             late = self.late_by()

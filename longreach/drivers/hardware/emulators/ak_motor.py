@@ -5,7 +5,13 @@ dynamics and replies with position, velocity, torque, temperature and error code
 The dynamics: the motor's velocity relaxes with time constant ``tau_s`` towards
 ``v_des + kp/kp_ref·(p_des − p)/tau_pos_s`` (position + feed-forward velocity, MIT
 impedance law with kp > 0), ``v_des`` (kp = 0, kd > 0: velocity mode) or 0 (limp).
-Time is the wall clock between frames, so it runs at whatever rate it is driven.
+Time is the wall clock between frames, so it runs at whatever rate it is driven; a
+frame acts at the instant it was put on the bus (its python-can timestamp), not when
+this thread got round to it: on a loaded machine the emulator's thread waits for a core
+and for the GIL, a real motor's CPU does not, and a late thread must not change what
+the motor did or reports. ``position_now()`` (what the emulated world sees) predicts
+from the last frame without moving the motor's clock, so a frame stamped earlier but
+handled later still acts at its own instant.
 
 Faults to inject: ``inject_error(code)`` (replies carry the code), ``silence()``
 (stops answering: the host sees a CAN timeout).
@@ -102,24 +108,36 @@ class AKMotorEmulator:
 
     def position_now(self) -> float:
         """The output angle (rad, multi-turn) at this instant: the motor moves on between frames
-        (what the emulated world sees), not only when a command arrives."""
+        (what the emulated world sees), not only when a command arrives. A prediction from the
+        last frame under its command: the motor's own clock stays at that frame's instant."""
+        now = time.monotonic()
         with self._lock:
-            self._advance(time.monotonic())
-            return self.p
+            if self._last_t is None:
+                return self.p
+            p, v = self.p, self.v
+            for dt in self._steps(now):
+                p, v, _ = self._step(dt, p, v)
+            return p
+
+    def _steps(self, now: float) -> list[float]:
+        # the whole gap (a late frame on a loaded machine is late, the motor did not pause), in
+        # steps short against tau so that a position target far away does not overshoot
+        dt = min(max(now - self._last_t, 0.0), 5.0)
+        n = max(1, int(math.ceil(dt / (0.25 * min(self.tau_s, self.tau_pos_s)))))
+        return [dt / n] * n
 
     def _advance(self, now: float) -> None:
         if self._last_t is None:
             self._last_t = now
             return
-        # the whole gap (a late frame on a loaded machine is late, the motor did not pause), in
-        # steps short against tau so that a position target far away does not overshoot
-        dt = min(max(now - self._last_t, 0.0), 5.0)
+        if now <= self._last_t:  # frames act in bus order; never back in time
+            return
+        for dt in self._steps(now):
+            self.p, self.v, self.torque = self._step(dt, self.p, self.v)
         self._last_t = now
-        n = max(1, int(math.ceil(dt / (0.25 * min(self.tau_s, self.tau_pos_s)))))
-        for _ in range(n):
-            self._step(dt / n)
 
-    def _step(self, dt: float) -> None:
+    def _step(self, dt: float, p: float, v: float) -> tuple[float, float, float]:
+        """One step of the dynamics from (p, v): the new (p, v, torque)."""
         p_des, v_des, kp, kd, t_ff = self.cmd
         if not self.motor_mode:
             target = 0.0
@@ -130,18 +148,17 @@ class AKMotorEmulator:
         else:
             target = 0.0
         a = 1.0 - math.exp(-dt / self.tau_s) if dt > 0 else 0.0
-        v_new = self.v + (target - self.v) * a
+        v_new = v + (target - v) * a
         v_new = max(-self.model.v_max, min(self.model.v_max, v_new))
-        self.p += 0.5 * (self.v + v_new) * dt
-        self.v = v_new
+        p += 0.5 * (v + v_new) * dt
+        torque = 0.0
         if self.motor_mode:
-            self.torque = max(-self.model.t_max, min(self.model.t_max,
-                                                    kp * (p_des - self.p) + kd * (v_des - self.v) + t_ff))
-        else:
-            self.torque = 0.0
+            torque = max(-self.model.t_max, min(self.model.t_max, kp * (p_des - p) + kd * (v_des - v_new) + t_ff))
+        return p, v_new, torque
 
-    def _handle(self, data: bytes) -> bytes | None:
-        now = time.monotonic()
+    def _handle(self, data: bytes, sent_t: float | None = None) -> bytes | None:
+        """Act on one frame at ``sent_t`` (``time.monotonic``; default now) and build the reply."""
+        now = time.monotonic() if sent_t is None else min(float(sent_t), time.monotonic())
         with self._lock:
             self._advance(now)
             if data == ENTER_MOTOR_MODE:
@@ -167,11 +184,16 @@ class AKMotorEmulator:
     def _run(self) -> None:
         import can
 
+        from ..priority import join
+
+        join()  # a device with its own CPU: the loop's priority, not a busy process's leftovers
         while not self._stop.is_set():
             msg = self._bus.recv(timeout=0.02)
             if msg is None or msg.arbitration_id != self.arb_id or msg.is_extended_id != self.extended:
                 continue
-            reply = self._handle(bytes(msg.data))
+            # the frame's instant on the bus (the virtual bus stamps it with time.time() on send)
+            sent = time.monotonic() - max(0.0, time.time() - msg.timestamp) if msg.timestamp else None
+            reply = self._handle(bytes(msg.data), sent)
             if reply is not None:
                 # legacy replies go to the master ID 0; v3 answers on its extended ID. Either
                 # way the payload's first byte names the driver.

@@ -273,6 +273,9 @@ class DynamixelEmulator:
             s.advance(dt, self.max_speed_ticks_s)
 
     def _run(self) -> None:
+        from ..priority import join
+
+        join()  # servos with their own CPUs: the loop's priority, not a busy process's leftovers
         while not self._stop.is_set():
             try:
                 r, _, _ = select.select([self._master], [], [], 0.02)

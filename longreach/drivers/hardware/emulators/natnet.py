@@ -57,6 +57,9 @@ class FakeNatNetClient:
         self._thread.start()
 
     def _run(self) -> None:
+        from ..priority import join
+
+        join()  # Motive runs on its own computer: the loop's priority here
         t0 = time.monotonic()
         while not self._stop.wait(1.0 / self.rate_hz):
             if not self.paused:
