@@ -89,6 +89,20 @@ def scenes(monkeypatch):
     return seen, on_trial
 
 
+def assert_all_ground_truth(trials, samples):
+    """Every recorded sample is the live mocap's (never the camera's estimate in a tick that
+    brought no mocap frame), and evaluation scores every sample of every usable trial."""
+    from longreach.experiments.tube import evaluate_run, square_path
+
+    assert set(trials["sample_source"]) == {"mocap"}
+    assert len(samples) and set(samples["source"]) == {"mocap"}, samples["source"].value_counts()
+    n = samples.groupby("trial_id").size()
+    assert (n.reindex(trials["trial_id"], fill_value=0).to_numpy() == trials["n_samples"].to_numpy()).all()
+    rep = evaluate_run(trials, samples, {trials["reference_id"].iloc[0]: square_path(0.04, (0, 0, -0.278))})
+    ok = trials.set_index("trial_id").loc[rep.trials["trial_id"], "n_samples"].to_numpy()
+    assert (rep.trials["n_not_ground_truth"] == 0).all() and (rep.trials["n_points"].to_numpy() == ok).all()
+
+
 def later(seconds, fn):
     t = threading.Timer(seconds, fn)
     t.daemon = True
@@ -160,9 +174,10 @@ def test_lost_tags_fail_the_trial_safely_and_the_run_continues(robot, tmp_path, 
     on_trial[0], on_trial[1] = occlude, uncover
     res = run_grid(GridSpec.load(spec_file(tmp_path)), tmp_path / "run", backend="hardware",
                    backend_options={"emulate": True, "watchdog_periods": 1000})
-    trials, _ = trials_io.read_run(tmp_path / "run")
+    trials, samples = trials_io.read_run(tmp_path / "run")
     by = trials.set_index("trial_id")
     assert res.n_failed == 1 and res.n_ok == 1 and res.stopped is None
+    assert_all_ground_truth(trials, samples)
     assert by.loc["p0_L0.6_s80_r0", "status"] == "failed"
     assert "camera lost the tags" in by.loc["p0_L0.6_s80_r0", "reason"]
     assert by.loc["p0_L0.6_s80_r1", "status"] == "ok"
@@ -188,9 +203,10 @@ def test_mocap_dropout_with_on_fault_stop_ends_the_run_keeping_the_finished_tria
     payload = json.loads(r.stdout)
     assert payload["stopped"]["trial_id"] == "p0_L0.6_s80_r1" and "mocap dropout" in payload["stopped"]["reason"]
     assert "run stopped (--on-fault stop)" in r.stderr and "--resume" in r.stderr
-    trials, _ = trials_io.read_run(out)
+    trials, samples = trials_io.read_run(out)
     by = trials.set_index("trial_id")
     assert list(by.index) == ["p0_L0.6_s80_r0", "p0_L0.6_s80_r1"]  # the third never ran
+    assert_all_ground_truth(trials, samples)
     assert by.loc["p0_L0.6_s80_r0", "status"] == "ok"
     assert by.loc["p0_L0.6_s80_r1", "status"] == "failed" and "mocap dropout" in by.loc["p0_L0.6_s80_r1", "fault"]
     assert len(seen) == 2
