@@ -21,3 +21,24 @@ def _never_hang():
     faulthandler.dump_traceback_later(HANG_S, exit=True, file=sys.stderr)
     yield
     faulthandler.cancel_dump_traceback_later()
+
+
+@pytest.fixture(autouse=True)
+def _never_left_real_time():
+    """A driver raises the test's thread to SCHED_RR while enabled (priority.py) and must give
+    it back at shutdown: a test thread left real-time would run the rest of the suite above
+    every other process on the machine."""
+    import os
+    import threading
+
+    tid = threading.get_native_id()
+    try:
+        before = os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+    except (AttributeError, OSError):
+        yield
+        return
+    yield
+    after = os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+    if after != before:
+        os.sched_setscheduler(tid, before[0], os.sched_param(before[1]))
+        raise AssertionError(f"the test left its thread at scheduling policy {after} (was {before})")
