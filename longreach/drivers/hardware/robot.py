@@ -35,7 +35,10 @@ loop and the NatNet thread).
 Options (``open_robot("hardware", robot, **options)``, ``run-grid --option``):
 ``HardwareRobot.option_names()``; any other is a ``ConfigError``. ``mocap_frame =
 "base"`` reports the gripper in the robot base frame (``measure-poses``) instead of
-the task frame.
+the task frame. ``priority = "rr"`` (default; ``"nice"``, ``"normal"``): while enabled,
+the enabling thread and every device thread run in ``SCHED_RR`` (``priority.py``: a real
+robot's loop runs above its neighbours, and the emulators stand in for devices with
+CPUs of their own).
 """
 
 from __future__ import annotations
