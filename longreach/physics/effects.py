@@ -193,6 +193,22 @@ class Registry:
 _LOADED: dict[tuple, list[Effect]] = {}  # (resolved path, mtime, size) → its effects: a file runs once
 
 
+def import_user_file(path: Path, prefix: str):
+    """Import a user's Python file (named on the command line) as a module; its import
+    error is a one-line ConfigError naming the file."""
+    mod_name = f"{prefix}_{abs(hash(str(path.resolve())))}"
+    spec = importlib.util.spec_from_file_location(mod_name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[mod_name] = module
+    try:
+        spec.loader.exec_module(module)
+    except ConfigError:
+        raise
+    except Exception as exc:  # a user's file: report its error in one line
+        raise ConfigError(f"{path}: the effects file failed to import: {type(exc).__name__}: {exc}") from None
+    return module
+
+
 def load_effects_file(path: str | os.PathLike, registry: Registry) -> list[Effect]:
     """Import a user's Python file and register every Effect defined in it.
 
@@ -207,16 +223,7 @@ def load_effects_file(path: str | os.PathLike, registry: Registry) -> list[Effec
         for eff in _LOADED[key]:
             registry.register(eff)
         return list(_LOADED[key])
-    mod_name = f"longreach_user_effects_{abs(hash(str(path.resolve())))}"
-    spec = importlib.util.spec_from_file_location(mod_name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[mod_name] = module
-    try:
-        spec.loader.exec_module(module)
-    except ConfigError:
-        raise
-    except Exception as exc:  # a user's file: report its error in one line
-        raise ConfigError(f"{path}: the effects file failed to import: {type(exc).__name__}: {exc}") from None
+    module = import_user_file(path, "longreach_user_effects")
     found = []
     for value in vars(module).values():
         if isinstance(value, Effect) and value not in found:

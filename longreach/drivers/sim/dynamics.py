@@ -27,10 +27,8 @@ A truth file sets effects in its ``[plant]`` table, by field (``camera_latency_s
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -167,16 +165,9 @@ def load_plant_effects_file(path: str | os.PathLike) -> list[PlantEffect]:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such effects file")
-    mod_name = f"longreach_user_plant_effects_{abs(hash(str(path.resolve())))}"
-    spec = importlib.util.spec_from_file_location(mod_name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[mod_name] = module
-    try:
-        spec.loader.exec_module(module)
-    except ConfigError:
-        raise
-    except Exception as exc:  # a user's file: its error in one line
-        raise ConfigError(f"{path}: the effects file failed to import: {type(exc).__name__}: {exc}") from None
+    from ...physics.effects import import_user_file
+
+    module = import_user_file(path, "longreach_user_plant_effects")
     found = [v for v in vars(module).values() if isinstance(v, PlantEffect)]
     if not found:
         raise ConfigError(f"{path}: defines no plant effect (decorate a function with @plant_effect)")
