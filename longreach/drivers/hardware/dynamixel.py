@@ -325,6 +325,7 @@ class ServoGroup:
         for i in self.ids:
             self._reader.addParam(i)
         self._writer = sdk.GroupSyncWrite(bus.port, bus.ph, ADDR_GOAL_POSITION, 4)
+        self.sent_t = float("-inf")  # when the last good read's request went out (time.monotonic)
 
     def read(self) -> dict[int, ServoReading]:
         """Present velocity + position of every servo, each status packet checked.
@@ -342,6 +343,7 @@ class ServoGroup:
         result, error, culprit, silent = sdk.COMM_TX_FAIL, 0, None, list(self.ids)
         for attempt in range(self.bus.retries):
             with self.bus.lock:
+                sent_t = time.monotonic()  # the servos sample as the request reaches them
                 result = self._reader.txPacket()
                 if result == sdk.COMM_SUCCESS:
                     out = {}
@@ -364,6 +366,7 @@ class ServoGroup:
                             break
                         out[i] = ServoReading(ticks=signed32(_le(data[4:8])), velocity_raw=signed32(_le(data[0:4])))
                     else:
+                        self.sent_t = sent_t
                         return out
             log.debug("sync read of %s: attempt %d failed at ID %s (%s, error %s)", self.ids, attempt + 1,
                       culprit, result, error)

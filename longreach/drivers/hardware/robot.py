@@ -198,10 +198,16 @@ class HardwareRobot(RobotDriver):
             cfg.dynamixel.port = dx.port
             spool = [j for j in cfg.ak_joints if j.prismatic and j.mode == "velocity"]
             if spool and cfg.wheel.id is not None:
-                # the boom turns the wheel: boom speed = spool speed · m_per_rad (no blossoming)
+                # the boom turns the wheel: boom travel = spool angle · m_per_rad (no blossoming)
                 emu, j = self.emulators["ak"][spool[0].name], spool[0]
-                k = j.sign * j.m_per_rad * cfg.wheel.sign / cfg.wheel.m_per_rev * 60.0 / 0.229
-                dx.follow(cfg.wheel.id, lambda: emu.v * k)
+                turns_per_rad = j.sign * j.m_per_rad * cfg.wheel.sign / cfg.wheel.m_per_rev
+                p0 = emu.state_now()[0]
+
+                def shaft():
+                    p, v = emu.state_now()
+                    return (p - p0) * turns_per_rad * TICKS_PER_REV, v * turns_per_rad * 60.0 / 0.229
+
+                dx.follow(cfg.wheel.id, shaft)
         from .emulators.world import EmulatedWorld
 
         self.world = EmulatedWorld(self.robot, cfg, self.emulators["ak"], self.emulators.get("dynamixel"),
@@ -348,7 +354,9 @@ class HardwareRobot(RobotDriver):
             return
         if force or time.monotonic() - self._dxl_t > self.period_s * 0.5:
             self._dxl_read = self._group.read()
-            self._dxl_t = time.monotonic()
+            # the readings' instant is the request's, not the replies' arrival: behind a busy CPU
+            # the host reads them tens of ms after the servos sampled (as the motors' last_t)
+            self._dxl_t = self._group.sent_t
 
     def _motor_joint(self, idx: int, p_raw: float, v: float) -> tuple[float, float]:
         j = self.cfg.joints[idx]

@@ -110,14 +110,19 @@ class AKMotorEmulator:
         """The output angle (rad, multi-turn) at this instant: the motor moves on between frames
         (what the emulated world sees), not only when a command arrives. A prediction from the
         last frame under its command: the motor's own clock stays at that frame's instant."""
+        return self.state_now()[0]
+
+    def state_now(self) -> tuple[float, float]:
+        """``(angle, velocity)`` at this instant, predicted as ``position_now`` is (the boom this
+        spool pays out rolls the encoder wheel: it turns by the angle, not by a sampled speed)."""
         now = time.monotonic()
         with self._lock:
             if self._last_t is None:
-                return self.p
+                return self.p, self.v
             p, v = self.p, self.v
             for dt in self._steps(now):
                 p, v, _ = self._step(dt, p, v)
-            return p
+            return p, v
 
     def _steps(self, now: float) -> list[float]:
         # the whole gap (a late frame on a loaded machine is late, the motor did not pause), in

@@ -130,10 +130,16 @@ class Servo:
             step = max_speed_ticks_s * dt
             self.vel = 0.0 if dt <= 0 else max(-step, min(step, err)) / dt
         self.pos += self.vel * dt
-        if self.table[11] == 3:  # position mode reports one turn
-            shown = int(round(self.pos)) % 4096
-        else:
-            shown = int(round(self.pos))
+        self._show()
+
+    def place(self, pos: float, velocity_raw: float) -> None:
+        """The shaft turned from outside to ``pos`` (ticks), turning at ``velocity_raw`` now."""
+        self.pos = float(pos)
+        self.vel = velocity_raw * 0.229 * 4096.0 / 60.0
+        self._show()
+
+    def _show(self) -> None:
+        shown = int(round(self.pos)) % 4096 if self.table[11] == 3 else int(round(self.pos))  # position mode: one turn
         self._put(132, 4, shown)
         self._put(128, 4, int(round(self.vel * 60.0 / 4096.0 / 0.229)))
 
@@ -175,10 +181,14 @@ class DynamixelEmulator:
         self._last_t: float | None = None
         self._followers: dict = {}
 
-    def follow(self, dxl_id: int, velocity_raw_fn) -> None:
-        """Drive a torque-off servo's shaft from outside: ``velocity_raw_fn()`` (0.229 rpm units)
-        is sampled at every packet (the boom turning the encoder wheel)."""
-        self._followers[int(dxl_id)] = velocity_raw_fn
+    def follow(self, dxl_id: int, shaft_fn) -> None:
+        """Drive a torque-off servo's shaft from outside: ``shaft_fn() -> (ticks, velocity_raw)``,
+        how far the shaft has turned since ``follow`` and how fast it turns (0.229 rpm units) at
+        this instant (the boom rolling the encoder wheel). The shaft is put where it is, never
+        integrated from speeds sampled when this thread got round to it: on a loaded machine
+        that drifted the wheel off the boom by a millimetre a move."""
+        with self._lock:
+            self._followers[int(dxl_id)] = (self.servos[int(dxl_id)].pos, shaft_fn)
 
     # ---- fault injection --------------------------------------------------------------
     def drop(self, n: int = 1) -> None:
@@ -267,10 +277,13 @@ class DynamixelEmulator:
         # the goal are bounded by the speed, so a long one cannot overshoot)
         dt = 0.0 if self._last_t is None else min(now - self._last_t, 5.0)
         self._last_t = now
-        for i, fn in self._followers.items():
-            self.servos[i].external_vel = float(fn())
-        for s in self.servos.values():
-            s.advance(dt, self.max_speed_ticks_s)
+        for i, s in self.servos.items():
+            if i in self._followers:
+                base, fn = self._followers[i]
+                ticks, velocity_raw = fn()
+                s.place(base + float(ticks), float(velocity_raw))
+            else:
+                s.advance(dt, self.max_speed_ticks_s)
 
     def _run(self) -> None:
         from ..priority import join
