@@ -151,3 +151,34 @@ def test_without_permission_the_driver_says_so_once_and_runs(robot, monkeypatch,
             drv.wait_tick()
     warnings = [r for r in caplog.records if "cannot raise the control threads' priority" in r.getMessage()]
     assert len(warnings) == 1, [r.getMessage() for r in caplog.records]
+
+
+def test_the_emulated_wheel_rolls_with_the_boom_however_late_its_servo_thread_runs(robot, monkeypatch):
+    """The boom pays out and stops while the servos' emulator handles every packet 40 ms late (a
+    starved thread): the encoder wheel still reads where the spool put the boom, to its tick. It
+    used to integrate the spool's speed as sampled at each (late) packet, and a loaded machine
+    left the wheel 0.4–1.2 mm off the boom after a move (measure-poses' static poses off by that)."""
+    from longreach.drivers.hardware.emulators.dynamixel import DynamixelEmulator
+
+    handle = DynamixelEmulator._handle
+
+    def late(self, packet):
+        time.sleep(0.04)
+        return handle(self, packet)
+
+    monkeypatch.setattr(DynamixelEmulator, "_handle", late)
+    b = robot.boom_joint
+    with open_robot("hardware", robot, emulate=True, camera=None, mocap=False, watchdog_periods=1000) as drv:
+        start = drv.world.q()[b]
+        v = np.zeros(robot.n_joints)
+        for i in range(30):
+            v[b] = 0.05 if i < 20 else 0.0
+            drv.command_velocity(v)
+            drv.wait_tick()
+        d3_true = drv.world.q()[b]
+        wheel = drv.read_sensors().boom_wheel_m
+        d3_after = drv.world.q()[b]
+    assert d3_true - start > 0.02  # the boom really moved (accelerated, stopped)
+    tick_m = 0.1725 / 4096
+    assert abs(d3_after - d3_true) < tick_m  # at rest (the dithered zero creeps by nothing here)
+    assert wheel == pytest.approx(d3_true, abs=1.5 * tick_m)
