@@ -94,218 +94,263 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
     ``arm`` is what the controller believes (a ``FastArm``/``Arm`` with
     ``fk_and_jacobian``). ``progress(t_s)`` is called once per second of controller time.
     """
-    gains = gains or ControlGains()
-    timing = timing or TrialTiming()
-    robot = driver.robot
-    n = robot.n_joints
-    boom = robot.boom_joint
-    state = driver.read_state()
-    single = np.ndim(state.q) == 1
-    B = 1 if single else int(np.shape(state.q)[0])
-    if len(plans) != B:
-        raise LongreachError(f"{len(plans)} trial plan(s) for a driver of {B} robot(s)")
-    dt = driver.period_s
-    path = BatchPath.stack([p.path for p in plans])
-    q_start = np.stack([np.asarray(p.q_start, float) for p in plans])
-    T_task = np.stack([np.asarray(p.task_frame, float) for p in plans])
-    R_te_ref = np.stack([np.asarray(p.R_task_ee, float) for p in plans])
-    seeds = np.array([int(p.seed) for p in plans], dtype=np.int64)
-
-    def one(x):
-        return x[0] if single else x
-
-    driver.prepare_trial(q_start=one(q_start), task_frame=one(T_task), seed=one(seeds))
-    driver.need_camera(False)  # the approach: the tags are not in view yet
-    camera_needed = False
-    joint = JointVelocityControl(robot, B, gains.k_joint, joints=[j for j in range(n) if j != boom])
-    pi = BoomPI(B, gains.boom_kp, gains.boom_ki, gains.boom_integral_max_m, gains.boom_pi)
-    filt = PoseFilter(B, gains.filter_alpha)
-    q_bt = mat_to_quat(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
-    bt_seen = np.zeros(B, bool)
-    R_bt = quat_to_mat(q_bt)
-    phase = np.full(B, RESET)
-    t_phase = np.zeros(B)
-    t_run0 = np.full(B, np.inf)
-    last_seen = np.zeros(B)
-    reason = [""] * B
-    max_err = np.zeros(B)
-    sum_err2 = np.zeros(B)
-    n_err = np.zeros(B)
-    frames = np.zeros(B, int)
-    tag_count = np.zeros(B)
-    rec: list[tuple] = []
-    wheel0 = np.full(B, np.nan)
-    fusion = KinematicFusion(B, gains.fusion_tau_s) if gains.fusion_tau_s > 0 else None
-    next_report = 1.0
-    t = float(state.t_s)
-    t0 = t
-    truth = ground_truth_of(driver)
-    hist: deque = deque(maxlen=64)  # the last ticks' (t, q, wheel): the joints at a sample's instant
-    t_phase[:] = t
-    last_seen[:] = t
-    end_time = t + timing.reset_timeout_s + timing.hold_s + float(path.duration.max()) + 5.0
+    loop = _TrialLoop(driver, plans, arm, gains or ControlGains(), timing or TrialTiming())
     try:
         while True:
-            st = driver.read_state()
-            se = driver.read_sensors()
-            t = float(st.t_s)
-            q = np.asarray(st.q, float).reshape(B, n)
-            # the kinematics use the encoder wheel's boom length (the spool's is off by the
-            # blossoming slack); the wheel's zero is referred to the boom coordinate at the start
-            wheel = None if se.boom_wheel_m is None else np.asarray(se.boom_wheel_m, float).reshape(B)
-            q_kin = q.copy()
-            if wheel is not None:
-                q_kin[:, boom] = np.where(np.isfinite(wheel0), wheel - wheel0, q[:, boom])
-            if fusion is not None:
-                fusion.record(t, q_kin)
-            # ---- camera: fuse the tags, filter over time ---------------------------------------
-            tags = _stack_tags(se.tag_poses, B)
-            if tags is not None:
-                p_m, quat_m, n_seen = fuse_tags(tags)
-                seen = n_seen > 0
-                filt.update(p_m, quat_m, seen, se.tag_t_s)
-                last_seen = np.where(seen, t, last_seen)
-                frames += 1
-                tag_count += n_seen
-                # task-frame orientation from the camera and the model's FK (before the run)
-                est = seen & (phase <= HOLD)
-                if est.any():
-                    T_be, _ = arm.fk_and_jacobian(np.ascontiguousarray(q))
-                    q_new = mat_to_quat(T_be[:, :3, :3] @ quat_to_mat(quat_m).swapaxes(-1, -2))
-                    first = est & ~bt_seen
-                    q_bt[first] = q_new[first]
-                    blend = est & bt_seen
-                    if blend.any():
-                        q_bt[blend] = slerp(q_bt[blend], q_new[blend], timing.frame_alpha)
-                    bt_seen |= est
-                    R_bt = quat_to_mat(q_bt)
-                if fusion is not None and seen.any():
-                    t_c = t if se.tag_t_s is None else float(np.min(se.tag_t_s))
-                    T_c, _ = arm.fk_and_jacobian(np.ascontiguousarray(fusion.q_at(t_c)))
-                    fusion.update(p_m, seen, t_c, (R_bt.swapaxes(-1, -2) @ T_c[:, :3, 3, None])[..., 0])
-            # ---- phase changes ----------------------------------------------------------------
-            at_start = np.all(np.abs(q - q_start) < timing.reset_tol, axis=1)
-            go_hold = (phase == RESET) & at_start
-            if go_hold.any():
-                joint.reset(q, go_hold)
-                pi.reset(go_hold)
-                if wheel is not None:
-                    wheel0[go_hold] = wheel[go_hold] - q[go_hold, boom]
-                    q_kin[go_hold, boom] = q[go_hold, boom]
-                phase[go_hold] = HOLD
-                t_phase[go_hold] = t
-            if go_hold.any() and not camera_needed:
-                driver.need_camera(True)  # from the hold on the tags must be in view
-                camera_needed = True
-            go_run = (phase == HOLD) & (t - t_phase >= timing.hold_s - 1e-9) & filt.valid
-            if go_run.any():
-                phase[go_run] = RUN
-                t_run0[go_run] = t
-            tau = t - t_run0
-            go_done = (phase == RUN) & (tau >= path.duration - 1e-9)
-            phase[go_done] = DONE
-            # ---- failures ---------------------------------------------------------------------
-            active = (phase == HOLD) | (phase == RUN)
-            lost = active & (t - last_seen > timing.track_timeout_s)
-            for b in np.flatnonzero(lost):
-                reason[b] = f"camera lost the tags for {t - last_seen[b]:.2f} s at t = {t - t0:.2f} s"
-            phase[lost] = FAILED
-            stuck = (phase == RESET) & (t - t_phase > timing.reset_timeout_s)
-            for b in np.flatnonzero(stuck):
-                reason[b] = f"did not reach the start configuration within {timing.reset_timeout_s:g} s"
-            phase[stuck] = FAILED
-            # ---- control ---------------------------------------------------------------------
-            v_cmd = np.zeros((B, n))
-            reset = phase == RESET
-            if reset.any():
-                v_cmd[reset] = np.clip(2.0 * (q_start - q), -0.5 * robot.velocity, 0.5 * robot.velocity)[reset]
-            servo = ((phase == HOLD) | (phase == RUN)) & filt.valid
-            p_ref, v_ref = path.at(np.where(phase == RUN, tau, 0.0))
-            v_ref = np.where((phase == RUN)[:, None], v_ref, 0.0)  # hold still on the start point
-            if servo.any():
-                T_ee = filt.matrix()
-                J_now = None
-                if fusion is not None:
-                    T_now, J_now = arm.fk_and_jacobian(np.ascontiguousarray(q_kin))
-                    p_hat = fusion.estimate((R_bt.swapaxes(-1, -2) @ T_now[:, :3, 3, None])[..., 0])
-                    T_ee = T_ee.copy()
-                    T_ee[:, :3, 3] = np.where(fusion.valid[:, None], p_hat, T_ee[:, :3, 3])
-                err = np.linalg.norm(p_ref - T_ee[:, :3, 3], axis=1)
-                run = (phase == RUN) & servo
-                max_err = np.where(run, np.maximum(max_err, err), max_err)
-                sum_err2 += np.where(run, err**2, 0.0)
-                n_err += run
-                div = servo & (err > timing.max_error_m)
-                for b in np.flatnonzero(div):
-                    reason[b] = f"tracking error {err[b] * 1e3:.0f} mm exceeded {timing.max_error_m * 1e3:.0f} mm"
-                phase[div] = FAILED
-                servo &= ~div
-                v_t, w_t = task_twist(T_ee[:, :3, 3], T_ee[:, :3, :3], p_ref, v_ref, R_te_ref, gains)
-                if fusion is not None and gains.vibration_damping > 0:
-                    # ride with the boom's first mode instead of fighting it: moving the base toward
-                    # the tip's dynamic deflection feeds the mode energy out (paper eq. 13 alone, on
-                    # the camera, pushes against it a camera latency late and undamps it)
-                    v_t = v_t + gains.vibration_damping * fusion.dynamic
-                v_b = (R_bt @ v_t[..., None])[..., 0]
-                w_b = (R_bt @ w_t[..., None])[..., 0]
-                qd_ref = resolved_rates(arm, q_kin, v_b, w_b, gains, J=J_now)
-                qd_ref = np.where(servo[:, None], qd_ref, 0.0)
-                v = joint.step(qd_ref, q, dt)
-                v[:, boom] = pi.step(qd_ref[:, boom], None if se.boom_wheel_m_s is None else
-                                     np.asarray(se.boom_wheel_m_s, float).reshape(B), dt)
-                v_cmd[servo] = v[servo]
-            bad = ~np.all(np.isfinite(v_cmd), axis=1)
-            for b in np.flatnonzero(bad):
-                reason[b] = "non-finite joint velocity command"
-                phase[b] = FAILED
-            v_cmd[(phase == DONE) | (phase == FAILED)] = 0.0
-            # ---- record ----------------------------------------------------------------------
-            # only the trial's one ground truth is recorded: a tick with no new frame of it
-            # records nothing (the camera estimate is the controller's own feedback; scoring
-            # it as ground truth would grade the controller by itself)
-            tm = None
-            if truth == "camera":
-                if filt.valid.any():
-                    tm = np.array([t])
-                    xm = filt.p.reshape(B, 1, 3).copy()
-            elif se.mocap_m is not None:
-                tm = np.atleast_1d(np.asarray(se.mocap_t_s, float))
-                xm = np.asarray(se.mocap_m, float).reshape(B, len(tm), 3)
-            w_now = np.full(B, np.nan) if wheel is None else wheel.copy()
-            if tm is not None and len(tm):
-                ts = tm[None, :] - t_run0[:, None]  # path time of each sample (B, k)
-                keep = (ts >= -1e-9) & (ts <= path.duration[:, None] + 1e-9) & (phase[:, None] != FAILED)
-                if keep.any():
-                    pr, _ = path.at(ts)
-                    # the joints at each sample's own instant: between the last tick's reading and
-                    # this one (a late tick gathers several samples; the boom moved meanwhile)
-                    qs_k, ws_k = _at_instants(tm, hist, t, q, w_now)
-                    rec.append((ts, xm, pr, keep, qs_k, joint.target[:, boom].copy(), ws_k))
-            hist.append((t, q.copy(), w_now))
-            if progress is not None and t - t0 >= next_report:
-                progress(t - t0)
-                next_report += 1.0
-            if np.all((phase == DONE) | (phase == FAILED)):
+            se, q, wheel, q_kin = loop.sense()
+            loop.see(se, q, q_kin)
+            tau = loop.change_phases(q, wheel, q_kin)
+            loop.fail_lost_or_stuck()
+            v_cmd = loop.control(se, q, q_kin, tau)
+            loop.record(se, q, wheel)
+            if loop.report(progress) or loop.finished():
                 break
-            if t > end_time:
-                for b in np.flatnonzero((phase != DONE) & (phase != FAILED)):
-                    reason[b] = f"trial did not finish within {end_time - t0:.1f} s"
-                    phase[b] = FAILED
-                break
-            driver.command_velocity(one(v_cmd))
+            driver.command_velocity(loop.one(v_cmd))
             driver.wait_tick()
     except HardwareError as exc:
-        for b in range(B):
-            if phase[b] != DONE:
-                phase[b] = FAILED
-                reason[b] = reason[b] or f"{driver.backend}: {exc}"
+        for b in range(loop.B):
+            if loop.phase[b] != DONE:
+                loop.phase[b] = FAILED
+                loop.reason[b] = loop.reason[b] or f"{driver.backend}: {exc}"
         driver.safe_stop(str(exc))
     driver.need_camera(False)
     try:
-        driver.command_velocity(one(np.zeros((B, n))))
+        driver.command_velocity(loop.one(np.zeros((loop.B, loop.n))))
     except HardwareError:
         driver.safe_stop("could not command a stop after the trials")
-    return _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames, tag_count, truth)
+    return _results(driver.robot, plans, loop.rec, loop.phase, loop.reason, loop.max_err, loop.sum_err2,
+                    loop.n_err, loop.frames, loop.tag_count, loop.truth)
+
+
+class _TrialLoop:
+    """B trials run together, one tick at a time: the state ``run_trials`` carries from tick
+    to tick, and each step of a tick (sense, see, phases, failures, control, record)."""
+
+    def __init__(self, driver, plans: list[TrialPlan], arm, gains: ControlGains, timing: TrialTiming):
+        self.driver, self.arm, self.gains, self.timing = driver, arm, gains, timing
+        robot = self.robot = driver.robot
+        n = self.n = robot.n_joints
+        boom = self.boom = robot.boom_joint
+        state = driver.read_state()
+        self.single = np.ndim(state.q) == 1
+        B = self.B = 1 if self.single else int(np.shape(state.q)[0])
+        if len(plans) != B:
+            raise LongreachError(f"{len(plans)} trial plan(s) for a driver of {B} robot(s)")
+        self.dt = driver.period_s
+        self.path = BatchPath.stack([p.path for p in plans])
+        self.q_start = np.stack([np.asarray(p.q_start, float) for p in plans])
+        T_task = np.stack([np.asarray(p.task_frame, float) for p in plans])
+        self.R_te_ref = np.stack([np.asarray(p.R_task_ee, float) for p in plans])
+        seeds = np.array([int(p.seed) for p in plans], dtype=np.int64)
+        driver.prepare_trial(q_start=self.one(self.q_start), task_frame=self.one(T_task), seed=self.one(seeds))
+        driver.need_camera(False)  # the approach: the tags are not in view yet
+        self.camera_needed = False
+        self.joint = JointVelocityControl(robot, B, gains.k_joint, joints=[j for j in range(n) if j != boom])
+        self.pi = BoomPI(B, gains.boom_kp, gains.boom_ki, gains.boom_integral_max_m, gains.boom_pi)
+        self.filt = PoseFilter(B, gains.filter_alpha)
+        self.q_bt = mat_to_quat(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
+        self.bt_seen = np.zeros(B, bool)
+        self.R_bt = quat_to_mat(self.q_bt)
+        self.phase = np.full(B, RESET)
+        self.t_run0 = np.full(B, np.inf)
+        self.reason = [""] * B
+        self.max_err, self.sum_err2, self.n_err = np.zeros(B), np.zeros(B), np.zeros(B)
+        self.frames, self.tag_count = np.zeros(B, int), np.zeros(B)
+        self.rec: list[tuple] = []
+        self.wheel0 = np.full(B, np.nan)
+        self.fusion = KinematicFusion(B, gains.fusion_tau_s) if gains.fusion_tau_s > 0 else None
+        self.next_report = 1.0
+        self.t = self.t0 = float(state.t_s)
+        self.truth = ground_truth_of(driver)
+        self.hist: deque = deque(maxlen=64)  # the last ticks' (t, q, wheel): the joints at a sample's instant
+        self.t_phase = np.full(B, self.t)
+        self.last_seen = np.full(B, self.t)
+        self.end_time = self.t + timing.reset_timeout_s + timing.hold_s + float(self.path.duration.max()) + 5.0
+
+    def one(self, x):
+        return x[0] if self.single else x
+
+    def sense(self):
+        """Read the joints and sensors: ``(sensors, q, wheel, q_kin)``."""
+        st = self.driver.read_state()
+        se = self.driver.read_sensors()
+        self.t = t = float(st.t_s)
+        q = np.asarray(st.q, float).reshape(self.B, self.n)
+        # the kinematics use the encoder wheel's boom length (the spool's is off by the
+        # blossoming slack); the wheel's zero is referred to the boom coordinate at the start
+        wheel = None if se.boom_wheel_m is None else np.asarray(se.boom_wheel_m, float).reshape(self.B)
+        q_kin = q.copy()
+        if wheel is not None:
+            q_kin[:, self.boom] = np.where(np.isfinite(self.wheel0), wheel - self.wheel0, q[:, self.boom])
+        if self.fusion is not None:
+            self.fusion.record(t, q_kin)
+        return se, q, wheel, q_kin
+
+    def see(self, se, q, q_kin) -> None:
+        """Camera: fuse the tags, filter over time, estimate the task frame (before the run)."""
+        tags = _stack_tags(se.tag_poses, self.B)
+        if tags is None:
+            return
+        t, arm, fusion = self.t, self.arm, self.fusion
+        p_m, quat_m, n_seen = fuse_tags(tags)
+        seen = n_seen > 0
+        self.filt.update(p_m, quat_m, seen, se.tag_t_s)
+        self.last_seen = np.where(seen, t, self.last_seen)
+        self.frames += 1
+        self.tag_count += n_seen
+        # task-frame orientation from the camera and the model's FK (before the run)
+        est = seen & (self.phase <= HOLD)
+        if est.any():
+            T_be, _ = arm.fk_and_jacobian(np.ascontiguousarray(q))
+            q_new = mat_to_quat(T_be[:, :3, :3] @ quat_to_mat(quat_m).swapaxes(-1, -2))
+            first = est & ~self.bt_seen
+            self.q_bt[first] = q_new[first]
+            blend = est & self.bt_seen
+            if blend.any():
+                self.q_bt[blend] = slerp(self.q_bt[blend], q_new[blend], self.timing.frame_alpha)
+            self.bt_seen |= est
+            self.R_bt = quat_to_mat(self.q_bt)
+        if fusion is not None and seen.any():
+            t_c = t if se.tag_t_s is None else float(np.min(se.tag_t_s))
+            T_c, _ = arm.fk_and_jacobian(np.ascontiguousarray(fusion.q_at(t_c)))
+            fusion.update(p_m, seen, t_c, (self.R_bt.swapaxes(-1, -2) @ T_c[:, :3, 3, None])[..., 0])
+
+    def change_phases(self, q, wheel, q_kin) -> np.ndarray:
+        """Reset → hold at the start, hold → run after ``hold_s``, run → done at the path's end;
+        returns each trial's path time."""
+        t, phase, boom = self.t, self.phase, self.boom
+        at_start = np.all(np.abs(q - self.q_start) < self.timing.reset_tol, axis=1)
+        go_hold = (phase == RESET) & at_start
+        if go_hold.any():
+            self.joint.reset(q, go_hold)
+            self.pi.reset(go_hold)
+            if wheel is not None:
+                self.wheel0[go_hold] = wheel[go_hold] - q[go_hold, boom]
+                q_kin[go_hold, boom] = q[go_hold, boom]
+            phase[go_hold] = HOLD
+            self.t_phase[go_hold] = t
+        if go_hold.any() and not self.camera_needed:
+            self.driver.need_camera(True)  # from the hold on the tags must be in view
+            self.camera_needed = True
+        go_run = (phase == HOLD) & (t - self.t_phase >= self.timing.hold_s - 1e-9) & self.filt.valid
+        if go_run.any():
+            phase[go_run] = RUN
+            self.t_run0[go_run] = t
+        tau = t - self.t_run0
+        go_done = (phase == RUN) & (tau >= self.path.duration - 1e-9)
+        phase[go_done] = DONE
+        return tau
+
+    def fail_lost_or_stuck(self) -> None:
+        t, phase, timing = self.t, self.phase, self.timing
+        active = (phase == HOLD) | (phase == RUN)
+        lost = active & (t - self.last_seen > timing.track_timeout_s)
+        for b in np.flatnonzero(lost):
+            self.reason[b] = f"camera lost the tags for {t - self.last_seen[b]:.2f} s at t = {t - self.t0:.2f} s"
+        phase[lost] = FAILED
+        stuck = (phase == RESET) & (t - self.t_phase > timing.reset_timeout_s)
+        for b in np.flatnonzero(stuck):
+            self.reason[b] = f"did not reach the start configuration within {timing.reset_timeout_s:g} s"
+        phase[stuck] = FAILED
+
+    def control(self, se, q, q_kin, tau) -> np.ndarray:
+        """The joint velocity command (B, n): the approach in joint space, then the visual servo."""
+        phase, robot = self.phase, self.robot
+        v_cmd = np.zeros((self.B, self.n))
+        reset = phase == RESET
+        if reset.any():
+            v_cmd[reset] = np.clip(2.0 * (self.q_start - q), -0.5 * robot.velocity, 0.5 * robot.velocity)[reset]
+        servo = ((phase == HOLD) | (phase == RUN)) & self.filt.valid
+        p_ref, v_ref = self.path.at(np.where(phase == RUN, tau, 0.0))
+        v_ref = np.where((phase == RUN)[:, None], v_ref, 0.0)  # hold still on the start point
+        if servo.any():
+            v_cmd = self._servo(se, q, q_kin, servo, p_ref, v_ref, v_cmd)
+        bad = ~np.all(np.isfinite(v_cmd), axis=1)
+        for b in np.flatnonzero(bad):
+            self.reason[b] = "non-finite joint velocity command"
+            phase[b] = FAILED
+        v_cmd[(phase == DONE) | (phase == FAILED)] = 0.0
+        return v_cmd
+
+    def _servo(self, se, q, q_kin, servo, p_ref, v_ref, v_cmd) -> np.ndarray:
+        """Eq. 13 on the camera's (or the fused) tip pose, resolved into joint rates."""
+        phase, gains, fusion, arm, boom = self.phase, self.gains, self.fusion, self.arm, self.boom
+        T_ee = self.filt.matrix()
+        J_now = None
+        if fusion is not None:
+            T_now, J_now = arm.fk_and_jacobian(np.ascontiguousarray(q_kin))
+            p_hat = fusion.estimate((self.R_bt.swapaxes(-1, -2) @ T_now[:, :3, 3, None])[..., 0])
+            T_ee = T_ee.copy()
+            T_ee[:, :3, 3] = np.where(fusion.valid[:, None], p_hat, T_ee[:, :3, 3])
+        err = np.linalg.norm(p_ref - T_ee[:, :3, 3], axis=1)
+        run = (phase == RUN) & servo
+        self.max_err = np.where(run, np.maximum(self.max_err, err), self.max_err)
+        self.sum_err2 += np.where(run, err**2, 0.0)
+        self.n_err += run
+        div = servo & (err > self.timing.max_error_m)
+        for b in np.flatnonzero(div):
+            self.reason[b] = f"tracking error {err[b] * 1e3:.0f} mm exceeded {self.timing.max_error_m * 1e3:.0f} mm"
+        phase[div] = FAILED
+        servo &= ~div
+        v_t, w_t = task_twist(T_ee[:, :3, 3], T_ee[:, :3, :3], p_ref, v_ref, self.R_te_ref, gains)
+        if fusion is not None and gains.vibration_damping > 0:
+            # ride with the boom's first mode instead of fighting it: moving the base toward
+            # the tip's dynamic deflection feeds the mode energy out (paper eq. 13 alone, on
+            # the camera, pushes against it a camera latency late and undamps it)
+            v_t = v_t + gains.vibration_damping * fusion.dynamic
+        v_b = (self.R_bt @ v_t[..., None])[..., 0]
+        w_b = (self.R_bt @ w_t[..., None])[..., 0]
+        qd_ref = resolved_rates(arm, q_kin, v_b, w_b, gains, J=J_now)
+        qd_ref = np.where(servo[:, None], qd_ref, 0.0)
+        v = self.joint.step(qd_ref, q, self.dt)
+        v[:, boom] = self.pi.step(qd_ref[:, boom], None if se.boom_wheel_m_s is None else
+                                  np.asarray(se.boom_wheel_m_s, float).reshape(self.B), self.dt)
+        v_cmd[servo] = v[servo]
+        return v_cmd
+
+    def record(self, se, q, wheel) -> None:
+        """Keep this tick's ground-truth samples with the reference and the joints at their instants.
+
+        Only the trial's one ground truth is recorded: a tick with no new frame of it records
+        nothing (the camera estimate is the controller's own feedback; scoring it as ground
+        truth would grade the controller by itself)."""
+        B, t, path = self.B, self.t, self.path
+        tm = None
+        if self.truth == "camera":
+            if self.filt.valid.any():
+                tm = np.array([t])
+                xm = self.filt.p.reshape(B, 1, 3).copy()
+        elif se.mocap_m is not None:
+            tm = np.atleast_1d(np.asarray(se.mocap_t_s, float))
+            xm = np.asarray(se.mocap_m, float).reshape(B, len(tm), 3)
+        w_now = np.full(B, np.nan) if wheel is None else wheel.copy()
+        if tm is not None and len(tm):
+            ts = tm[None, :] - self.t_run0[:, None]  # path time of each sample (B, k)
+            keep = (ts >= -1e-9) & (ts <= path.duration[:, None] + 1e-9) & (self.phase[:, None] != FAILED)
+            if keep.any():
+                pr, _ = path.at(ts)
+                # the joints at each sample's own instant: between the last tick's reading and
+                # this one (a late tick gathers several samples; the boom moved meanwhile)
+                qs_k, ws_k = _at_instants(tm, self.hist, t, q, w_now)
+                self.rec.append((ts, xm, pr, keep, qs_k, self.joint.target[:, self.boom].copy(), ws_k))
+        self.hist.append((t, q.copy(), w_now))
+
+    def report(self, progress) -> bool:
+        """``progress(t)`` once per second of controller time; True when every trial has ended."""
+        t = self.t
+        if progress is not None and t - self.t0 >= self.next_report:
+            progress(t - self.t0)
+            self.next_report += 1.0
+        return bool(np.all((self.phase == DONE) | (self.phase == FAILED)))
+
+    def finished(self) -> bool:
+        """Past the time every trial had: those still going fail."""
+        if self.t <= self.end_time:
+            return False
+        for b in np.flatnonzero((self.phase != DONE) & (self.phase != FAILED)):
+            self.reason[b] = f"trial did not finish within {self.end_time - self.t0:.1f} s"
+            self.phase[b] = FAILED
+        return True
 
 
 def _at_instants(tm: np.ndarray, hist: deque, t: float, q: np.ndarray, wheel: np.ndarray):

@@ -167,26 +167,41 @@ def _pose_frame(rows: list[dict], robot) -> pd.DataFrame:
 
 
 def _measure_one(driver, q_target: np.ndarray, s: MeasureSettings) -> dict:
+    """Move to ``q_target``, wait for the boom to settle, record: the pose's row."""
     robot = driver.robot
     boom = robot.boom_joint
+    t, note = _move(driver, q_target, s)
+    t, settle_s = _settle(driver, t, s)
+    t_rec0 = t
+    xs, q_avg, spool = _record(driver, t, s)
+    out = dict(zip(joint_columns(robot), q_avg))
+    out.update(dict(zip(XYZ, xs.mean(axis=0))))
+    out.update({f"{robot.joint_names[boom]}_spool_m": spool, "tip_std_m": float(np.sqrt(np.mean(xs.var(axis=0)))),
+                "n_mocap": int(len(xs)), "settle_s": float(settle_s), "t_s": float(t_rec0), "note": note})
+    return out
+
+
+def _tick(driver):
+    """One reading: ``(t, q, q_meas, mocap_t, mocap_xyz)``, ``q_meas`` with the wheel's boom length."""
+    st = driver.read_state()
+    se = driver.read_sensors()
+    q = np.asarray(st.q, float)
+    q_meas = q.copy()
+    if se.boom_wheel_m is not None:
+        q_meas[driver.robot.boom_joint] = float(se.boom_wheel_m)
+    tm = None if se.mocap_m is None else np.atleast_1d(np.asarray(se.mocap_t_s, float))
+    xm = None if se.mocap_m is None else np.asarray(se.mocap_m, float).reshape(-1, 3)
+    return float(st.t_s), q, q_meas, tm, xm
+
+
+def _move(driver, q_target: np.ndarray, s: MeasureSettings) -> tuple[float, str]:
+    """Joint-space approach until every joint is within tolerance (or held at its limit):
+    ``(t, note)``, the note naming the joints held short."""
+    robot = driver.robot
     n = robot.n_joints
     tol = np.where(robot.prismatic, s.tol_m, s.tol_rad)
     vmax = s.speed_fraction * robot.velocity
-    zero = np.zeros(n)
-
-    def tick():
-        st = driver.read_state()
-        se = driver.read_sensors()
-        q = np.asarray(st.q, float)
-        q_meas = q.copy()
-        if se.boom_wheel_m is not None:
-            q_meas[boom] = float(se.boom_wheel_m)
-        tm = None if se.mocap_m is None else np.atleast_1d(np.asarray(se.mocap_t_s, float))
-        xm = None if se.mocap_m is None else np.asarray(se.mocap_m, float).reshape(-1, 3)
-        return float(st.t_s), q, q_meas, tm, xm
-
-    # ---- move ---------------------------------------------------------------------------
-    t, q, q_meas, _, _ = tick()
+    t, q, q_meas, _, _ = _tick(driver)
     t0 = t
     blocked_since = np.full(n, np.inf)
     while True:
@@ -204,21 +219,26 @@ def _measure_one(driver, q_target: np.ndarray, s: MeasureSettings) -> dict:
         held = off & (np.asarray(sent) == 0) & (v != 0)
         blocked_since = np.where(held, np.minimum(blocked_since, t), np.inf)
         driver.wait_tick()
-        t, q, q_meas, _, _ = tick()
+        t, q, q_meas, _, _ = _tick(driver)
     note = "; ".join(f"{robot.joint_names[j]} held at its limit {q_meas[j]:.4g} (asked {q_target[j]:.4g})"
                      for j in np.flatnonzero((np.abs(q_target - q_meas) > tol)))
-    # ---- settle: window means agree ------------------------------------------------------
+    return t, note
+
+
+def _settle(driver, t: float, s: MeasureSettings) -> tuple[float, float]:
+    """Hold still until two windows' mean tips agree and the ringing has died out or stopped
+    shrinking: ``(t, settle_s)``."""
+    zero = np.zeros(driver.robot.n_joints)
     t_settle0 = t
-    buf_t, buf_x = [], []
+    buf_x = []
     prev = prev_scatter = None
     last_sample = t
     window_end = t + s.settle_window_s
     while True:
         driver.command_velocity(zero)
         driver.wait_tick()
-        t, q, q_meas, tm, xm = tick()
+        t, q, q_meas, tm, xm = _tick(driver)
         if xm is not None and len(xm):
-            buf_t.extend(tm)
             buf_x.extend(xm)
             last_sample = t
         elif t - last_sample > s.no_mocap_s:
@@ -233,20 +253,25 @@ def _measure_one(driver, q_target: np.ndarray, s: MeasureSettings) -> dict:
                 if still and rung_down:
                     break
             prev, prev_scatter = mean, scatter
-            buf_t, buf_x = [], []
+            buf_x = []
             window_end = t + s.settle_window_s
         if t - t_settle0 > s.settle_timeout_s:
             raise _PoseFailed(f"the boom did not settle within {s.settle_timeout_s:g} s (the tip's mean still "
                               f"drifting, or its vibration still dying out)")
-    settle_s = t - t_settle0
-    # ---- record ---------------------------------------------------------------------------
+    return t, t - t_settle0
+
+
+def _record(driver, t: float, s: MeasureSettings) -> tuple[np.ndarray, np.ndarray, float]:
+    """``record_s`` of mocap and joint readings held still: ``(tips (k, 3), mean joints, mean spool)``."""
+    boom = driver.robot.boom_joint
+    zero = np.zeros(driver.robot.n_joints)
     t_rec0 = t
     xs, qs, spool = [], [], []
     last_sample = t
     while t - t_rec0 < s.record_s:
         driver.command_velocity(zero)
         driver.wait_tick()
-        t, q, q_meas, tm, xm = tick()
+        t, q, q_meas, tm, xm = _tick(driver)
         qs.append(q_meas)
         spool.append(q[boom])
         if xm is not None and len(xm):
@@ -256,10 +281,4 @@ def _measure_one(driver, q_target: np.ndarray, s: MeasureSettings) -> dict:
             raise _PoseFailed(f"no motion-capture sample for {t - last_sample:.1f} s while recording")
     if not xs:
         raise _PoseFailed("no motion-capture sample while recording")
-    xs = np.asarray(xs)
-    q_avg = np.mean(qs, axis=0)
-    out = dict(zip(joint_columns(robot), q_avg))
-    out.update(dict(zip(XYZ, xs.mean(axis=0))))
-    out.update({f"{robot.joint_names[boom]}_spool_m": float(np.mean(spool)), "tip_std_m": float(np.sqrt(np.mean(xs.var(axis=0)))),
-                "n_mocap": int(len(xs)), "settle_s": float(settle_s), "t_s": float(t_rec0), "note": note})
-    return out
+    return np.asarray(xs), np.mean(qs, axis=0), float(np.mean(spool))

@@ -186,73 +186,9 @@ def parse_hardware(robot, table: dict | None = None, **overrides) -> HardwareCon
     if not hw:
         raise ConfigError(f"{src}: no [hardware] table; the hardware backend needs the robot's devices "
                           f"(see calibrations/giraf.toml)")
-    can_t = dict(hw.get("can", {}))
-    models = models_with(can_t.get("models", {}))  # the manufacturer's table, the file's overrides on top
-    can = CanConfig(interface=str(overrides.get("can_interface") or can_t.get("interface", "socketcan")),
-                    channel=str(overrides.get("can_channel") or can_t.get("channel", "can0")),
-                    bitrate=_f(can_t, "bitrate", 1_000_000, where, int),
-                    protocol=str(overrides.get("can_protocol") or can_t.get("protocol", "legacy")),
-                    timeout_s=_f(can_t, "timeout_ms", 20, where) / 1e3, models=models)
-    if can.protocol not in PROTOCOLS:
-        raise ConfigError(f"{where}.can: protocol '{can.protocol}' must be one of {', '.join(PROTOCOLS)}")
-
-    jt = hw.get("joints", {})
-    joints = []
-    for i, name in enumerate(robot.joint_names):
-        if name not in jt:
-            raise ConfigError(f"{where}.joints: no entry for joint '{name}' (every joint needs a device)")
-        t = jt[name]
-        w = f"{where}.joints.{name}"
-        pris = bool(robot.prismatic[i])
-        unit = 1.0 if pris else math.pi / 180
-        dev = str(t.get("device", ""))
-        if dev not in ("ak", "dynamixel"):
-            raise ConfigError(f"{w}: device must be 'ak' or 'dynamixel', got {dev!r}")
-        j = JointMap(name=name, index=i, device=dev, id=_f(t, "id", -1, w, int), prismatic=pris,
-                     model=str(t.get("model", "")), mode=str(t.get("mode", "position")),
-                     kp=_f(t, "kp", 0.0, w), kd=_f(t, "kd", 0.0, w), sign=_f(t, "sign", 1.0, w),
-                     ratio=_f(t, "ratio", 1.0, w), offset=_f(t, "offset", 0.0, w) * unit,
-                     m_per_rad=_f(t, "m_per_rad", 0.0, w), zero_ticks=_f(t, "zero_ticks", 2048, w, int))
-        if j.id < 0:
-            raise ConfigError(f"{w}: needs an 'id'")
-        if dev == "ak":
-            if j.model not in models:
-                raise ConfigError(f"{w}: unknown motor model '{j.model}' (known: {', '.join(models)}; "
-                                  f"add one under [hardware.can.models])")
-            m = models[j.model]
-            if j.mode not in ("position", "velocity"):
-                raise ConfigError(f"{w}: mode must be 'position' or 'velocity'")
-            if not (0 <= j.kp <= m.kp_max and 0 <= j.kd <= m.kd_max):
-                raise ConfigError(f"{w}: kp/kd must be within 0–{m.kp_max:g} / 0–{m.kd_max:g} for {m.name}")
-            if j.mode == "position":
-                span = max(abs(robot.lower[i] - j.offset), abs(robot.upper[i] - j.offset)) * abs(j.ratio)
-                if span > m.p_max:
-                    raise ConfigError(f"{w}: the joint range needs ±{span:.3g} rad of motor travel, more than "
-                                      f"the MIT position range ±{m.p_max:g} rad; use mode = \"velocity\"")
-                if j.kp <= 0:
-                    raise ConfigError(f"{w}: position mode needs kp > 0")
-            elif j.m_per_rad <= 0 and pris:
-                raise ConfigError(f"{w}: a velocity-mode boom joint needs m_per_rad > 0 (boom metres per motor rad)")
-            elif j.kd <= 0:
-                raise ConfigError(f"{w}: velocity mode needs kd > 0")
-        joints.append(j)
-    ids = [j.id for j in joints if j.device == "ak"]
-    if len(set(ids)) != len(ids):
-        raise ConfigError(f"{where}.joints: AK motor IDs must be distinct, got {ids}")
-
-    dt = dict(hw.get("dynamixel", {}))
-    dxl = DxlConfig(port=str(overrides.get("serial_port") or dt.get("port", "/dev/ttyUSB0")),
-                    baudrate=int(overrides.get("baudrate") or dt.get("baudrate", 57600)),
-                    retries=_f(dt, "retries", 3, where, int),
-                    gripper_id=None if dt.get("gripper_id") is None else int(dt["gripper_id"]),
-                    profile_velocity=_f(dt, "profile_velocity", 0, where, int),
-                    timeout_ms=_f(dt, "timeout_ms", 0.0, where))
-    wt = dict(hw.get("encoder_wheel", {}))
-    wheel = WheelConfig(id=None if wt.get("id", 10) is None else int(wt.get("id", 10)),
-                        m_per_rev=_f(wt, "m_per_rev", 0.1725, where), sign=_f(wt, "sign", 1.0, where))
-    if wheel.m_per_rev <= 0:
-        raise ConfigError(f"{where}.encoder_wheel: m_per_rev must be positive")
-
+    can = _parse_can(dict(hw.get("can", {})), where, overrides)
+    joints = _parse_joints(robot, hw.get("joints", {}), where, can.models)
+    dxl, wheel = _parse_dynamixel(hw, where, overrides)
     camera = parse_camera(dict(hw.get("camera", {})), f"{where}.camera", overrides.get("camera", "config"),
                           base_dir=None if not robot.source else Path(robot.source).resolve().parent)
     mocap = dict(hw.get("mocap", {}))
@@ -273,6 +209,90 @@ def parse_hardware(robot, table: dict | None = None, **overrides) -> HardwareCon
                           start_d3_m=float(start if start is not None else hw.get("start_d3_m", 0.39)),
                           torque_policy=policy, stop_hold_s=_f(hw, "stop_hold_s", 0.1, where),
                           max_lead_rad=_f(hw, "max_lead_rad", 0.2, where), where=where)
+
+
+def _parse_can(can_t: dict, where: str, overrides: dict) -> CanConfig:
+    """``[hardware.can]``: the bus, the protocol, the motor models (the manufacturer's table,
+    the file's overrides on top)."""
+    models = models_with(can_t.get("models", {}))
+    can = CanConfig(interface=str(overrides.get("can_interface") or can_t.get("interface", "socketcan")),
+                    channel=str(overrides.get("can_channel") or can_t.get("channel", "can0")),
+                    bitrate=_f(can_t, "bitrate", 1_000_000, where, int),
+                    protocol=str(overrides.get("can_protocol") or can_t.get("protocol", "legacy")),
+                    timeout_s=_f(can_t, "timeout_ms", 20, where) / 1e3, models=models)
+    if can.protocol not in PROTOCOLS:
+        raise ConfigError(f"{where}.can: protocol '{can.protocol}' must be one of {', '.join(PROTOCOLS)}")
+    return can
+
+
+def _parse_joints(robot, jt: dict, where: str, models: dict) -> list[JointMap]:
+    """``[hardware.joints.<name>]`` for every joint of the robot, in its order."""
+    joints = []
+    for i, name in enumerate(robot.joint_names):
+        if name not in jt:
+            raise ConfigError(f"{where}.joints: no entry for joint '{name}' (every joint needs a device)")
+        t = jt[name]
+        w = f"{where}.joints.{name}"
+        pris = bool(robot.prismatic[i])
+        unit = 1.0 if pris else math.pi / 180
+        dev = str(t.get("device", ""))
+        if dev not in ("ak", "dynamixel"):
+            raise ConfigError(f"{w}: device must be 'ak' or 'dynamixel', got {dev!r}")
+        j = JointMap(name=name, index=i, device=dev, id=_f(t, "id", -1, w, int), prismatic=pris,
+                     model=str(t.get("model", "")), mode=str(t.get("mode", "position")),
+                     kp=_f(t, "kp", 0.0, w), kd=_f(t, "kd", 0.0, w), sign=_f(t, "sign", 1.0, w),
+                     ratio=_f(t, "ratio", 1.0, w), offset=_f(t, "offset", 0.0, w) * unit,
+                     m_per_rad=_f(t, "m_per_rad", 0.0, w), zero_ticks=_f(t, "zero_ticks", 2048, w, int))
+        if j.id < 0:
+            raise ConfigError(f"{w}: needs an 'id'")
+        if dev == "ak":
+            _check_ak_joint(robot, j, w, models)
+        joints.append(j)
+    ids = [j.id for j in joints if j.device == "ak"]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"{where}.joints: AK motor IDs must be distinct, got {ids}")
+    return joints
+
+
+def _check_ak_joint(robot, j: JointMap, w: str, models: dict) -> None:
+    """An AK joint's model, mode and gains fit the motor (its MIT ranges) and the joint's travel."""
+    i, pris = j.index, j.prismatic
+    if j.model not in models:
+        raise ConfigError(f"{w}: unknown motor model '{j.model}' (known: {', '.join(models)}; "
+                          f"add one under [hardware.can.models])")
+    m = models[j.model]
+    if j.mode not in ("position", "velocity"):
+        raise ConfigError(f"{w}: mode must be 'position' or 'velocity'")
+    if not (0 <= j.kp <= m.kp_max and 0 <= j.kd <= m.kd_max):
+        raise ConfigError(f"{w}: kp/kd must be within 0–{m.kp_max:g} / 0–{m.kd_max:g} for {m.name}")
+    if j.mode == "position":
+        span = max(abs(robot.lower[i] - j.offset), abs(robot.upper[i] - j.offset)) * abs(j.ratio)
+        if span > m.p_max:
+            raise ConfigError(f"{w}: the joint range needs ±{span:.3g} rad of motor travel, more than "
+                              f"the MIT position range ±{m.p_max:g} rad; use mode = \"velocity\"")
+        if j.kp <= 0:
+            raise ConfigError(f"{w}: position mode needs kp > 0")
+    elif j.m_per_rad <= 0 and pris:
+        raise ConfigError(f"{w}: a velocity-mode boom joint needs m_per_rad > 0 (boom metres per motor rad)")
+    elif j.kd <= 0:
+        raise ConfigError(f"{w}: velocity mode needs kd > 0")
+
+
+def _parse_dynamixel(hw: dict, where: str, overrides: dict) -> tuple[DxlConfig, WheelConfig]:
+    """``[hardware.dynamixel]`` (the bus) and ``[hardware.encoder_wheel]``."""
+    dt = dict(hw.get("dynamixel", {}))
+    dxl = DxlConfig(port=str(overrides.get("serial_port") or dt.get("port", "/dev/ttyUSB0")),
+                    baudrate=int(overrides.get("baudrate") or dt.get("baudrate", 57600)),
+                    retries=_f(dt, "retries", 3, where, int),
+                    gripper_id=None if dt.get("gripper_id") is None else int(dt["gripper_id"]),
+                    profile_velocity=_f(dt, "profile_velocity", 0, where, int),
+                    timeout_ms=_f(dt, "timeout_ms", 0.0, where))
+    wt = dict(hw.get("encoder_wheel", {}))
+    wheel = WheelConfig(id=None if wt.get("id", 10) is None else int(wt.get("id", 10)),
+                        m_per_rev=_f(wt, "m_per_rev", 0.1725, where), sign=_f(wt, "sign", 1.0, where))
+    if wheel.m_per_rev <= 0:
+        raise ConfigError(f"{where}.encoder_wheel: m_per_rev must be positive")
+    return dxl, wheel
 
 
 def _intrinsics_path(name: str, where: str, base_dir: Path | None) -> Path:

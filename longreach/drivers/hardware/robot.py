@@ -39,6 +39,10 @@ the task frame. ``priority = "rr"`` (default; ``"nice"``, ``"normal"``): while e
 the enabling thread and every device thread run in ``SCHED_RR`` (``priority.py``: a real
 robot's loop runs above its neighbours, and the emulators stand in for devices with
 CPUs of their own).
+
+By job: this module enables, commands and stops the devices; ``readings.py`` reads them
+(``DeviceReadings``, the reading half of the driver); ``emulated.py`` starts and stops the
+emulators and the emulated world.
 """
 
 from __future__ import annotations
@@ -47,22 +51,21 @@ import gc
 import logging
 import threading
 import time
-import uuid
 
 import numpy as np
 
 from ...errors import ConfigError, HardwareError
-from ..base import JointState, RobotDriver, Sensors
+from ..base import RobotDriver
 from .config import HardwareConfig, parse_hardware
 from .cubemars import AKBus, AKMotor
 from .dynamixel import (MODE_POSITION, DynamixelBus, EncoderWheel, ServoGroup, TICKS_PER_REV)
+from .emulated import EMULATED_TIMEOUT_S  # noqa: F401  (how long an emulated device may take to answer)
 from . import priority as _priority
 from .priority import check_policy
+from .readings import DeviceReadings
 from .safety import SafetyLimits, Watchdog
 
 log = logging.getLogger(__name__)
-
-EMULATED_TIMEOUT_S = 0.3  # how long an emulated device may take to answer (see _start_emulators)
 
 OVERRIDES = {"can_interface", "can_channel", "can_protocol", "serial_port", "baudrate", "start_d3_m",
              "mocap_server", "watchdog_periods"}
@@ -86,7 +89,7 @@ def _flag(value, name: str):
     raise ConfigError(f"hardware backend: option {name} must be true or false, not {value!r}")
 
 
-class HardwareRobot(RobotDriver):
+class HardwareRobot(DeviceReadings, RobotDriver):
     backend = "hardware"
 
     def __init__(self, robot, period_s: float | None = None, *, emulate: bool = False, camera="config",
@@ -173,77 +176,16 @@ class HardwareRobot(RobotDriver):
         """Controller time (s) since enable()."""
         return time.monotonic() - self._t0
 
-    # ---- emulation ------------------------------------------------------------------------
+    # ---- emulation (emulated.py) ---------------------------------------------------------
     def _start_emulators(self) -> None:
-        from .emulators.ak_motor import AKMotorEmulator
-        from .emulators.dynamixel import DynamixelEmulator
+        from .emulated import start_emulators
 
-        cfg = self.cfg
-        channel = f"longreach-emulated-{uuid.uuid4().hex[:8]}"
-        cfg.can.interface, cfg.can.channel = "virtual", channel
-        # the emulated devices answer from threads of this process, which wait for the GIL behind
-        # the controller, the camera and the NatNet stream, and for a core on a loaded machine
-        # (measured on a shared 2-core box at load 8-12: CAN replies up to 0.26 s, Dynamixel
-        # statuses 0.09 s, NatNet frames 1 s apart): a real device answers in a millisecond or
-        # two, an emulated one gets EMULATED_TIMEOUT_S before it counts as silent
-        cfg.can.timeout_s = max(cfg.can.timeout_s, EMULATED_TIMEOUT_S)
-        cfg.dynamixel.timeout_ms = max(cfg.dynamixel.timeout_ms, EMULATED_TIMEOUT_S * 1e3)
-        self.emulators["ak"] = {
-            j.name: AKMotorEmulator(channel, j.id, cfg.can.models[j.model], cfg.can.protocol).start()
-            for j in cfg.ak_joints}
-        modes = {cfg.wheel.id: 4} if cfg.wheel.id is not None else {}
-        if cfg.dxl_ids:
-            dx = DynamixelEmulator(ids=cfg.dxl_ids, modes=modes).start()
-            self.emulators["dynamixel"] = dx
-            cfg.dynamixel.port = dx.port
-            spool = [j for j in cfg.ak_joints if j.prismatic and j.mode == "velocity"]
-            if spool and cfg.wheel.id is not None:
-                # the boom turns the wheel: boom travel = spool angle · m_per_rad (no blossoming)
-                emu, j = self.emulators["ak"][spool[0].name], spool[0]
-                turns_per_rad = j.sign * j.m_per_rad * cfg.wheel.sign / cfg.wheel.m_per_rev
-                p0 = emu.state_now()[0]
-
-                def shaft():
-                    p, v = emu.state_now()
-                    return (p - p0) * turns_per_rad * TICKS_PER_REV, v * turns_per_rad * 60.0 / 0.229
-
-                dx.follow(cfg.wheel.id, shaft)
-        from .emulators.world import EmulatedWorld
-
-        self.world = EmulatedWorld(self.robot, cfg, self.emulators["ak"], self.emulators.get("dynamixel"),
-                                   mocap_frame=self.mocap_frame)
-        if cfg.camera.source is not None and cfg.camera.tags:
-            from .apriltag import TagBoard
-            from .emulators.camera import ProjectedTags, SyntheticCamera
-
-            cam = cfg.camera
-            if cam.K is None:
-                raise ConfigError(f"{cfg.where}.camera: emulating the camera needs its intrinsics K")
-            cam.dist = np.zeros(5)  # the emulated lens is an ideal pinhole
-            board = TagBoard.from_config(cam.tags)
-            size = (cam.width or int(2 * cam.K[0, 2] + 1), cam.height or int(2 * cam.K[1, 2] + 1))
-            kind = SyntheticCamera if self.emulate_camera == "render" else ProjectedTags
-            self.emulators["camera"] = kind(cam.K, size, board, self.world.T_board_cam, clock=self.clock)
-        if self.use_mocap and self.mocap_client_factory is None:
-            from .emulators.natnet import FakeNatNetClient
-
-            fake = FakeNatNetClient(self.world.mocap_bodies)
-            self.emulators["mocap"] = fake
-            self.mocap_client_factory = lambda _cfg: fake
+        start_emulators(self)
 
     def _stop_emulators(self) -> None:
-        for name, emu in list(self.emulators.items()):
-            items = emu.values() if isinstance(emu, dict) else [emu]
-            for e in items:
-                for m in ("stop", "release", "shutdown"):
-                    if hasattr(e, m):
-                        try:
-                            getattr(e, m)()
-                        except Exception as exc:
-                            log.debug("stopping emulator %s: %s", name, exc)
-                        break
-        self.emulators.clear()
-        self.world = None
+        from .emulated import stop_emulators
+
+        stop_emulators(self)
 
     # ---- enable -------------------------------------------------------------------------
     def _open_devices(self) -> None:
@@ -347,100 +289,6 @@ class HardwareRobot(RobotDriver):
             deadline = time.monotonic() + self._mocap.cfg.connect_timeout_s
             while (self._mocap.latest_t_s is None or self._mocap.latest_t_s < since) and time.monotonic() < deadline:
                 time.sleep(0.005)
-
-    # ---- state ----------------------------------------------------------------------------
-    def _read_dxl(self, force: bool = False) -> None:
-        if self._group is None:
-            return
-        if force or time.monotonic() - self._dxl_t > self.period_s * 0.5:
-            self._dxl_read = self._group.read()
-            # the readings' instant is the request's, not the replies' arrival: behind a busy CPU
-            # the host reads them tens of ms after the servos sampled (as the motors' last_t)
-            self._dxl_t = self._group.sent_t
-
-    def _motor_joint(self, idx: int, p_raw: float, v: float) -> tuple[float, float]:
-        j = self.cfg.joints[idx]
-        P = self._motors[idx].model.p_max
-        dp = p_raw - self._raw[idx]
-        if dp > P:  # the reported angle wrapped at ±p_max
-            dp -= 2 * P
-        elif dp < -P:
-            dp += 2 * P
-        self._raw[idx] = p_raw
-        self._unwrapped[idx] += dp
-        p = self._unwrapped[idx]
-        if j.mode == "position":
-            return j.offset + j.sign * p / j.ratio, j.sign * v / j.ratio
-        scale = j.m_per_rad if j.prismatic else 1.0 / j.ratio
-        base = self.cfg.start_d3_m if j.prismatic else j.offset
-        return base + j.sign * scale * (p - self._p0[idx]), j.sign * scale * v
-
-    def _read_state_now(self) -> None:
-        now = time.monotonic()
-        stamps = []
-        for idx, m in self._motors.items():
-            if now - m.last_t > self.period_s * 0.5:
-                m.command(*self._last_cmd[idx])  # MIT mode answers every command: re-send to refresh
-            self._q[idx], self._qd[idx] = self._motor_joint(idx, m.last.p, m.last.v)
-            stamps.append(m.last_t)
-        if self._group is not None:
-            self._read_dxl()
-            for j in self.cfg.dxl_joints:
-                r = self._dxl_read[j.id]
-                self._q[j.index] = j.offset + j.sign * (r.ticks - j.zero_ticks) * 2 * np.pi / TICKS_PER_REV
-                self._qd[j.index] = j.sign * r.rad_s
-            stamps.append(self._dxl_t)
-        # the instant the readings were taken (their replies' arrival), not the end of reading
-        # them all: behind a busy CPU these differ by tens of ms, millimetres of tip motion
-        self._state_t = float(np.mean(stamps)) if stamps else time.monotonic()
-
-    def _read_state(self) -> JointState:
-        if not self._enabled and not self._motors and self._group is None:
-            raise HardwareError("hardware: read_state before enable()")
-        self._guard_tripped()
-        try:
-            with self._io:
-                self._read_state_now()
-        except HardwareError as exc:
-            self._trip(str(exc), raise_=False, reported=True)
-            raise
-        return JointState(self._state_t - self._t0, self._q.copy(), self._qd.copy())
-
-    def _read_sensors(self) -> Sensors:
-        self._guard_tripped()
-        t = self.clock()
-        s = Sensors(t_s=t)
-        try:
-            with self._io:
-                if self._wheel is not None:
-                    self._read_dxl()
-                    r = self._dxl_read[self._wheel.id]
-                    s.boom_wheel_m = self._wheel.length_m(r.ticks)
-                    s.boom_wheel_m_s = self._wheel.velocity_m_s(r.velocity_raw)
-            if self._camera is not None:
-                if self._camera.error:
-                    raise HardwareError(self._camera.error)
-                obs, seen = self._camera.snapshot()
-                if obs is not None and obs.ids:
-                    s.tag_poses = obs.tag_poses
-                    s.tag_t_s = obs.t_s
-                if obs is not None:
-                    s.tag_pose = self._camera.tracker.filter.current(t)
-                cam = self.cfg.camera
-                if cam.required and self._camera_needed is not None:
-                    # only while the trial servoes on the camera, counted from when it began to
-                    last = max(self._camera_needed, -np.inf if seen is None else seen)
-                    if t - last > cam.lost_timeout_s:
-                        since = ("since the hold began" if seen is None or seen < self._camera_needed
-                                 else f"for {(t - seen) * 1e3:.0f} ms")
-                        raise HardwareError(f"lost tags: no AprilTag of the board seen {since} "
-                                            f"(limit {cam.lost_timeout_s * 1e3:.0f} ms)")
-            if self._mocap is not None:
-                s.mocap_m, s.mocap_t_s = self._mocap.read(t)
-        except HardwareError as exc:
-            self._trip(str(exc), raise_=False, reported=True)
-            raise
-        return s
 
     # ---- commands -------------------------------------------------------------------------
     def _guard_tripped(self) -> None:
