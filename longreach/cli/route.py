@@ -36,24 +36,39 @@ def route_cmd(
     seed: int = typer.Option(0, "--seed", help="seed of the simulated run"),
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow hooks outside the map's grid"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the executed trajectories as a RUN dataset"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out RUN that route (or "
+                                   "another longreach command) wrote; a folder of yours is never replaced"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write one figure per hook here"),
     effects_file: Optional[list[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Route a cable through hooks: pick s* per hook from the error map, replay the primitive there."""
-    import pandas as pd
-
-    from ..experiments.error_map import ErrorMap
-    from ..experiments.grid import controller_model
-    from ..experiments.routing import load_hooks, load_primitive, primitive_tag_layout, route
-    from ..physics.arm import Arm
-    from ..physics.fastarm import FastArm
-    from ..robot import Robot
-
     use_effects(effects_file, trust_effects)
+    _check_inputs(hooks, primitive, error_map, max_error_mm, truth, model, robot_file, out, overwrite, plot)
+    results, trials, prim = _route(hooks, primitive, error_map, max_error_mm, backend, truth, model, robot_file,
+                                   seed, extrapolate)
+    payload = {"hooks": [r.as_dict() for r in results], "max_error_m": max_error_mm / 1e3, "backend": backend,
+               "all_success": all(r.success for r in results),
+               "measured_below_predicted": all(r.measured_e_m is not None and r.predicted_e_m is not None
+                                               and r.measured_e_m <= r.predicted_e_m for r in results)}
+    if out:
+        payload["run_dir"] = str(_write_run(out, overwrite, results, trials, prim, backend, seed, hooks, primitive))
+    if plot:
+        from ..experiments.routing_plots import plot_route
+
+        payload["plots"] = [str(p) for p in plot_route(results, trials, prim, plot)]
+    if json_out:
+        emit_json(payload)
+        return
+    _print_table(results, payload, backend, max_error_mm)
+
+
+def _check_inputs(hooks, primitive, error_map, max_error_mm, truth, model, robot_file, out, overwrite, plot) -> None:
+    """Every input readable and every output writable before anything runs."""
     if not primitive.is_file():
         raise ConfigError(f"{primitive}: no such primitive file (give --primitive x,y,z CSV in the hook-tag frame)")
+    from ..io.files import claim_output
     from . import checks
 
     checks.positive("--max-error-mm", max_error_mm, "mm")
@@ -64,9 +79,22 @@ def route_cmd(
     checks.input_file("--robot", robot_file, "robot description")
     checks.output_dir("--out", out)
     checks.output_dir("--plot", plot)
-    if out is not None and out.is_dir() and any(out.iterdir()):
-        raise checks.OptionError(f"--out {out}: already holds files; route writes a new RUN dataset, choose "
-                                 "another folder")
+    if out is not None:
+        # a RUN of the toolkit's is replaced only with --overwrite; anything else never
+        claim_output(out, overwrite=overwrite, option="--out", directory=True)
+
+
+def _route(hooks, primitive, error_map, max_error_mm, backend, truth, model, robot_file, seed, extrapolate):
+    """Load the robot, hooks, primitive and map; run the routing: (results, trials, primitive)."""
+    import pandas as pd
+
+    from ..experiments.error_map import ErrorMap
+    from ..experiments.grid import backend_option_names, controller_model, route_options
+    from ..experiments.routing import load_hooks, load_primitive, primitive_tag_layout, route
+    from ..physics.arm import Arm
+    from ..physics.fastarm import FastArm
+    from ..robot import Robot
+
     robot = Robot.load(robot_file)
     hook_list = load_hooks(hooks)
     prim = load_primitive(primitive)
@@ -75,8 +103,6 @@ def route_cmd(
     arm = FastArm(Arm(robot, controller_model(robot, str(model) if model else None)))
     # a simulated camera needs the hook board's tags (a real board is wherever it is): the
     # options go only to a backend that takes them (asked by capability, not by name)
-    from ..experiments.grid import backend_option_names, route_options
-
     known = backend_option_names(backend)
     wanted = {"tag_layout_m": primitive_tag_layout(prim)}
     options = {k: v for k, v in wanted.items() if known is None or k in known}
@@ -84,29 +110,31 @@ def route_cmd(
         options.update(route_options(backend, {"truth": str(truth)})[0])
     results, trials = route(hook_list, prim, emap, max_error_mm / 1e3, arm, backend=backend, robot=robot,
                             backend_options=options, seed=seed, extrapolate=extrapolate)
-    rows = [r.as_dict() for r in results]
-    payload = {"hooks": rows, "max_error_m": max_error_mm / 1e3, "backend": backend,
-               "all_success": all(r.success for r in results),
-               "measured_below_predicted": all(r.measured_e_m is not None and r.predicted_e_m is not None
-                                               and r.measured_e_m <= r.predicted_e_m for r in results)}
-    if out:
-        from ..experiments.trials import write_reference, write_trial
-        from ..io import provenance
+    return results, trials, prim
 
-        write_reference(out, "primitive", prim)
-        for r, tr in zip([r for r in results if r.status != "skipped"], trials):
-            row = {"trial_id": tr.trial_id, "pitch_deg": r.pitch_deg, "length_m": r.length_m,
-                   "speed_mm_s": r.speed_mm_s, "rep": 0, "seed": seed, "backend": backend, "status": tr.status,
-                   "reason": tr.reason, "reference_id": "primitive"}
-            write_trial(out, row, tr.samples, provenance=provenance([hooks, primitive], command="route"))
-        payload["run_dir"] = str(out)
-    if plot:
-        from ..experiments.routing_plots import plot_route
 
-        payload["plots"] = [str(p) for p in plot_route(results, trials, prim, plot)]
-    if json_out:
-        emit_json(payload)
-        return
+def _write_run(out: Path, overwrite: bool, results, trials, prim, backend: str, seed: int, hooks: Path,
+               primitive: Path) -> Path:
+    """The executed trajectories as one RUN, written whole (a temporary folder renamed into
+    place) and marked as the toolkit's: a later ``--overwrite`` may replace it, nothing else."""
+    import pandas as pd
+
+    from ..experiments.trials import write_run
+    from ..io import provenance
+
+    rows, samples = [], []
+    for r, tr in zip([r for r in results if r.status != "skipped"], trials):
+        rows.append({"trial_id": tr.trial_id, "pitch_deg": r.pitch_deg, "length_m": r.length_m,
+                     "speed_mm_s": r.speed_mm_s, "rep": 0, "seed": seed, "backend": backend, "status": tr.status,
+                     "reason": tr.reason, "reference_id": "primitive"})
+        if tr.samples is not None and len(tr.samples):
+            samples.append(tr.samples.assign(trial_id=tr.trial_id))
+    frame = pd.concat(samples, ignore_index=True) if samples else pd.DataFrame({"trial_id": []})
+    return write_run(out, pd.DataFrame(rows), frame, {"primitive": prim},
+                     provenance=provenance([hooks, primitive], command="route"), overwrite=overwrite, kind="route")
+
+
+def _print_table(results, payload: dict, backend: str, max_error_mm: float) -> None:
     t = Table(title=f"cable routing on {backend}: ē = {max_error_mm:g} mm (paper Table I)")
     for col in ("hook", "θ2 (°)", "d3 (m)", "s* (mm/s)", "e (mm)", "e_meas (mm)", "success"):
         t.add_column(col, justify="right")

@@ -353,6 +353,10 @@ CASES = [
     ("route-out-is-file", ["route", "--out", "{D}/afile.txt"], "--out", []),
     ("route-out-not-empty", ["route", "--out", "{T}/R"], "--out", ["R/precious.txt"]),
     ("route-plot-is-file", ["route", "--plot", "{D}/afile.txt"], "--plot", []),
+    # a RUN of the toolkit's is replaced only with --overwrite; a user's folder never, even with it
+    ("route-out-own-run", ["route", "--out", "{T}/R"], "--overwrite",
+     ["R/.longreach-run=copy:{D}/RUN/.longreach-run", "R/trials.parquet=copy:{D}/RUN/trials.parquet"]),
+    ("route-out-users-overwrite", ["route", "--out", "{T}/R", "--overwrite"], "never replaced", ["R/precious.txt"]),
     # ---- doctor
     ("doctor-robot-missing", ["doctor", "--robot", "{T}/nope.toml"], "nope.toml", []),
     # ---- measure-poses

@@ -57,6 +57,20 @@ def test_route_cli_json_and_outputs(giraf, tmp_path):
     assert out["hooks"][0]["hook"] == "3" and out["all_success"]
     assert out["hooks"][0]["speed_mm_s"] == pytest.approx(70.0, abs=0.5)
     assert (tmp_path / "run" / "trials.parquet").is_file()
+    from longreach.experiments.trials import read_run
+
+    trials, samples = read_run(tmp_path / "run")
+    assert len(trials) == 1 and trials["status"].tolist() == ["ok"]
+    assert len(samples) == trials["n_samples"].sum() > 100 and set(samples["trial_id"]) == set(trials["trial_id"])
+    # its own RUN: refused without --overwrite (nothing touched), replaced with it
+    again = ["route", "--hooks", str(hooks), "--out", str(tmp_path / "run"), "--json"]
+    before = (tmp_path / "run" / "trials.parquet").read_bytes()
+    res = runner.invoke(app, again)
+    assert res.exit_code == 2 and "--overwrite" in res.stderr, res.output
+    assert (tmp_path / "run" / "trials.parquet").read_bytes() == before
+    res = runner.invoke(app, again + ["--overwrite", "--seed", "1"])
+    assert res.exit_code == 0, res.output
+    assert read_run(tmp_path / "run")[0]["seed"].tolist() == [1]
 
 
 @pytest.mark.parametrize("content,needle", [
