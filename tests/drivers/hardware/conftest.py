@@ -18,7 +18,7 @@ HANG_S = 60
 
 @pytest.fixture(scope="session", autouse=True)
 def _kernels_compiled(robot_file):
-    """The numba kernels of the trial loop (FK + Jacobian, the damped solve, the deflection
+    """The numba kernels of the trial loop (FK + Jacobian, the damped solves, the deflection
     table) compiled before any test's hang timer starts: on a loaded machine a cold cache
     (a fresh clone) takes over a minute to compile them, which is no hang (the first
     end-to-end test of a fresh checkout used to be ended by the timer there)."""
@@ -26,6 +26,7 @@ def _kernels_compiled(robot_file):
 
     from longreach.control.task import ControlGains, resolved_rates
     from longreach.experiments.grid import controller_model
+    from longreach.kinematics.fast import damped_solve
     from longreach.physics.arm import Arm
     from longreach.physics.fastarm import FastArm
     from longreach.robot import Robot
@@ -33,8 +34,9 @@ def _kernels_compiled(robot_file):
     robot = Robot.load(robot_file)
     arm = FastArm(Arm(robot, controller_model(robot, None)))
     q = np.ascontiguousarray(((np.asarray(robot.lower, float) + np.asarray(robot.upper, float)) / 2)[None, :])
-    arm.fk_and_jacobian(q)
+    _, J = arm.fk_and_jacobian(q)
     resolved_rates(arm, q, np.zeros((1, 3)), np.zeros((1, 3)), ControlGains())
+    damped_solve(np.ascontiguousarray(J[0]), np.zeros(6), 1e-3, 1e-2)  # the square's IK (control.reference)
 
 
 @pytest.fixture(autouse=True)

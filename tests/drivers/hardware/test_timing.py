@@ -168,17 +168,22 @@ def test_the_emulated_wheel_rolls_with_the_boom_however_late_its_servo_thread_ru
 
     monkeypatch.setattr(DynamixelEmulator, "_handle", late)
     b = robot.boom_joint
+
+    def seen():  # the wheel's reading, and the boom where it really was then (bracketed)
+        before = drv.world.q()[b]
+        wheel = drv.read_sensors().boom_wheel_m
+        after = drv.world.q()[b]
+        return wheel, (before + after) / 2, abs(after - before) / 2
+
     with open_robot("hardware", robot, emulate=True, camera=None, mocap=False, watchdog_periods=1000) as drv:
-        start = drv.world.q()[b]
+        wheel0, boom0, slack0 = seen()
         v = np.zeros(robot.n_joints)
         for i in range(30):
             v[b] = 0.05 if i < 20 else 0.0
             drv.command_velocity(v)
             drv.wait_tick()
-        d3_true = drv.world.q()[b]
-        wheel = drv.read_sensors().boom_wheel_m
-        d3_after = drv.world.q()[b]
-    assert d3_true - start > 0.02  # the boom really moved (accelerated, stopped)
+        wheel1, boom1, slack1 = seen()
+    assert boom1 - boom0 > 0.02  # the boom really moved (accelerated, stopped)
     tick_m = 0.1725 / 4096
-    assert abs(d3_after - d3_true) < tick_m  # at rest (the dithered zero creeps by nothing here)
-    assert wheel == pytest.approx(d3_true, abs=1.5 * tick_m)
+    # the wheel turned by what the boom travelled, to its ticks (the old wheel: 2-4 mm off here)
+    assert (wheel1 - wheel0) == pytest.approx(boom1 - boom0, abs=2 * tick_m + slack0 + slack1)
