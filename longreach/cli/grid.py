@@ -16,31 +16,18 @@ EXIT_STOPPED = 1  # --on-fault stop ended the run early (bad input stays 2)
 
 
 def _parse_options(items: list[str]) -> dict:
-    out = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            from ..errors import ConfigError
+    """``--option KEY=VALUE`` items → {KEY: value} (``drivers.registry.parse_options``)."""
+    from ..drivers.registry import parse_options
 
-            raise ConfigError(f"--option '{item}' must look like KEY=VALUE (sim: a [plant] field of the truth "
-                              f"file; hardware: e.g. emulate=true, can_channel=can1)")
-        v = value.strip()
-        if v.lower() in ("true", "false"):
-            out[key.strip()] = v.lower() == "true"
-            continue
-        try:
-            out[key.strip()] = [float(x) for x in v.strip("[]").split(",")] if "," in v else float(v)
-        except ValueError:
-            out[key.strip()] = v
-    return out
+    return parse_options(items)
 
 
 def _check_truth(backend: str, truth: Optional[Path]) -> None:
     """--truth must exist for a backend that reads it (the sim); another backend ignores it."""
-    from ..experiments.grid import backend_option_names
+    from ..drivers.registry import option_names
     from . import checks
 
-    known = backend_option_names(backend)
+    known = option_names(backend)
     if truth is not None and (known is None or "truth" in known):
         checks.input_file("--truth", truth, "truth file")
 
@@ -49,7 +36,8 @@ def _check_truth(backend: str, truth: Optional[Path]) -> None:
 def run_grid_cmd(
     spec: Path = typer.Option(DEFAULT_GRID, "--spec", help="grid spec TOML (default experiments/grid_375.toml)"),
     out: Path = typer.Option(..., "--out", help="RUN directory (trials.parquet, samples/, references/, run.toml)"),
-    backend: str = typer.Option("sim", "--backend", help="robot backend: sim (default) or hardware"),
+    backend: str = typer.Option("sim", "--backend", help="robot backend: sim (default), emulated, hardware, "
+                                 "or one a package registers (entry points longreach.backends)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file (what the plant really is; "
                                          "default the paper's robot)"),
     model: Optional[Path] = typer.Option(None, "--model", help="calibration the controller believes "

@@ -5,14 +5,18 @@ before every command, the safe stop, idempotent shutdown, the context manager �
 and each backend fills a few private hooks (``_enable``, ``_read_state``,
 ``_read_sensors``, ``_send_velocity``, ``_wait_tick``, ``_stop``, ``_shutdown``).
 The trial loop only ever talks to ``RobotDriver``; it never asks which backend it
-drives. Backends are registered by name and imported lazily, so a missing vendor
-SDK never breaks the rest.
+drives. What a backend can do beyond that is declared here with its default
+(``supports_batch``, ``supports_design``, ``supports_payload``, ``file_options``,
+``option_names``, ``design_model``, ``set_payload``): the runner asks these, never a
+backend's name. Backends are registered by name in ``registry`` (and by other packages
+through the ``longreach.backends`` entry-point group) and imported lazily, so a missing
+vendor SDK never breaks the rest.
 """
 
 from __future__ import annotations
 
 import abc
-import importlib
+import inspect
 import logging
 from dataclasses import dataclass, field
 
@@ -22,12 +26,6 @@ from ..errors import ConfigError, HardwareError
 from ..robot import Robot
 
 log = logging.getLogger(__name__)
-
-BACKENDS: dict[str, str] = {
-    "sim": "longreach.drivers.sim:SimRobot",
-    "hardware": "longreach.drivers.hardware:HardwareRobot",
-}
-
 
 @dataclass
 class JointState:
@@ -70,6 +68,42 @@ class RobotDriver(abc.ABC):
     #: what a trial records as ground truth: "mocap" (``Sensors.mocap_m``, a motion-capture
     #: stream, real or simulated) or "camera" (a robot without one: its fused camera pose)
     ground_truth: str = "mocap"
+
+    # ---- capabilities (what the runner and the experiments ask; a backend overrides) -----------
+    #: ``batch=B`` in the constructor steps B robots in lockstep (every array gains an axis B)
+    supports_batch: bool = False
+    #: ``design={"g_m_s2": …, "end_mass_kg": …, "EI_scale": …}`` in the constructor changes the
+    #: robot itself (and ``design_model`` says how the controller's model changes with it)
+    supports_design: bool = False
+    #: ``set_payload(load_n)`` hangs a static tip load (else a person does, by hand)
+    supports_payload: bool = False
+    #: options whose value is a file the run depends on (recorded with its sha256 in run.toml)
+    file_options: tuple[str, ...] = ()
+
+    @classmethod
+    def option_names(cls) -> frozenset | None:
+        """The options the constructor takes (None: any keyword). ``run-grid --option`` routes
+        only these here. Default: the constructor's keyword arguments."""
+        params = inspect.signature(cls.__init__).parameters
+        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            return None
+        return frozenset(params) - {"self", "robot"}
+
+    @classmethod
+    def design_model(cls, model, design: dict):
+        """The controller's model of a robot of ``design`` (a backend with ``supports_design``)."""
+        if not design:
+            return model
+        raise ConfigError(f"backend '{cls.backend}' cannot change the robot's design ({', '.join(design)})")
+
+    @classmethod
+    def backend_for(cls, options: dict) -> str | None:
+        """Another registered backend that should run with these ``options`` (None: this one)."""
+        return None
+
+    def set_payload(self, load_n: float) -> None:
+        """Hang ``load_n`` (N) at the tip (a backend with ``supports_payload``)."""
+        raise ConfigError(f"{self.backend}: cannot hang a payload (a person hangs it on the robot)")
 
     def __init__(self, robot: Robot, period_s: float = 0.01):
         self.robot = robot
@@ -196,13 +230,7 @@ class RobotDriver(abc.ABC):
 
 
 def open_robot(backend: str, robot: Robot, **options) -> RobotDriver:
-    """Make the driver registered as ``backend`` (not yet enabled: use ``with``)."""
-    target = BACKENDS.get(backend)
-    if target is None:
-        raise ConfigError(f"unknown backend '{backend}' (available: {', '.join(BACKENDS)})")
-    module, _, cls = target.partition(":")
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as exc:
-        raise ConfigError(f"backend '{backend}' cannot be loaded: {exc}") from None
-    return getattr(mod, cls)(robot, **options)
+    """Make the driver registered as ``backend`` (not yet enabled: use ``with``); see ``registry``."""
+    from .registry import open_robot as _open
+
+    return _open(backend, robot, **options)

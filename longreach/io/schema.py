@@ -12,6 +12,7 @@ reader then parses the (now well-formed) dict as before. Kinds:
     speed_hooks  pick-speed's [[hooks]] tables
     design    a simulate design: [deflection] [vibration] [poses]
     camera    camera intrinsics written by calibrate-camera: [camera]
+    run       a RUN's run.toml (run-grid; schema_run.py)
 
 The schemas are pydantic models that forbid unknown keys, take TOML's types strictly (a
 string where a number belongs is an error, an integer is a number) and refuse nan/inf.
@@ -460,9 +461,15 @@ RobotFile.model_rebuild()  # its [camera] table is defined below it
 _SCHEMAS = {
     "robot": lambda: RobotFile, "model": _model_file, "grid": _grid_file, "mapping": lambda: MappingFile,
     "hooks": lambda: HooksFile, "speed_hooks": lambda: SpeedHooksFile, "design": lambda: DesignFile,
-    "camera": lambda: CameraFile,
+    "camera": lambda: CameraFile, "run": lambda: _run_file(),
 }
 _CACHE: dict[str, type[BaseModel]] = {}
+
+
+def _run_file():
+    from .schema_run import run_file
+
+    return run_file()
 
 
 def schema(kind: str) -> type[BaseModel]:

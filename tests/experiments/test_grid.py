@@ -200,17 +200,14 @@ def test_cli_boom_test(tmp_path):
 def test_a_backend_without_lockstep_batches_runs_the_same_trials(tmp_path, monkeypatch):
     """The runner and trial loop only use the driver interface: a one-robot backend (as the
     hardware is) runs the chunk's trials one by one and gets the same numbers."""
-    import longreach.drivers.base as base
-    import longreach.experiments.grid as grid
+    import longreach.drivers.registry as registry
     from longreach.drivers.sim import SimRobot
 
     class OneRobot(SimRobot):
         backend = "one"
         supports_batch = False
 
-    real = grid._driver_class
-    monkeypatch.setitem(base.BACKENDS, "one", "tests:OneRobot")
-    monkeypatch.setattr(grid, "_driver_class", lambda name: OneRobot if name == "one" else real(name))
+    monkeypatch.setitem(registry.BACKENDS, "one", OneRobot)
     spec = GridSpec.load(tiny(tmp_path))
     run_grid(spec, tmp_path / "sim", seed=2)
     run_grid(spec, tmp_path / "one", seed=2, backend="one")

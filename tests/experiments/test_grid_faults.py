@@ -6,8 +6,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-import longreach.drivers.base as base
-import longreach.experiments.grid as grid
+import longreach.drivers.registry as registry
 from longreach.drivers.sim import SimRobot
 from longreach.errors import ConfigError
 from longreach.experiments import trials as trials_io
@@ -26,9 +25,7 @@ class OneRobot(SimRobot):
 
 @pytest.fixture
 def one_robot(monkeypatch):
-    real = grid._driver_class
-    monkeypatch.setitem(base.BACKENDS, "one", "tests:OneRobot")
-    monkeypatch.setattr(grid, "_driver_class", lambda name: OneRobot if name == "one" else real(name))
+    monkeypatch.setitem(registry.BACKENDS, "one", OneRobot)
 
 
 def spec():
@@ -117,9 +114,7 @@ def test_a_run_that_cannot_start_leaves_no_run_behind(tmp_path, monkeypatch):
         def _enable(self):
             raise HardwareError("CAN: cannot open interface 'socketcan' channel 'can0'")
 
-    real = grid._driver_class
-    monkeypatch.setitem(base.BACKENDS, "unplugged", "tests:Unplugged")
-    monkeypatch.setattr(grid, "_driver_class", lambda name: Unplugged if name == "unplugged" else real(name))
+    monkeypatch.setitem(registry.BACKENDS, "unplugged", Unplugged)
     with pytest.raises(HardwareError, match="can0"):
         run_grid(spec(), tmp_path / "run", backend="unplugged")
     assert not (tmp_path / "run").exists()  # a second try needs no --resume

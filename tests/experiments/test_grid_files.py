@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 
 from longreach.cli import app
 from longreach.errors import ConfigError, DataError, HardwareError
-from longreach.experiments import grid as grid_mod
+from longreach.experiments import gridchunk
 from longreach.experiments import trials as trials_io
 from longreach.experiments.grid import GridSpec, run_grid
 from longreach.io import atomic_write_text, save_toml, write_parquet
@@ -140,7 +140,7 @@ def test_a_failed_start_leaves_a_folder_as_it_was(tmp_path, monkeypatch):
         raise HardwareError("hardware: no motor answered on can0")
         yield  # pragma: no cover
 
-    monkeypatch.setattr(grid_mod, "iter_chunk", no_robot)
+    monkeypatch.setattr(gridchunk, "iter_chunk", no_robot)
     empty = tmp_path / "empty"
     empty.mkdir()
     with pytest.raises(HardwareError):

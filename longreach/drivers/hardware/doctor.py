@@ -179,11 +179,11 @@ def check_mocap(cfg: HardwareConfig, client_factory=None) -> Check:
 
 def run_checks(robot, emulate: bool = False, probe_motors: bool = False, **overrides) -> list[Check]:
     """Every check against the robot file's devices, or against the emulators."""
-    from .robot import HardwareRobot
+    from ..registry import open_robot
 
     # one rendered frame: the emulated camera check runs the real detector on an image
-    drv = HardwareRobot(robot, emulate=emulate, emulate_camera="render",
-                        **{k: v for k, v in overrides.items() if v is not None})
+    drv = open_robot("hardware", robot, emulate=emulate, emulate_camera="render",
+                     **{k: v for k, v in overrides.items() if v is not None})
     try:
         factory = None
         if emulate:

@@ -20,10 +20,11 @@ safety limit — all go one way: zero velocity on every joint, held ``stop_hold_
 motor mode exited, the wrist's torque policy applied, ``fault`` set to the reason,
 and the ``HardwareError`` raised to the trial loop, which marks the trial failed.
 
-``HardwareRobot(robot, emulate=True)`` runs the very same code against the emulators
-of ``longreach.drivers.hardware.emulators`` (virtual CAN bus, pty Dynamixels, a
-camera and a NatNet stream that see the emulated robot through its kinematics:
-``emulators.world.EmulatedWorld``): ``driver.emulators`` holds them for fault
+The ``emulated`` backend (``longreach.drivers.emulated``; ``open_robot("hardware", robot,
+emulate=True)`` too) runs the very same code against the emulators of
+``longreach.drivers.hardware.emulators`` (virtual CAN bus, pty Dynamixels, a camera and a
+NatNet stream that see the emulated robot through its kinematics), handed in as
+``devices=`` — this module never imports them: ``driver.emulators`` holds them for fault
 injection. ``prepare_trial(task_frame=…)`` places the emulated tag board where the
 trial expects it (a real robot's board is where the operator put it).
 ``emulate_camera = "project"`` (default) hands the detector the tag corners projected
@@ -47,7 +48,6 @@ import gc
 import logging
 import threading
 import time
-import uuid
 
 import numpy as np
 
@@ -61,8 +61,6 @@ from .priority import check_policy
 from .safety import SafetyLimits, Watchdog
 
 log = logging.getLogger(__name__)
-
-EMULATED_TIMEOUT_S = 0.3  # how long an emulated device may take to answer (see _start_emulators)
 
 OVERRIDES = {"can_interface", "can_channel", "can_protocol", "serial_port", "baudrate", "start_d3_m",
              "mocap_server", "watchdog_periods"}
@@ -89,9 +87,17 @@ def _flag(value, name: str):
 class HardwareRobot(RobotDriver):
     backend = "hardware"
 
+    @classmethod
+    def backend_for(cls, options: dict) -> str | None:
+        """``emulate=true``: the ``emulated`` backend runs (this driver on emulated devices)."""
+        return "emulated" if _flag(options.get("emulate", False), "emulate") else None
+
     def __init__(self, robot, period_s: float | None = None, *, emulate: bool = False, camera="config",
                  mocap="auto", mocap_frame: str = "task", mocap_client_factory=None, config: dict | None = None,
-                 emulate_camera: str = "project", priority: str = "rr", **options):
+                 emulate_camera: str = "project", priority: str = "rr", devices=None, **options):
+        if _flag(emulate, "emulate") and devices is None:
+            raise ConfigError("hardware backend: emulate=true is the 'emulated' backend "
+                              "(open_robot('hardware', …) or --backend emulated starts it)")
         unknown = set(options) - OVERRIDES
         if unknown:
             raise ConfigError(f"hardware backend: unknown option(s) {', '.join(sorted(unknown))} "
@@ -102,7 +108,8 @@ class HardwareRobot(RobotDriver):
                                                   **{k: v for k, v in options.items() if v is not None})
         super().__init__(robot, self.cfg.period_s)
         self.safety = SafetyLimits.from_robot(robot, self.cfg.safety)
-        self.emulate = bool(_flag(emulate, "emulate"))
+        self._devices = devices  # devices handed in (the emulated backend's), started at the first enable
+        self.emulate = devices is not None
         if emulate_camera not in ("render", "project"):
             raise ConfigError(f"hardware backend: emulate_camera must be 'render' or 'project', not {emulate_camera!r}")
         self.emulate_camera = emulate_camera
@@ -123,7 +130,6 @@ class HardwareRobot(RobotDriver):
                                   f"base_from_body_m (the pose of the robot base in the base body's frame; "
                                   f"base_body = the rigid body fixed to the base, default the table body)")
         self.mocap_client_factory = mocap_client_factory
-        self.supports_payload = self.emulate  # the emulated world hangs a payload; a person does on the robot
         self.world = None
         self._referenced = False  # spool and wheel counts tied to the boom coordinate (first enable)
         self._rebase = True  # restart the tick schedule at the next tick (after a stop)
@@ -175,67 +181,13 @@ class HardwareRobot(RobotDriver):
 
     # ---- emulation ------------------------------------------------------------------------
     def _start_emulators(self) -> None:
-        from .emulators.ak_motor import AKMotorEmulator
-        from .emulators.dynamixel import DynamixelEmulator
-
-        cfg = self.cfg
-        channel = f"longreach-emulated-{uuid.uuid4().hex[:8]}"
-        cfg.can.interface, cfg.can.channel = "virtual", channel
-        # the emulated devices answer from threads of this process, which wait for the GIL behind
-        # the controller, the camera and the NatNet stream, and for a core on a loaded machine
-        # (measured on a shared 2-core box at load 8-12: CAN replies up to 0.26 s, Dynamixel
-        # statuses 0.09 s, NatNet frames 1 s apart): a real device answers in a millisecond or
-        # two, an emulated one gets EMULATED_TIMEOUT_S before it counts as silent
-        cfg.can.timeout_s = max(cfg.can.timeout_s, EMULATED_TIMEOUT_S)
-        cfg.dynamixel.timeout_ms = max(cfg.dynamixel.timeout_ms, EMULATED_TIMEOUT_S * 1e3)
-        self.emulators["ak"] = {
-            j.name: AKMotorEmulator(channel, j.id, cfg.can.models[j.model], cfg.can.protocol).start()
-            for j in cfg.ak_joints}
-        modes = {cfg.wheel.id: 4} if cfg.wheel.id is not None else {}
-        if cfg.dxl_ids:
-            dx = DynamixelEmulator(ids=cfg.dxl_ids, modes=modes).start()
-            self.emulators["dynamixel"] = dx
-            cfg.dynamixel.port = dx.port
-            spool = [j for j in cfg.ak_joints if j.prismatic and j.mode == "velocity"]
-            if spool and cfg.wheel.id is not None:
-                # the boom turns the wheel: boom speed = spool speed · m_per_rad (no blossoming)
-                emu, j = self.emulators["ak"][spool[0].name], spool[0]
-                k = j.sign * j.m_per_rad * cfg.wheel.sign / cfg.wheel.m_per_rev * 60.0 / 0.229
-                dx.follow(cfg.wheel.id, lambda: emu.v * k)
-        from .emulators.world import EmulatedWorld
-
-        self.world = EmulatedWorld(self.robot, cfg, self.emulators["ak"], self.emulators.get("dynamixel"),
-                                   mocap_frame=self.mocap_frame)
-        if cfg.camera.source is not None and cfg.camera.tags:
-            from .apriltag import TagBoard
-            from .emulators.camera import ProjectedTags, SyntheticCamera
-
-            cam = cfg.camera
-            if cam.K is None:
-                raise ConfigError(f"{cfg.where}.camera: emulating the camera needs its intrinsics K")
-            cam.dist = np.zeros(5)  # the emulated lens is an ideal pinhole
-            board = TagBoard.from_config(cam.tags)
-            size = (cam.width or int(2 * cam.K[0, 2] + 1), cam.height or int(2 * cam.K[1, 2] + 1))
-            kind = SyntheticCamera if self.emulate_camera == "render" else ProjectedTags
-            self.emulators["camera"] = kind(cam.K, size, board, self.world.T_board_cam, clock=self.clock)
-        if self.use_mocap and self.mocap_client_factory is None:
-            from .emulators.natnet import FakeNatNetClient
-
-            fake = FakeNatNetClient(self.world.mocap_bodies)
-            self.emulators["mocap"] = fake
-            self.mocap_client_factory = lambda _cfg: fake
+        """Start the devices handed in (``devices=``: the ``emulated`` backend's emulators)."""
+        if self._devices is not None:
+            self._devices.start(self)
 
     def _stop_emulators(self) -> None:
-        for name, emu in list(self.emulators.items()):
-            items = emu.values() if isinstance(emu, dict) else [emu]
-            for e in items:
-                for m in ("stop", "release", "shutdown"):
-                    if hasattr(e, m):
-                        try:
-                            getattr(e, m)()
-                        except Exception as exc:
-                            log.debug("stopping emulator %s: %s", name, exc)
-                        break
+        if self._devices is not None:
+            self._devices.stop(self)
         self.emulators.clear()
         self.world = None
 

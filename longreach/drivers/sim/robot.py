@@ -66,6 +66,7 @@ class SimRobot(RobotDriver):
     supports_batch = True  # ``batch=B``: B robots in lockstep
     supports_design = True  # ``design={"g_m_s2": 1.62, "end_mass_kg": …, "EI_scale": …}``
     supports_payload = True  # ``set_payload(load_n)``
+    file_options = ("truth",)  # the truth file: recorded with its sha256 in a RUN's run.toml
 
     def __init__(self, robot: Robot, truth=None, seed: int = 0, batch: int | None = None,
                  period_s: float = 0.01, q_start=None, task_frame=None, design: dict | None = None,
@@ -96,6 +97,16 @@ class SimRobot(RobotDriver):
         """Every option the constructor takes: its arguments and the ``[plant]`` fields."""
         args = set(inspect.signature(cls.__init__).parameters) - {"self", "robot", "plant_options"}
         return frozenset(args | {f.name for f in fields(PlantParams)})
+
+    @classmethod
+    def design_model(cls, model, design: dict):
+        """The controller's model of a robot of ``design``: the same scaling the plant's
+        truth gets (``truth.scale_model``: g, end mass, EI)."""
+        from .truth import scale_model
+
+        if not design:
+            return model
+        return scale_model(model, design.get("g_m_s2"), design.get("end_mass_kg"), design.get("EI_scale"))
 
     def set_payload(self, load_n: float) -> None:
         """A static load (N) at the tip from now on (the plant's quasi-static deflection)."""

@@ -1,0 +1,176 @@
+"""Where a grid's chunks run: serially, on local processes (``workers``) or on a Dask cluster.
+
+Each executor is a generator of ``(chunk index, [finished (trial row, samples)])`` in the
+order they finish, closed early when the run stops (Ctrl-C, ``--on-fault stop``, an
+error): the serial one shuts the open driver down there and then, the others cancel what
+is queued. ``on_motion(trial_id, seconds)`` hears the lap motion of running trials between
+finished ones — from the chunk in this process, or from the workers through a queue
+(a ``multiprocessing`` manager queue, a ``distributed.Queue``) read by a thread here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue as queue_mod
+import threading
+import time
+
+from ..errors import ConfigError
+from . import gridchunk
+from .gridchunk import run_chunk
+
+
+def _serial(ctx, chunks, on_motion=None):
+    for i, ch in enumerate(chunks):
+        # closed at once when the run stops early: the open driver shuts down there and then
+        with contextlib.closing(gridchunk.iter_chunk(ctx, ch, on_motion)) as batches:
+            for batch in batches:
+                yield i, batch
+
+
+def _quiet_worker() -> None:
+    """Worker start-up: Ctrl-C is the parent's to handle (it cancels, keeps what finished
+    and ends the workers), so a worker neither dies of it nor prints a traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+@contextlib.contextmanager
+def _ctrl_c_deferred():
+    """Hold a Ctrl-C back (yielded list: non-empty if one came) while worker processes start.
+
+    The main thread blocks SIGINT (its children inherit the block) and, because the
+    kernel then hands a Ctrl-C to another thread of the process (numpy's BLAS threads),
+    Python's handler is swapped for one that only notes it."""
+    import signal
+
+    interrupted: list = []
+    main = threading.current_thread() is threading.main_thread()
+    old_handler = signal.signal(signal.SIGINT, lambda *_: interrupted.append(1)) if main else None
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield interrupted
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        if main:
+            signal.signal(signal.SIGINT, old_handler)
+
+
+@contextlib.contextmanager
+def _listening(get, on_motion):
+    """A thread handing ``get(timeout)``'s (trial_id, seconds) events to ``on_motion`` until
+    the block ends (none if ``on_motion`` is None)."""
+    stop = threading.Event()
+
+    def listen():
+        while not stop.is_set():
+            try:
+                key, seconds = get(0.2)
+            except (queue_mod.Empty, TimeoutError):
+                continue
+            except Exception:  # the queue went away (the run is ending): progress is a courtesy
+                return
+            on_motion(key, seconds)
+
+    thread = None
+    if on_motion is not None:
+        thread = threading.Thread(target=listen, name="run-grid-progress", daemon=True)
+        thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if thread is not None:
+            thread.join(timeout=2.0)
+
+
+def _processes(ctx, chunks, workers, on_motion=None):
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    spawn = mp.get_context("spawn")
+    manager = events = None
+    with _ctrl_c_deferred() as interrupted:
+        if on_motion is not None:  # the workers' progress events (the manager, too, leaves Ctrl-C to us)
+            manager = spawn.Manager()
+            events = manager.Queue()
+        # the workers are spawned here with SIGINT blocked: they start with it blocked (the mask
+        # survives exec) until _quiet_worker ignores it, so a Ctrl-C while they import cannot
+        # kill them with a traceback, nor interrupt a spawn before the child got its data
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=spawn, initializer=_quiet_worker)
+        futs = {pool.submit(run_chunk, ctx, ch, events): i for i, ch in enumerate(chunks)}
+    seen = set()
+    try:
+        with _listening(lambda t: events.get(timeout=t), on_motion):
+            if interrupted:
+                raise KeyboardInterrupt
+            yield from _as_completed(futs, seen)
+    finally:
+        _end_pool(pool, futs, seen)
+        if manager is not None:
+            manager.shutdown()
+
+
+def _as_completed(futs, seen):
+    import concurrent.futures as cf
+
+    try:
+        for f in cf.as_completed(futs):
+            seen.add(f)
+            yield futs[f], f.result()
+    except KeyboardInterrupt:
+        # chunks that finished while we were waiting are kept: hand them over before stopping
+        for f in futs:
+            if f not in seen and f.done() and not f.cancelled() and f.exception() is None:
+                seen.add(f)
+                yield futs[f], f.result()
+        raise
+
+
+def _end_pool(pool, futs, seen) -> None:
+    if len(seen) == len(futs):
+        pool.shutdown(wait=True)
+        return
+    # stopped early (Ctrl-C, --on-fault stop, an error): running chunks are abandoned
+    workers_alive = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers_alive:
+        proc.terminate()
+
+
+def _dask(ctx, chunks, address, on_motion=None):
+    try:
+        from distributed import Client, Queue, as_completed
+    except ImportError:
+        raise ConfigError("--scheduler needs dask.distributed: pip install 'longreach[cluster]'") from None
+    try:
+        client = Client(address, timeout=10)
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    tag = f"{os.getpid()}-{time.time_ns()}"
+    try:
+        events = Queue(f"longreach-progress-{tag}", client=client) if on_motion is not None else None
+        futs = [client.submit(run_chunk, ctx, ch, events, pure=False, key=f"longreach-chunk-{i}-{tag}")
+                for i, ch in enumerate(chunks)]
+        index = {f.key: i for i, f in enumerate(futs)}
+        with _listening(lambda t: events.get(timeout=t), on_motion):
+            try:
+                for f in as_completed(futs):
+                    yield index[f.key], f.result()
+            except BaseException:
+                client.cancel(futs)
+                raise
+    finally:
+        client.close()
+
+
+def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None):
+    """The generator of finished chunks for this run (see the module)."""
+    if scheduler:
+        return _dask(ctx, chunks, scheduler, on_motion)
+    if workers > 1 and len(chunks) > 1:
+        return _processes(ctx, chunks, workers, on_motion)
+    return _serial(ctx, chunks, on_motion)

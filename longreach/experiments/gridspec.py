@@ -1,0 +1,197 @@
+"""A grid spec and its trials (paper §VI): axes, design axes, seeds, chunks.
+
+A grid spec (``experiments/grid_375.toml``) names the axes of the experiment —
+``pitch_deg × length_m × speed_mm_s × repetitions`` and optional design axes
+(``g_m_s2``, ``end_mass_kg``, ``EI_scale``) that change the robot itself — the
+reference path, the trial timing, controller settings and the batch size. Every
+trial gets an id from its condition and a seed derived from the run seed and that
+id alone, so a trial's numbers never depend on which other trials ran, in which
+order, on how many workers, or how often the run was interrupted.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..control.reference import densify, square_points
+from ..control.task import ControlGains
+from ..control.trial import TrialTiming
+from ..errors import ConfigError
+from ..io import load_toml
+from ..io.schema import validate
+
+DESIGN_AXES = ("g_m_s2", "end_mass_kg", "EI_scale")
+REFERENCE_ID = "square"
+MAX_TRIALS = 100_000  # 267× the paper's grid: beyond it a spec is a typo (repetitions = 1e9), not a plan
+
+
+@dataclass(frozen=True)
+class Trial:
+    trial_id: str
+    pitch_deg: float
+    length_m: float
+    speed_mm_s: float
+    rep: int
+    seed: int
+    design: tuple = ()  # ((axis, value), ...)
+
+    def row(self) -> dict:
+        return {"trial_id": self.trial_id, "pitch_deg": self.pitch_deg, "length_m": self.length_m,
+                "speed_mm_s": self.speed_mm_s, "rep": self.rep, "seed": self.seed, **dict(self.design)}
+
+
+@dataclass
+class GridSpec:
+    name: str
+    axes: dict  # pitch_deg, length_m, speed_mm_s → lists
+    repetitions: int
+    design: dict  # design axis → list of values
+    path: dict  # size_m, standoff_m, wrist_deg, laps
+    timing: TrialTiming
+    controller: dict
+    batch: int
+    source: str = ""
+    raw: dict = field(default_factory=dict)
+
+    @classmethod
+    def load(cls, path) -> "GridSpec":
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"{path}: grid spec not found")
+        return cls.from_dict(load_toml(path), str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "grid spec") -> "GridSpec":
+        validate("grid", data, source)  # longreach.io.schema: unknown keys, types, ranges
+        g = data.get("grid")
+        if not isinstance(g, dict):
+            raise ConfigError(f"{source}: missing [grid] table (pitch_deg, length_m, speed_mm_s, repetitions)")
+        axes = {}
+        for key in ("pitch_deg", "length_m", "speed_mm_s"):
+            vals = g.get(key)
+            if not isinstance(vals, list) or not vals:
+                raise ConfigError(f"{source}: [grid] {key} must be a non-empty list of numbers")
+            try:
+                axes[key] = [float(v) for v in vals]
+            except (TypeError, ValueError):
+                raise ConfigError(f"{source}: [grid] {key} must hold numbers, not {vals!r}") from None
+        if any(v <= 0 for v in axes["speed_mm_s"]):
+            raise ConfigError(f"{source}: [grid] speed_mm_s must be > 0")
+        reps = g.get("repetitions", 1)
+        if not isinstance(reps, int) or isinstance(reps, bool) or reps < 1:
+            raise ConfigError(f"{source}: [grid] repetitions must be an integer >= 1, not {reps!r}")
+        for key, vals in axes.items():
+            if not all(math.isfinite(v) for v in vals):
+                raise ConfigError(f"{source}: [grid] {key} must hold finite numbers, not {vals!r}")
+        design = {}
+        for key in DESIGN_AXES:
+            if key in g:
+                vals = g[key] if isinstance(g[key], list) else [g[key]]
+                try:
+                    design[key] = [float(v) for v in vals]
+                except (TypeError, ValueError):
+                    raise ConfigError(f"{source}: [grid] {key} must hold numbers") from None
+        n_trials = reps * math.prod(len(v) for v in axes.values()) * math.prod(len(v) for v in design.values())
+        if n_trials > MAX_TRIALS:
+            raise ConfigError(f"{source}: [grid] expands to {n_trials:,} trials (more than {MAX_TRIALS:,}); "
+                              "fewer values or repetitions, or split the grid into several specs")
+        unknown = set(g) - {"name", "pitch_deg", "length_m", "speed_mm_s", "repetitions", *DESIGN_AXES}
+        if unknown:
+            raise ConfigError(f"{source}: [grid] has unknown key(s) {sorted(unknown)} "
+                              f"(axes: pitch_deg, length_m, speed_mm_s, repetitions, {', '.join(DESIGN_AXES)})")
+        p = dict(data.get("path", {}))
+        if p.get("kind", "square") != "square":
+            raise ConfigError(f"{source}: [path] kind must be 'square'")
+        try:
+            path = {"size_m": float(p.get("size_m", 0.1)), "standoff_m": float(p.get("standoff_m", 0.278)),
+                    "wrist_deg": [float(x) for x in p.get("wrist_deg", [90.0, 120.0, 0.0])],
+                    "laps": _count(p.get("laps", 1))}
+        except (TypeError, ValueError):
+            raise ConfigError(f"{source}: [path] size_m, standoff_m must be numbers, wrist_deg three numbers, "
+                              "laps an integer") from None
+        if (not path["size_m"] > 0 or not math.isfinite(path["size_m"] + path["standoff_m"]) or path["laps"] < 1
+                or len(path["wrist_deg"]) != 3):
+            raise ConfigError(f"{source}: [path] needs size_m > 0, laps >= 1 and three wrist_deg")
+        t = data.get("trial", {})
+        try:
+            timing = TrialTiming(**{k: float(v) for k, v in t.items()})
+        except TypeError as exc:
+            raise ConfigError(f"{source}: [trial] {exc}") from None
+        controller = dict(data.get("controller", {}))
+        ControlGains().updated(**controller)  # validate now
+        run = data.get("run", {})
+        try:
+            batch = _count(run.get("batch", 75))
+        except (TypeError, ValueError):
+            batch = 0
+        if batch < 1:
+            raise ConfigError(f"{source}: [run] batch must be an integer >= 1, not {run.get('batch')!r}")
+        return cls(name=str(g.get("name", Path(source).stem)), axes=axes, repetitions=reps, design=design,
+                   path=path, timing=timing, controller=controller, batch=batch, source=source, raw=data)
+
+    def trials(self, seed: int) -> list[Trial]:
+        """Every trial in a fixed order (design, pitch, length, speed, rep), with its seed."""
+        out = []
+        dkeys = list(self.design)
+        for dvals in itertools.product(*[self.design[k] for k in dkeys]):
+            design = tuple(zip(dkeys, dvals))
+            suffix = "".join(f"_{_short(k)}{v:g}" for k, v in design)
+            for p, L, s in itertools.product(self.axes["pitch_deg"], self.axes["length_m"], self.axes["speed_mm_s"]):
+                for rep in range(self.repetitions):
+                    tid = f"p{p:g}_L{L:g}_s{s:g}_r{rep}{suffix}"
+                    out.append(Trial(tid, p, L, s, rep, trial_seed(seed, tid), design))
+        ids = [t.trial_id for t in out]
+        if len(set(ids)) != len(ids):
+            raise ConfigError(f"{self.source}: grid values collide in trial ids (repeated values on an axis?)")
+        return out
+
+    def chunks(self, trials: list[Trial]) -> list[list[Trial]]:
+        """Trials of one (design, speed) together, at most ``batch`` per chunk, in a fixed order."""
+        groups: dict = {}
+        for t in trials:
+            groups.setdefault((t.design, t.speed_mm_s), []).append(t)
+        out = []
+        for _, grp in groups.items():
+            for i in range(0, len(grp), self.batch):
+                out.append(grp[i:i + self.batch])
+        return out
+
+    def reference_points(self) -> np.ndarray:
+        return densify(square_points(self.path["size_m"], (0.0, 0.0, -self.path["standoff_m"])), 200)
+
+    def motion_time_s(self, trials: list[Trial] | None = None) -> float:
+        trials = self.trials(0) if trials is None else trials
+        per = 4 * self.path["size_m"] * self.path["laps"]
+        return float(sum(per / (t.speed_mm_s / 1000) for t in trials))
+
+
+def _count(value) -> int:
+    """An integer setting: 3 or 3.0, not 2.5, True or "3"."""
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+            or value != int(value)):
+        raise ValueError(value)
+    return int(value)
+
+
+def check_runner_options(workers: int = 1, limit: int | None = None) -> None:
+    """The runner's own numbers (``--workers``, ``--limit``), refused with the option's name."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1 (local worker processes), not {workers!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
+        raise ConfigError(f"--limit must be an integer >= 0 (at most this many missing trials), not {limit!r}")
+
+
+def _short(key: str) -> str:
+    return {"g_m_s2": "g", "end_mass_kg": "m", "EI_scale": "EI"}[key]
+
+
+def trial_seed(run_seed: int, trial_id: str) -> int:
+    """A trial's seed from the run seed and its id only (stable across Python versions)."""
+    ss = np.random.SeedSequence([int(run_seed) & 0xFFFFFFFF, zlib.crc32(trial_id.encode())])
+    return int(ss.generate_state(1, np.uint32)[0])
