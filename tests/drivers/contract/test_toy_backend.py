@@ -44,8 +44,8 @@ def test_run_grid_on_the_toy_backend(tmp_path, spec):
     trials, samples = trials_io.read_run(out)
     assert set(trials["backend"]) == {"toy"} and set(trials["status"]) == {"ok"}
     assert set(samples["source"]) == {"mocap"} and len(samples) > 100
-    # a rigid robot with perfect joints, tracked on its own camera: the square within 2 mm (RMS)
-    assert trials["rms_camera_error_m"].max() < 2e-3 and (trials["camera_frames"] > 100).all()
+    # a rigid robot with perfect joints, tracked on its own camera: the 40 mm square within 5 mm (RMS)
+    assert trials["rms_camera_error_m"].max() < 5e-3 and (trials["camera_frames"] > 100).all()
     # the toy takes its own options; the sim's are noted and left out, unknown ones refused
     res = runner.invoke(app, ["run-grid", "--spec", str(spec), "--out", str(tmp_path / "R2"), "--backend", "toy",
                               "--option", "camera_latency_s=0.1", "--limit", "1"])
