@@ -20,10 +20,11 @@ safety limit — all go one way: zero velocity on every joint, held ``stop_hold_
 motor mode exited, the wrist's torque policy applied, ``fault`` set to the reason,
 and the ``HardwareError`` raised to the trial loop, which marks the trial failed.
 
-``HardwareRobot(robot, emulate=True)`` runs the very same code against the emulators
-of ``longreach.drivers.hardware.emulators`` (virtual CAN bus, pty Dynamixels, a
-camera and a NatNet stream that see the emulated robot through its kinematics:
-``emulators.world.EmulatedWorld``): ``driver.emulators`` holds them for fault
+The ``emulated`` backend (``longreach.drivers.emulated``; ``open_robot("hardware", robot,
+emulate=True)`` too) runs the very same code against the emulators of
+``longreach.drivers.hardware.emulators`` (virtual CAN bus, pty Dynamixels, a camera and a
+NatNet stream that see the emulated robot through its kinematics), handed in as
+``devices=`` — this module never imports them: ``driver.emulators`` holds them for fault
 injection. ``prepare_trial(task_frame=…)`` places the emulated tag board where the
 trial expects it (a real robot's board is where the operator put it).
 ``emulate_camera = "project"`` (default) hands the detector the tag corners projected
@@ -59,7 +60,6 @@ from ..base import RobotDriver
 from .config import HardwareConfig, parse_hardware
 from .cubemars import AKBus, AKMotor
 from .dynamixel import (MODE_POSITION, DynamixelBus, EncoderWheel, ServoGroup, TICKS_PER_REV)
-from .emulated import EMULATED_TIMEOUT_S  # noqa: F401  (how long an emulated device may take to answer)
 from . import priority as _priority
 from .priority import check_policy
 from .readings import DeviceReadings
@@ -92,9 +92,17 @@ def _flag(value, name: str):
 class HardwareRobot(DeviceReadings, RobotDriver):
     backend = "hardware"
 
+    @classmethod
+    def backend_for(cls, options: dict) -> str | None:
+        """``emulate=true``: the ``emulated`` backend runs (this driver on emulated devices)."""
+        return "emulated" if _flag(options.get("emulate", False), "emulate") else None
+
     def __init__(self, robot, period_s: float | None = None, *, emulate: bool = False, camera="config",
                  mocap="auto", mocap_frame: str = "task", mocap_client_factory=None, config: dict | None = None,
-                 emulate_camera: str = "project", priority: str = "rr", **options):
+                 emulate_camera: str = "project", priority: str = "rr", devices=None, **options):
+        if _flag(emulate, "emulate") and devices is None:
+            raise ConfigError("hardware backend: emulate=true is the 'emulated' backend "
+                              "(open_robot('hardware', …) or --backend emulated starts it)")
         unknown = set(options) - OVERRIDES
         if unknown:
             raise ConfigError(f"hardware backend: unknown option(s) {', '.join(sorted(unknown))} "
@@ -105,7 +113,8 @@ class HardwareRobot(DeviceReadings, RobotDriver):
                                                   **{k: v for k, v in options.items() if v is not None})
         super().__init__(robot, self.cfg.period_s)
         self.safety = SafetyLimits.from_robot(robot, self.cfg.safety)
-        self.emulate = bool(_flag(emulate, "emulate"))
+        self._devices = devices  # devices handed in (the emulated backend's), started at the first enable
+        self.emulate = devices is not None
         if emulate_camera not in ("render", "project"):
             raise ConfigError(f"hardware backend: emulate_camera must be 'render' or 'project', not {emulate_camera!r}")
         self.emulate_camera = emulate_camera
@@ -126,7 +135,6 @@ class HardwareRobot(DeviceReadings, RobotDriver):
                                   f"base_from_body_m (the pose of the robot base in the base body's frame; "
                                   f"base_body = the rigid body fixed to the base, default the table body)")
         self.mocap_client_factory = mocap_client_factory
-        self.supports_payload = self.emulate  # the emulated world hangs a payload; a person does on the robot
         self.world = None
         self._referenced = False  # spool and wheel counts tied to the boom coordinate (first enable)
         self._rebase = True  # restart the tick schedule at the next tick (after a stop)
@@ -178,14 +186,15 @@ class HardwareRobot(DeviceReadings, RobotDriver):
 
     # ---- emulation (emulated.py) ---------------------------------------------------------
     def _start_emulators(self) -> None:
-        from .emulated import start_emulators
-
-        start_emulators(self)
+        """Start the devices handed in (``devices=``: the ``emulated`` backend's emulators)."""
+        if self._devices is not None:
+            self._devices.start(self)
 
     def _stop_emulators(self) -> None:
-        from .emulated import stop_emulators
-
-        stop_emulators(self)
+        if self._devices is not None:
+            self._devices.stop(self)
+        self.emulators.clear()
+        self.world = None
 
     # ---- enable -------------------------------------------------------------------------
     def _open_devices(self) -> None:
