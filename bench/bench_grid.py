@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from longreach.control.joint import BoomPI, JointVelocityControl
-from longreach.control.pose import PoseFilter, fuse_tags, quat_to_mat
+from longreach.control.pose import PoseFilter, fuse_tags
 from longreach.control.task import ControlGains, resolved_rates, task_twist
 from longreach.experiments.grid import GridSpec, run_grid
 from longreach.physics import Arm, BoomModel

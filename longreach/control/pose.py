@@ -1,6 +1,8 @@
 """End-effector pose from AprilTags (paper §IV-D): fuse several tags, filter with SLERP.
 
-Quaternions are (w, x, y, z), arrays with leading batch axes. A tag that was not seen
+Quaternions are ``kinematics.rotation``'s (x, y, z, w), arrays with leading batch axes.
+This is the toolkit's one pose filter: the trial loop fuses the driver's per-tag poses
+(``Sensors.tag_poses``) and filters them here, for every backend alike. A tag that was not seen
 is NaN in its pose; fusion averages the tags that were (positions mean, quaternions
 sign-aligned mean, renormalised: exact for one tag, the chordal mean for close ones).
 The temporal filter moves the estimate a fraction ``alpha`` of the way to each new
@@ -11,69 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def mat_to_quat(R) -> np.ndarray:
-    """Rotation matrices (…, 3, 3) → unit quaternions (…, 4), w ≥ 0."""
-    R = np.asarray(R, float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    tr = m00 + m11 + m22
-    cand = np.stack([1 + tr, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    k = np.argmax(cand, axis=-1)
-    s = np.sqrt(np.maximum(np.take_along_axis(cand, k[..., None], -1)[..., 0], 1e-300)) * 2
-    q = np.empty(R.shape[:-2] + (4,))
-    r21, r12, r02, r20, r10, r01 = R[..., 2, 1], R[..., 1, 2], R[..., 0, 2], R[..., 2, 0], R[..., 1, 0], R[..., 0, 1]
-    q0 = np.stack([s / 4, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s], -1)
-    q1 = np.stack([(r21 - r12) / s, s / 4, (r01 + r10) / s, (r02 + r20) / s], -1)
-    q2 = np.stack([(r02 - r20) / s, (r01 + r10) / s, s / 4, (r12 + r21) / s], -1)
-    q3 = np.stack([(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, s / 4], -1)
-    q = np.select([k[..., None] == 0, k[..., None] == 1, k[..., None] == 2], [q0, q1, q2], q3)
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def quat_to_mat(q) -> np.ndarray:
-    q = np.asarray(q, float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
-
-
-def slerp(q0, q1, t) -> np.ndarray:
-    """Spherical linear interpolation from q0 to q1 by fraction t (…)."""
-    q0 = np.asarray(q0, float)
-    q1 = np.asarray(q1, float)
-    t = np.asarray(t, float)[..., None]
-    d = (q0 * q1).sum(-1, keepdims=True)
-    q1 = np.where(d < 0, -q1, q1)
-    d = np.abs(d)
-    theta = np.arccos(np.clip(d, -1.0, 1.0))
-    sin = np.sin(theta)
-    near = sin < 1e-9
-    safe = np.where(near, 1.0, sin)
-    a = np.where(near, 1 - t, np.sin((1 - t) * theta) / safe)
-    b = np.where(near, t, np.sin(t * theta) / safe)
-    out = a * q0 + b * q1
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
-def rot_log(R) -> np.ndarray:
-    """Rotation vectors (…, 3) of rotation matrices (…, 3, 3) (any angle below π)."""
-    R = np.asarray(R, float)
-    v = 0.5 * np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    s = np.linalg.norm(v, axis=-1, keepdims=True)  # sin θ
-    c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)[..., None]  # cos θ
-    ang = np.arctan2(s, c)
-    small = s < 1e-12
-    return np.where(small, v, v * ang / np.where(small, 1.0, s))
+from ..kinematics.rotation import IDENTITY_QUAT, matrix_from_quat, quat_from_matrix, quat_mean, slerp
 
 
 def fuse_tags(poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -85,13 +25,8 @@ def fuse_tags(poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     P = np.where(seen[..., None], poses[..., :3, 3], 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         p = (P * w).sum(-2) / n[..., None]
-    Q = mat_to_quat(np.where(seen[..., None, None], poses[..., :3, :3], np.eye(3)))
-    first = np.argmax(seen, axis=-1)
-    ref = np.take_along_axis(Q, first[..., None, None], -2)
-    sign = np.where((Q * ref).sum(-1, keepdims=True) < 0, -1.0, 1.0)
-    qs = (Q * sign * w).sum(-2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        qs = qs / np.linalg.norm(qs, axis=-1, keepdims=True)
+    Q = quat_from_matrix(np.where(seen[..., None, None], poses[..., :3, :3], np.eye(3)))
+    qs = quat_mean(Q, w[..., 0])
     p = np.where(n[..., None] > 0, p, np.nan)
     qs = np.where(n[..., None] > 0, qs, np.nan)
     return p, qs, n
@@ -139,7 +74,7 @@ class PoseFilter:
         if self._T is not None:
             return self._T
         T = np.tile(np.eye(4), (len(self.p), 1, 1))
-        T[:, :3, :3] = quat_to_mat(np.where(np.isfinite(self.q), self.q, [1.0, 0, 0, 0]))
+        T[:, :3, :3] = matrix_from_quat(np.where(np.isfinite(self.q), self.q, IDENTITY_QUAT))
         T[:, :3, 3] = self.p
         self._T = T
         return T

@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..kinematics import fk_frames
 from ..kinematics.fast import damped_solve
-from .pose import rot_log
+from ..kinematics.rotation import board_frame, rot_log  # noqa: F401  board_frame: control's name for it
 
 
 def square_points(size_m: float, center=(0.0, 0.0, 0.0), laps: int = 1) -> np.ndarray:
@@ -85,24 +85,6 @@ class BatchPath:
         if squeeze:
             return p[:, 0], v[:, 0]
         return p, v
-
-
-def board_frame(T_base_ee, boom_axis, standoff_m: float) -> np.ndarray:
-    """Tag board (task frame) facing the camera: z = camera axis, x = boom axis in the board plane.
-
-    The end-effector sits at task (0, 0, −standoff) and looks along task +z.
-    """
-    T_base_ee = np.asarray(T_base_ee, float)
-    zt = T_base_ee[..., :3, 2]
-    b = np.asarray(boom_axis, float)
-    xt = b - (b * zt).sum(-1, keepdims=True) * zt
-    xt = xt / np.linalg.norm(xt, axis=-1, keepdims=True)
-    yt = np.cross(zt, xt)
-    out = np.zeros(T_base_ee.shape)
-    out[..., :3, 0], out[..., :3, 1], out[..., :3, 2] = xt, yt, zt
-    out[..., :3, 3] = T_base_ee[..., :3, 3] + standoff_m * zt
-    out[..., 3, 3] = 1.0
-    return out
 
 
 def solve_ik(arm, q0, T_target, iterations: int = 40, tol_m: float = 1e-7):

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..kinematics.fast import _jit
-from .pose import rot_log
+from ..kinematics.rotation import rot_log
 
 
 @dataclass(frozen=True)

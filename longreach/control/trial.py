@@ -35,7 +35,8 @@ import pandas as pd
 
 from ..errors import HardwareError, LongreachError
 from .joint import BoomPI, JointVelocityControl
-from .pose import KinematicFusion, PoseFilter, fuse_tags, quat_to_mat, slerp, mat_to_quat
+from ..kinematics.rotation import matrix_from_quat, quat_from_matrix, slerp
+from .pose import KinematicFusion, PoseFilter, fuse_tags
 from .reference import BatchPath
 from .task import ControlGains, resolved_rates, task_twist
 
@@ -120,9 +121,9 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
     joint = JointVelocityControl(robot, B, gains.k_joint, joints=[j for j in range(n) if j != boom])
     pi = BoomPI(B, gains.boom_kp, gains.boom_ki, gains.boom_integral_max_m, gains.boom_pi)
     filt = PoseFilter(B, gains.filter_alpha)
-    q_bt = mat_to_quat(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
+    q_bt = quat_from_matrix(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
     bt_seen = np.zeros(B, bool)
-    R_bt = quat_to_mat(q_bt)
+    R_bt = matrix_from_quat(q_bt)
     phase = np.full(B, RESET)
     t_phase = np.zeros(B)
     t_run0 = np.full(B, np.inf)
@@ -171,14 +172,14 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
                 est = seen & (phase <= HOLD)
                 if est.any():
                     T_be, _ = arm.fk_and_jacobian(np.ascontiguousarray(q))
-                    q_new = mat_to_quat(T_be[:, :3, :3] @ quat_to_mat(quat_m).swapaxes(-1, -2))
+                    q_new = quat_from_matrix(T_be[:, :3, :3] @ matrix_from_quat(quat_m).swapaxes(-1, -2))
                     first = est & ~bt_seen
                     q_bt[first] = q_new[first]
                     blend = est & bt_seen
                     if blend.any():
                         q_bt[blend] = slerp(q_bt[blend], q_new[blend], timing.frame_alpha)
                     bt_seen |= est
-                    R_bt = quat_to_mat(q_bt)
+                    R_bt = matrix_from_quat(q_bt)
                 if fusion is not None and seen.any():
                     t_c = t if se.tag_t_s is None else float(np.min(se.tag_t_s))
                     T_c, _ = arm.fk_and_jacobian(np.ascontiguousarray(fusion.q_at(t_c)))

@@ -48,9 +48,8 @@ class Sensors:
     ``mocap_m``: ground-truth tip position in the task frame at ``mocap_t_s``; a backend
     may return every sample since the last read, ``mocap_m`` (k, 3) at ``mocap_t_s`` (k,).
     A backend stepping B robots in lockstep gives each array a leading axis B (tag
-    poses NaN where that robot's camera did not see the tag). ``tag_pose``: the
-    end-effector pose fused from every visible tag and filtered in time (None where a
-    backend does not fuse, or the tags are lost).
+    poses NaN where that robot's camera did not see the tag). A driver does not fuse
+    or filter the tags: the trial loop does (``control.pose``), the same for every backend.
     """
 
     t_s: float
@@ -60,7 +59,6 @@ class Sensors:
     tag_t_s: float | None = None
     mocap_m: np.ndarray | None = None
     mocap_t_s: float | None = None
-    tag_pose: np.ndarray | None = None
 
 
 class RobotDriver(abc.ABC):

@@ -164,7 +164,6 @@ class CameraTable(_Table):
     task_from_board_rpy_deg: Vec3 = [0.0, 0.0, 0.0]
     required: bool = False
     lost_timeout_s: Positive = 0.5
-    filter_tau_s: NonNeg = 0.05
     dictionary: str = "DICT_APRILTAG_36h11"
     tags: list[TagTable] = []
     detector: dict[str, Any] = {}
@@ -609,6 +608,13 @@ _TYPES = {
 }
 
 
+# keys that were in the schema once: a robot file that still has one is told why it went
+REMOVED_KEYS = {
+    "filter_tau_s": "was removed: the driver no longer filters the tag pose; the trial loop filters it "
+                    "for every backend (ControlGains.filter_alpha) — delete the line",
+}
+
+
 def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], source: str) -> str:
     errs = exc.errors()
     # an unknown key is the likeliest cause of every other complaint about its table: report it first
@@ -619,6 +625,8 @@ def describe_error(exc: ValidationError, data: dict, model: type[BaseModel], sou
     section, key = _section(path, data)
     where = f"{source}: " if source else ""
     kind, ctx = err["type"], err.get("ctx", {}) or {}
+    if kind == "extra_forbidden" and str(key) in REMOVED_KEYS:
+        return f"{where}{section + ' ' if section else ''}{key}: {REMOVED_KEYS[str(key)]}"
     if kind == "extra_forbidden":
         valid = list(parent.model_fields) if parent is not None else []
         near = _near(str(path[-1]) if path else str(key), valid)

@@ -19,7 +19,7 @@ def chessboard_views(K, n=8, board=(8, 5), square=0.02, seed=0):
     """Render a chessboard (supersampled, through warpPerspective) at n known poses."""
     import cv2
 
-    from longreach.drivers.hardware.apriltag import make_pose, rotation_rpy
+    from longreach.kinematics.rotation import make_pose, rotation_rpy
 
     rng = np.random.default_rng(seed)
     cols, rows = board

@@ -96,7 +96,7 @@ def test_the_joints_of_a_sample_are_those_of_its_instant(robot):
     cols = [f"{n}_{'m' if pr else 'rad'}" for n, pr in zip(robot.joint_names, robot.prismatic)]
     q = s[cols].to_numpy().copy()
     q[:, robot.boom_joint] = s["boom_wheel_m"].to_numpy()  # the wheel measures the boom
-    from longreach.drivers.hardware.apriltag import invert_pose
+    from longreach.kinematics.rotation import inv_pose as invert_pose
 
     T_tb = invert_pose(p.task_frame)
     tip = Arm(robot, None).fk(q)[:, :3, 3] @ T_tb[:3, :3].T + T_tb[:3, 3]

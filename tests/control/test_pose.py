@@ -1,4 +1,5 @@
-"""Tag fusion and the SLERP filter (paper §IV-D) against known rotations."""
+"""Tag fusion and the SLERP filter (paper §IV-D) against known rotations (the rotation
+helpers themselves: tests/kinematics/test_rotation.py)."""
 
 from __future__ import annotations
 
@@ -6,30 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from longreach.control.pose import PoseFilter, fuse_tags, mat_to_quat, quat_to_mat, rot_log, slerp
-
-
-def test_quaternions_round_trip_and_match_scipy():
-    R = Rotation.random(500, random_state=3).as_matrix()
-    q = mat_to_quat(R)
-    assert np.allclose(quat_to_mat(q), R, atol=1e-12)
-    ref = Rotation.from_matrix(R).as_quat()[:, [3, 0, 1, 2]]
-    ref *= np.sign(ref[:, :1])
-    assert np.allclose(q, ref, atol=1e-12)
-
-
-def test_slerp_is_the_constant_rate_rotation_between_its_ends():
-    r0 = Rotation.from_rotvec([0.1, -0.2, 0.3])
-    r1 = Rotation.from_rotvec([0.5, 0.4, -0.1])
-    q0, q1 = (mat_to_quat(r.as_matrix()) for r in (r0, r1))
-    for t in (0.0, 0.25, 0.5, 1.0):
-        expected = r0 * Rotation.from_rotvec(t * (r0.inv() * r1).as_rotvec())
-        assert np.allclose(quat_to_mat(slerp(q0, q1, t)), expected.as_matrix(), atol=1e-12)
-
-
-def test_rot_log_is_the_rotation_vector():
-    v = np.array([[0.3, -0.2, 0.1], [0.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
-    assert np.allclose(rot_log(Rotation.from_rotvec(v).as_matrix()), v, atol=1e-9)
+from longreach.control.pose import PoseFilter, fuse_tags
+from longreach.kinematics.rotation import IDENTITY_QUAT, matrix_from_quat
 
 
 def test_fusion_averages_the_seen_tags_and_ignores_the_unseen():
@@ -42,13 +21,13 @@ def test_fusion_averages_the_seen_tags_and_ignores_the_unseen():
     p, q, n = fuse_tags(T)
     assert n.tolist() == [2, 0]
     assert np.allclose(p[0], [0.001, 0, 0])
-    assert np.allclose(quat_to_mat(q[0]), np.eye(3), atol=1e-12)
+    assert np.allclose(matrix_from_quat(q[0]), np.eye(3), atol=1e-12)
     assert np.all(np.isnan(p[1]))
 
 
 def test_filter_takes_the_first_measurement_then_blends_by_alpha():
     f = PoseFilter(2, alpha=0.25)
-    q_id = np.array([[1.0, 0, 0, 0]] * 2)
+    q_id = np.array([IDENTITY_QUAT] * 2)
     f.update(np.array([[1.0, 0, 0], [np.nan] * 3]), q_id, np.array([True, False]), 0.1)
     assert np.allclose(f.p[0], [1, 0, 0]) and not f.valid[1]
     f.update(np.array([[2.0, 0, 0], [5.0, 0, 0]]), q_id, np.array([True, True]), 0.2)

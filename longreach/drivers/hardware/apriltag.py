@@ -1,4 +1,4 @@
-"""AprilTag 36h11 poses from a camera: detection, per-tag pose, board fusion, SLERP filter.
+"""AprilTag 36h11 poses from a camera: detection, per-tag pose, board fusion.
 
 OpenCV's ``cv2.aruco`` finds the tags (``ArucoDetector`` with the ``DICT_APRILTAG_36h11``
 dictionary and ``CORNER_REFINE_APRILTAG``) and ``solvePnP(..., SOLVEPNP_IPPE_SQUARE)``
@@ -9,10 +9,10 @@ the right and y up as the tag is printed, z out of the tag towards the viewer;
 A ``TagBoard`` (IDs and offsets from the robot file) fuses the visible tags into one
 board pose: each tag proposes a board pose, the proposal that best fits all the tags'
 corners seeds one refinement over every corner, and tags that still do not fit (a
-mis-detection, a moved tag) are dropped. ``PoseFilter`` then smooths poses in time, SLERP for the
-rotation, and bridges occlusions up to ``max_gap_s``.
+mis-detection, a moved tag) are dropped. The driver does not filter in time: the trial
+loop fuses the per-tag poses and filters them (``control.pose``), for every backend alike.
 
-Poses are 4x4 homogeneous matrices; quaternions are (x, y, z, w).
+Poses are 4x4 homogeneous matrices (``kinematics.rotation``).
 """
 
 from __future__ import annotations
@@ -23,97 +23,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...errors import ConfigError
+from ...kinematics.rotation import inv_pose, make_pose, pose_from_xyz_rpy, rotation_angle
 
 log = logging.getLogger(__name__)
-
-
-# ---- rotations and poses (pure functions, batched where natural) -----------------------
-def make_pose(R, t) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.ravel(t)
-    return T
-
-
-def invert_pose(T) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
-    R, t = T[..., :3, :3], T[..., :3, 3]
-    out = np.zeros_like(T)
-    Rt = np.swapaxes(R, -1, -2)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
-    out[..., 3, 3] = 1.0
-    return out
-
-
-def rotation_rpy(roll, pitch, yaw) -> np.ndarray:
-    """R = Rz(yaw)·Ry(pitch)·Rx(roll), radians."""
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
-def pose_from_xyz_rpy(xyz_m, rpy_deg) -> np.ndarray:
-    r = np.radians(np.asarray(rpy_deg, dtype=float))
-    return make_pose(rotation_rpy(*r), np.asarray(xyz_m, dtype=float))
-
-
-def quat_from_matrix(R) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of rotation matrices (…, 3, 3), w ≥ 0."""
-    from scipy.spatial.transform import Rotation
-
-    R = np.asarray(R, dtype=float)
-    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
-    q = np.where(q[:, 3:4] < 0, -q, q)
-    return q.reshape(R.shape[:-2] + (4,))
-
-
-def matrix_from_quat(q) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    q = np.asarray(q, dtype=float)
-    return Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
-
-
-def slerp(q0, q1, t) -> np.ndarray:
-    """Spherical linear interpolation between unit quaternions (shortest arc)."""
-    q0 = np.asarray(q0, dtype=float)
-    q1 = np.asarray(q1, dtype=float)
-    d = float(np.dot(q0, q1))
-    if d < 0.0:
-        q1, d = -q1, -d
-    if d > 0.9995:  # nearly parallel: normalised lerp is exact enough and stable
-        q = q0 + t * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = np.arccos(np.clip(d, -1.0, 1.0))
-    s = np.sin(theta)
-    return (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / s
-
-
-def average_quaternions(qs, weights=None) -> np.ndarray:
-    """Weighted mean rotation (Markley: dominant eigenvector of Σ w q qᵀ)."""
-    qs = np.asarray(qs, dtype=float).reshape(-1, 4)
-    w = np.ones(len(qs)) if weights is None else np.asarray(weights, dtype=float)
-    M = np.einsum("n,ni,nj->ij", w, qs, qs)
-    vals, vecs = np.linalg.eigh(M)
-    q = vecs[:, -1]
-    return q if q[3] >= 0 else -q
-
-
-def rotation_angle(R_a, R_b) -> np.ndarray:
-    """Angle (rad) of R_aᵀ R_b."""
-    R = np.swapaxes(np.asarray(R_a), -1, -2) @ np.asarray(R_b)
-    c = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.arccos(np.clip(c, -1.0, 1.0))
-
-
-def average_poses(Ts, weights=None) -> np.ndarray:
-    Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
-    w = np.ones(len(Ts)) if weights is None else np.asarray(weights, dtype=float)
-    q = average_quaternions(quat_from_matrix(Ts[:, :3, :3]), w)
-    t = np.einsum("n,ni->i", w, Ts[:, :3, 3]) / w.sum()
-    return make_pose(matrix_from_quat(q), t)
 
 
 # ---- detection and single-tag pose ---------------------------------------------------
@@ -261,7 +173,7 @@ def fuse_board(detections: dict[int, np.ndarray], board: TagBoard, K, dist=None,
         except (ValueError, cv2.error):
             continue
         per_tag[i] = T
-        proposals[i] = T @ invert_pose(T_board_tag)
+        proposals[i] = T @ inv_pose(T_board_tag)
     if not proposals:
         return None
     keys = list(proposals)
@@ -300,58 +212,12 @@ def fuse_board(detections: dict[int, np.ndarray], board: TagBoard, K, dist=None,
     return BoardPose(T, keep, per_tag, rejected, _reprojection_px(T, obj, img, Kf, D))
 
 
-# ---- temporal filtering --------------------------------------------------------------
-class PoseFilter:
-    """First-order low-pass on poses: lerp for position, SLERP for rotation.
-
-    The blend factor follows the time between samples, ``a = 1 − exp(−dt/tau_s)``, so a
-    missed frame weighs the next one more. After a gap longer than ``max_gap_s`` (tags
-    occluded) the filter restarts from the next sample instead of dragging the old one.
-    """
-
-    def __init__(self, tau_s: float = 0.05, max_gap_s: float = 0.5):
-        self.tau_s = float(tau_s)
-        self.max_gap_s = float(max_gap_s)
-        self.t: float | None = None
-        self.p: np.ndarray | None = None
-        self.q: np.ndarray | None = None
-
-    def reset(self) -> None:
-        self.t = self.p = self.q = None
-
-    def update(self, T, t_s: float) -> np.ndarray:
-        T = np.asarray(T, dtype=float)
-        q_new = quat_from_matrix(T[:3, :3])
-        if self.t is None or t_s - self.t > self.max_gap_s or self.tau_s <= 0:
-            self.p, self.q = T[:3, 3].copy(), q_new
-        else:
-            dt = max(t_s - self.t, 0.0)
-            a = 1.0 - np.exp(-dt / self.tau_s)
-            self.p = self.p + a * (T[:3, 3] - self.p)
-            self.q = slerp(self.q, q_new, a)
-        self.t = float(t_s)
-        return self.pose
-
-    @property
-    def pose(self) -> np.ndarray | None:
-        if self.q is None:
-            return None
-        return make_pose(matrix_from_quat(self.q), self.p)
-
-    def current(self, t_s: float) -> np.ndarray | None:
-        """The filtered pose, or None once the tags have been lost longer than ``max_gap_s``."""
-        if self.t is None or t_s - self.t > self.max_gap_s:
-            return None
-        return self.pose
-
-
 # ---- the whole chain -------------------------------------------------------------------
 @dataclass
 class TagObservation:
     t_s: float
     tag_poses: dict[int, np.ndarray]  # {id: T_task_ee estimated from that tag alone}
     fused: np.ndarray | None  # T_task_ee from the whole board (this frame)
-    filtered: np.ndarray | None  # after the SLERP filter
     ids: list[int]
 
 
@@ -364,25 +230,22 @@ class TagTracker:
     frame, as in the paper).
     """
 
-    def __init__(self, K, dist, board: TagBoard, T_ee_cam=None, T_task_board=None, detector: TagDetector | None = None,
-                 filter: PoseFilter | None = None):
+    def __init__(self, K, dist, board: TagBoard, T_ee_cam=None, T_task_board=None, detector: TagDetector | None = None):
         self.K = np.asarray(K, dtype=float)
         self.dist = None if dist is None else np.asarray(dist, dtype=float)
         self.board = board
-        self.T_cam_ee = invert_pose(np.eye(4) if T_ee_cam is None else np.asarray(T_ee_cam, float))
+        self.T_cam_ee = inv_pose(np.eye(4) if T_ee_cam is None else np.asarray(T_ee_cam, float))
         self.T_task_board = np.eye(4) if T_task_board is None else np.asarray(T_task_board, float)
         self.detector = detector or TagDetector()
-        self.filter = filter or PoseFilter()
 
     def process(self, image, t_s: float) -> TagObservation:
         det = self.detector.detect(image)
         bp = fuse_board(det, self.board, self.K, self.dist)
         if bp is None:
-            return TagObservation(t_s, {}, None, self.filter.current(t_s), [])
+            return TagObservation(t_s, {}, None, [])
         tag_poses = {}
         for i, T_cam_tag in bp.per_tag.items():
             T_board_tag = self.board.tags[i][1]
-            tag_poses[i] = self.T_task_board @ T_board_tag @ invert_pose(T_cam_tag) @ self.T_cam_ee
-        fused = self.T_task_board @ invert_pose(bp.T_cam_board) @ self.T_cam_ee
-        filtered = self.filter.update(fused, t_s)
-        return TagObservation(t_s, tag_poses, fused, filtered, bp.ids)
+            tag_poses[i] = self.T_task_board @ T_board_tag @ inv_pose(T_cam_tag) @ self.T_cam_ee
+        fused = self.T_task_board @ inv_pose(bp.T_cam_board) @ self.T_cam_ee
+        return TagObservation(t_s, tag_poses, fused, bp.ids)

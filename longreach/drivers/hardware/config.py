@@ -127,7 +127,6 @@ class CameraConfig:
     T_task_board: np.ndarray = field(default_factory=lambda: np.eye(4))
     required: bool = False
     lost_timeout_s: float = 0.5
-    filter_tau_s: float = 0.05
     dictionary: str = "DICT_APRILTAG_36h11"
     intrinsics: str = ""  # the calibration file K/dist came from ('' = given in the robot file)
     detector: dict = field(default_factory=dict)  # cv2.aruco.DetectorParameters overrides
@@ -289,7 +288,7 @@ def _intrinsics_path(name: str, where: str, base_dir: Path | None) -> Path:
 
 
 def parse_camera(t: dict, where: str, source_override="config", base_dir: Path | None = None) -> CameraConfig:
-    from .apriltag import pose_from_xyz_rpy
+    from ...kinematics.rotation import pose_from_xyz_rpy
 
     source = t.get("source") if source_override == "config" else source_override
     if isinstance(source, str) and source.strip().lower() in ("", "none", "off"):
@@ -327,7 +326,6 @@ def parse_camera(t: dict, where: str, source_override="config", base_dir: Path |
                        T_task_board=pose_from_xyz_rpy(t.get("task_from_board_xyz_m", [0, 0, 0]),
                                                       t.get("task_from_board_rpy_deg", [0, 0, 0])),
                        required=bool(t.get("required", False)), lost_timeout_s=float(t.get("lost_timeout_s", 0.5)),
-                       filter_tau_s=float(t.get("filter_tau_s", 0.05)),
                        dictionary=str(t.get("dictionary", "DICT_APRILTAG_36h11")), intrinsics=intrinsics,
                        detector=dict(detector))
     if cam.K is not None and cam.K.shape != (3, 3):

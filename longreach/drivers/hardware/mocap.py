@@ -44,17 +44,17 @@ RAW_COLUMNS = ["t_s", "timestamp", "rigid_body_id", "x", "y", "z", "qx", "qy", "
 
 
 def pose_from_position_quat(p, q) -> np.ndarray:
-    from .apriltag import make_pose, matrix_from_quat
+    from ...kinematics.rotation import make_pose, matrix_from_quat
 
-    return make_pose(matrix_from_quat(np.asarray(q, dtype=float)), np.asarray(p, dtype=float))
+    return make_pose(matrix_from_quat(np.asarray(q, dtype=float), normalise=True), np.asarray(p, dtype=float))
 
 
 def task_position(p_gripper, T_table, C) -> np.ndarray:
     """p_task = C · T_table⁻¹ · p_gripper, batched over leading axes of ``p_gripper``/``T_table``."""
-    from .apriltag import invert_pose
+    from ...kinematics.rotation import inv_pose
 
     p = np.asarray(p_gripper, dtype=float)
-    Ti = invert_pose(np.asarray(T_table, dtype=float))
+    Ti = inv_pose(np.asarray(T_table, dtype=float))
     local = np.einsum("...ij,...j->...i", Ti[..., :3, :3], p) + Ti[..., :3, 3]
     C = np.asarray(C, dtype=float)
     return local @ C[:3, :3].T + C[:3, 3]

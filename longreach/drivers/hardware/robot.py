@@ -268,7 +268,7 @@ class HardwareRobot(RobotDriver):
             self._mocap = MocapStream(mc, self.clock, self.mocap_client_factory).start()
 
     def _open_camera(self) -> None:
-        from .apriltag import PoseFilter, TagBoard, TagDetector, TagTracker
+        from .apriltag import TagBoard, TagDetector, TagTracker
         from .camera import CameraWorker, open_source
 
         cam = self.cfg.camera
@@ -279,8 +279,7 @@ class HardwareRobot(RobotDriver):
             raise ConfigError(f"{self.cfg.where}.camera: no tags (the board's IDs and offsets)")
         source = self.emulators.get("camera", cam.source)
         tracker = TagTracker(cam.K, cam.dist, TagBoard.from_config(cam.tags), cam.T_ee_cam, cam.T_task_board,
-                             TagDetector(cam.dictionary, **cam.detector),
-                             PoseFilter(cam.filter_tau_s, cam.lost_timeout_s))
+                             TagDetector(cam.dictionary, **cam.detector))
         self._camera = CameraWorker(open_source(source, cam.width, cam.height), tracker, self.clock).start()
 
     def _enable(self) -> None:
@@ -416,8 +415,6 @@ class HardwareRobot(RobotDriver):
                 if obs is not None and obs.ids:
                     s.tag_poses = obs.tag_poses
                     s.tag_t_s = obs.t_s
-                if obs is not None:
-                    s.tag_pose = self._camera.tracker.filter.current(t)
                 cam = self.cfg.camera
                 if cam.required and self._camera_needed is not None:
                     # only while the trial servoes on the camera, counted from when it began to

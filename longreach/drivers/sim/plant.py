@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...kinematics.fast import _jit, fk_jac_batch, robot_arrays
+from ...kinematics.rotation import inv_pose as inv_h, rot_exp as _rot_exp  # one rotation module
 from ...physics.table import DeflectionTable
 from ...robot import Robot
 from .truth import Truth
@@ -158,29 +159,6 @@ class _State:
     z_m: np.ndarray
     zd_m_s: np.ndarray
     g: float
-
-
-def _rot_exp(w):
-    """Rotation matrices (…, 3, 3) of rotation vectors w (…, 3) (Rodrigues)."""
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = np.zeros(w.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    small = th < 1e-12
-    ths = np.where(small, 1.0, th)
-    A = np.where(small, 1.0, np.sin(ths) / ths)
-    Bc = np.where(small, 0.5, (1 - np.cos(ths)) / ths**2)
-    return np.eye(3) + A * K + Bc * (K @ K)
-
-
-def inv_h(T):
-    """Inverse of homogeneous transforms (…, 4, 4)."""
-    out = np.zeros_like(T)
-    R = T[..., :3, :3]
-    out[..., :3, :3] = R.swapaxes(-1, -2)
-    out[..., :3, 3] = -(R.swapaxes(-1, -2) @ T[..., :3, 3, None])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
 
 
 class BatchStreams:

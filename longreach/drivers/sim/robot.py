@@ -25,6 +25,7 @@ from dataclasses import fields
 
 from ...errors import ConfigError, HardwareError
 from ...kinematics.fast import fk_jac_batch, robot_arrays
+from ...kinematics.rotation import board_frame
 from ...robot import Robot
 from ..base import JointState, RobotDriver, Sensors
 from .plant import Plant
@@ -36,6 +37,8 @@ DEFAULT_STANDOFF_M = 0.278  # the authors' camera-to-board distance (their task 
 
 def board_in_front(robot: Robot, q, standoff_m: float = DEFAULT_STANDOFF_M) -> np.ndarray:
     """A tag board facing the (rigid) camera at ``q``: task z = camera axis, x along the boom."""
+    from ...kinematics import fk_frames
+
     q = np.atleast_2d(np.asarray(q, float))
     N, n = q.shape
     T = np.empty((N, 4, 4))
@@ -43,20 +46,8 @@ def board_in_front(robot: Robot, q, standoff_m: float = DEFAULT_STANDOFF_M) -> n
     z = np.zeros(N)
     zz = np.zeros((N, n))
     fk_jac_batch(*robot_arrays(robot), np.ascontiguousarray(q), z, z, zz, zz, T, J)
-    out = np.tile(np.eye(4), (N, 1, 1))
-    zt = T[:, :3, 2]
-    # boom direction: rigid frame {3} z axis
-    from ...kinematics import fk_frames
-
-    boom = fk_frames(robot, q)[:, robot.boom_joint, :3, 2]
-    xt = boom - (boom * zt).sum(-1, keepdims=True) * zt
-    bad = np.linalg.norm(xt, axis=-1) < 1e-6
-    xt[bad] = T[bad, :3, 0]
-    xt /= np.linalg.norm(xt, axis=-1, keepdims=True)
-    yt = np.cross(zt, xt)
-    out[:, :3, 0], out[:, :3, 1], out[:, :3, 2] = xt, yt, zt
-    out[:, :3, 3] = T[:, :3, 3] + standoff_m * zt
-    return out
+    boom = fk_frames(robot, q)[:, robot.boom_joint, :3, 2]  # boom direction: rigid frame {3} z axis
+    return board_frame(T, boom, standoff_m)
 
 
 class SimRobot(RobotDriver):

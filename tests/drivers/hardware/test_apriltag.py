@@ -1,14 +1,12 @@
-"""AprilTag poses from rendered images with known poses (generateImageMarker + warpPerspective), board fusion, SLERP."""
+"""AprilTag poses from rendered images with known poses (generateImageMarker + warpPerspective), board fusion."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from longreach.drivers.hardware.apriltag import (
-    PoseFilter, TagBoard, TagDetector, TagTracker, average_quaternions, fuse_board, invert_pose, make_pose,
-    matrix_from_quat, pose_from_xyz_rpy, quat_from_matrix, rotation_angle, rotation_rpy, slerp, tag_pose,
-)
+from longreach.drivers.hardware.apriltag import TagBoard, TagDetector, TagTracker, fuse_board, tag_pose
+from longreach.kinematics.rotation import inv_pose as invert_pose, make_pose, pose_from_xyz_rpy, rotation_angle, rotation_rpy
 from longreach.drivers.hardware.emulators.camera import look_at, render_tags
 
 # the wrist camera's own intrinsics (calibrate-camera on the authors' images), 640x480
@@ -109,43 +107,13 @@ def test_fuse_board_none_when_no_board_tag(detector):
     assert fuse_board(detector.detect(img), BOARD, K) is None
 
 
-def test_slerp_and_quaternion_helpers():
-    q0 = quat_from_matrix(np.eye(3))
-    q1 = quat_from_matrix(rotation_rpy(0, 0, np.pi / 2))
-    half = matrix_from_quat(slerp(q0, q1, 0.5))
-    assert np.allclose(half, rotation_rpy(0, 0, np.pi / 4), atol=1e-12)
-    assert np.allclose(slerp(q0, -q1, 0.5), slerp(q0, q1, 0.5))  # shortest arc either sign
-    avg = average_quaternions([quat_from_matrix(rotation_rpy(0, 0, a)) for a in (-0.1, 0.1)])
-    assert np.allclose(matrix_from_quat(avg), np.eye(3), atol=1e-12)
-
-
-def test_pose_filter_smooths_noise_and_bridges_then_drops_occlusion():
-    rng = np.random.default_rng(2)
-    truth = make_pose(rotation_rpy(0.2, -0.1, 0.3), [0.1, 0.2, 0.5])
-    f = PoseFilter(tau_s=0.1, max_gap_s=0.3)
-    raw_err, filt_err = [], []
-    for k in range(300):
-        noisy = make_pose(truth[:3, :3] @ rotation_rpy(*rng.normal(0, 0.01, 3)),
-                          truth[:3, 3] + rng.normal(0, 1e-3, 3))
-        out = f.update(noisy, k / 30.0)
-        if k > 30:
-            raw_err.append(np.degrees(rotation_angle(noisy[:3, :3], truth[:3, :3])))
-            filt_err.append(np.degrees(rotation_angle(out[:3, :3], truth[:3, :3])))
-    assert np.mean(filt_err) < 0.5 * np.mean(raw_err)
-    t_last = 299 / 30.0
-    assert f.current(t_last + 0.2) is not None  # a short occlusion is bridged
-    assert f.current(t_last + 0.5) is None  # a long one is reported as lost
-    jump = make_pose(np.eye(3), [1.0, 1.0, 1.0])
-    assert np.allclose(f.update(jump, t_last + 0.5)[:3, 3], [1, 1, 1])  # restarts, no drag
-
-
 def test_tracker_gives_the_end_effector_in_the_task_frame(detector):
     # camera 5 cm along the end-effector's z; task frame = board frame shifted 1 m in x
     T_ee_cam = pose_from_xyz_rpy([0, 0, 0.05], [0, 0, 0])
     T_task_board = pose_from_xyz_rpy([1.0, 0, 0], [0, 0, 0])
     T_board_cam = look_at([0.03, -0.02, 0.4], [0, 0, 0], up=(0, 1, 0))
     img = board_image(invert_pose(T_board_cam), rng=4)
-    tr = TagTracker(K, None, BOARD, T_ee_cam, T_task_board, detector, PoseFilter(tau_s=0.0))
+    tr = TagTracker(K, None, BOARD, T_ee_cam, T_task_board, detector)
     obs = tr.process(img, 0.0)
     truth = T_task_board @ T_board_cam @ invert_pose(T_ee_cam)
     assert np.linalg.norm(obs.fused[:3, 3] - truth[:3, 3]) < 2e-3
@@ -155,4 +123,3 @@ def test_tracker_gives_the_end_effector_in_the_task_frame(detector):
     single = [np.linalg.norm(T[:3, 3] - truth[:3, 3]) for T in obs.tag_poses.values()]
     assert max(single) < 0.06
     assert np.linalg.norm(obs.fused[:3, 3] - truth[:3, 3]) < 0.2 * np.median(single)
-    assert obs.filtered is not None

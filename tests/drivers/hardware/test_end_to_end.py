@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from longreach.cli import app
 from longreach.drivers.hardware import HardwareRobot
-from longreach.drivers.hardware.apriltag import invert_pose
+from longreach.kinematics.rotation import inv_pose as invert_pose
 from longreach.experiments import trials as trials_io
 from longreach.experiments.grid import GridSpec, controller_model, plans_for, run_grid
 from longreach.physics.arm import Arm

@@ -67,7 +67,7 @@ def test_no_server_and_silent_server(robot_file):
 
 def test_base_frame_from_a_body_on_the_robot_base():
     """frame = "base": p_base = B · T_body⁻¹ · p_gripper, whatever the world frame of Motive."""
-    from longreach.drivers.hardware.apriltag import make_pose, quat_from_matrix, rotation_rpy
+    from longreach.kinematics.rotation import make_pose, quat_from_matrix, rotation_rpy
 
     R_body = rotation_rpy(0.1, -0.2, 0.7)
     T_body = make_pose(R_body, [1.0, -0.5, 0.2])  # the base body somewhere in Motive's world

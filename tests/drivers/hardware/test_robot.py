@@ -144,7 +144,7 @@ def test_lost_tags_end_safely(robot):
         while not s.tag_poses and time.monotonic() < deadline:
             time.sleep(0.05)
             s = drv.read_sensors()
-        assert sorted(s.tag_poses) == [0, 1, 2, 3] and s.tag_pose is not None
+        assert sorted(s.tag_poses) == [0, 1, 2, 3]
         drv.need_camera(True)  # the trial servoes on the camera from here on
         cam.occluded = True
         with pytest.raises(HardwareError, match="lost tags"):

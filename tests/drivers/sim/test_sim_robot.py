@@ -7,7 +7,7 @@ import pytest
 
 from longreach.drivers import open_robot
 from longreach.drivers.sim import SimRobot, board_in_front, load_truth
-from longreach.drivers.sim.plant import inv_h
+from longreach.kinematics.rotation import inv_pose as inv_h
 from longreach.errors import ConfigError, HardwareError
 from longreach.kinematics import fk
 from longreach.physics import Arm, BoomModel

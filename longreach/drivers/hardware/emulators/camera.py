@@ -107,7 +107,7 @@ class SyntheticCamera:
     def read(self):
         import time
 
-        from ..apriltag import invert_pose
+        from ....kinematics.rotation import inv_pose
 
         if not self.opened:
             return False, None
@@ -117,7 +117,7 @@ class SyntheticCamera:
             time.sleep(max(0.0, self._next - now))
         t = self.clock() if self.clock else time.monotonic()
         with self._lock:
-            T_cam_board = invert_pose(self.T_board_cam(t))
+            T_cam_board = inv_pose(self.T_board_cam(t))
             tags = [] if self.occluded else [(i, size, T_cam_board @ T) for i, (size, T) in self.board.tags.items()]
             tags = [tag for tag in tags if _in_front(tag[1], tag[2])]
             img = render_tags(self.K, self.image_size, tags, noise_std=self.noise_std, rng=self.rng, supersample=2)
@@ -154,7 +154,8 @@ class ProjectedTags(SyntheticCamera):
 
         import cv2
 
-        from ..apriltag import invert_pose, tag_object_points
+        from ....kinematics.rotation import inv_pose
+        from ..apriltag import tag_object_points
 
         if not self.opened:
             return False, None
@@ -166,7 +167,7 @@ class ProjectedTags(SyntheticCamera):
         W, H = self.image_size
         out = {}
         with self._lock:
-            T_cam_board = invert_pose(self.T_board_cam(t))
+            T_cam_board = inv_pose(self.T_board_cam(t))
             if self.occluded:
                 return True, out
             for i, (size, T) in self.board.tags.items():

@@ -26,7 +26,7 @@ import threading
 
 import numpy as np
 
-from ..apriltag import invert_pose
+from ....kinematics.rotation import board_frame, inv_pose
 
 
 class EmulatedWorld:
@@ -79,7 +79,6 @@ class EmulatedWorld:
     # ---- the board ------------------------------------------------------------------------
     def board_in_front(self, standoff_m: float = 0.278) -> np.ndarray:
         """A task frame facing the camera at the present pose (task z = camera axis)."""
-        from ....control.reference import board_frame
         from ....kinematics import fk_frames
 
         q = self.q()
@@ -98,7 +97,7 @@ class EmulatedWorld:
     def T_board_cam(self, t_s: float = 0.0) -> np.ndarray:
         with self._lock:
             T_base_board = self.T_base_task @ self.cfg.camera.T_task_board
-        return invert_pose(T_base_board) @ self.T_base_ee() @ self.cfg.camera.T_ee_cam
+        return inv_pose(T_base_board) @ self.T_base_ee() @ self.cfg.camera.T_ee_cam
 
     # ---- motion capture -------------------------------------------------------------------
     def mocap_bodies(self, t_s: float = 0.0) -> list:
@@ -115,10 +114,10 @@ class EmulatedWorld:
                 ref_id, M = mc.base_body, mc.B
             else:
                 ref_id, M = mc.table_body, mc.C
-                T_task_base = invert_pose(self.T_base_task)
+                T_task_base = inv_pose(self.T_base_task)
                 p = T_task_base[:3, :3] @ p + T_task_base[:3, 3]
             noise = self._rng.normal(0.0, self.mocap_noise_m, 3)
-        Mi = invert_pose(M)
+        Mi = inv_pose(M)
         p_world = Mi[:3, :3] @ p + Mi[:3, 3] + noise
         bodies = [(ref_id, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]
         if not self.gripper_lost:
