@@ -1,13 +1,17 @@
 """longreach: calibrate, run, evaluate and explain long-reach deployable-boom manipulators.
 
-Layers (data flows one way): ``kinematics`` → ``physics`` (boom model + effects) →
-``calibration`` → ``drivers`` (sim and hardware behind one interface) → ``control`` →
-``experiments`` (grid, tube, map, speed, routing) → ``analysis`` (compare, diagnose)
-→ ``cli``.
+Layers (data flows one way; docs/architecture.md): ``kinematics`` → ``physics`` (boom
+model + effects) → ``calibration`` → ``drivers`` (sim and hardware behind one interface)
+→ ``control`` → ``experiments`` (grid, tube, map, speed, routing) → ``analysis``
+(compare, diagnose) → ``cli``.
+
+Importing ``longreach`` is cheap: ``effect`` and ``Param`` (the user's entry point for new
+effects) are imported from ``physics.effects`` when first used.
 """
+
+from ._lazy import lazy_exports
 
 __version__ = "0.1.0"
 
-from .physics.effects import Param, effect  # noqa: E402  the user's entry point for new effects
-
 __all__ = ["effect", "Param", "__version__"]
+__getattr__, __dir__ = lazy_exports(__name__, {"effect": ".physics.effects", "Param": ".physics.effects"})

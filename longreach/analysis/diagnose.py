@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING
 from ..calibration.fit import FitResult
 from ..errors import ConfigError, FitError
 from ..physics.model import BoomModel
+from .defaults import CV_FOLDS, DELTA_BIC  # beside the CLI, which shows them
 from .measurements import Measurements
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -53,9 +54,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from .form import MissingForm
 
 log = logging.getLogger(__name__)
-
-DELTA_BIC = 10.0
-CV_FOLDS = 5
 
 
 # ---- candidates ---------------------------------------------------------------------

@@ -16,6 +16,12 @@ from . import design  # noqa: F401,E402  design
 
 
 def main() -> None:
+    import os
+
+    if "_LONGREACH_COMPLETE" in os.environ:  # shell completion (docs/architecture.md): typer's
+        from typer._completion_classes import completion_init  # classes, without the --install options
+
+        completion_init()
     app()
 
 

@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import typer
 from rich.console import Console
 from typer.core import TyperGroup
@@ -101,10 +100,10 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
                 err_console.print(f"longreach {label}: interrupted", markup=False)
                 raise typer.Exit(130) from None
             finally:
-                # the effects files one command was allowed to run are not the next one's
-                from ..physics.model import use_effects_files
-
-                use_effects_files()
+                # the effects files one command was allowed to run are not the next one's (a
+                # command that never loaded the model has none to forget)
+                if "longreach.physics.model" in sys.modules:
+                    sys.modules["longreach.physics.model"].use_effects_files()
 
         (parent or app).command(name, **kwargs)(wrapper)
         return wrapper
@@ -118,13 +117,14 @@ def _error_line(label: str, text: str) -> None:
 
 
 def _jsonable(obj: Any) -> Any:
+    np = sys.modules.get("numpy")  # never imported for a command that made no array
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
+    if np is not None and isinstance(obj, np.ndarray):
         return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
+    if np is not None and isinstance(obj, np.generic):
         return _jsonable(obj.item())
     if isinstance(obj, float) and not math.isfinite(obj):
         return None

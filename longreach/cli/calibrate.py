@@ -8,11 +8,7 @@ from typing import List, Optional
 import typer
 from rich.table import Table
 
-from ..analysis.residuals import residual_table
-from ..calibration.deflection import fit_deflection, read_deflection
 from ..errors import ConfigError
-from ..io import file_sha256
-from ..physics.model import save_model
 from . import checks
 from .app import command, console, emit_json
 from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, static_model
@@ -22,6 +18,7 @@ CONDITIONS = ["length_m", "load_n", "pitch_deg"]
 
 def fit_summary(result, data, noise_m: float | None = None) -> dict:
     """The JSON body shared by calibrate-ei and friends (SPEC §5 keys), with the fit's adequacy."""
+    from ..analysis.residuals import residual_table
     from ..analysis.adequacy import assess_deflection_fit
 
     base = result.param("gravity_bending.EI")
@@ -82,6 +79,10 @@ def calibrate_ei(
 ):
     """Fit EI (and the chosen effects) to static deflection data, with 95% CIs, residuals by condition and
     whether the model explains the data to the noise."""
+    from ..calibration.deflection import fit_deflection, read_deflection
+    from ..io import file_sha256
+    from ..physics.model import save_model
+
     checks.model_options(tip_mass_kg, rho_kg_m)
     checks.input_file("DATA", data, "deflection file")
     checks.output_dir("--plot", plot)

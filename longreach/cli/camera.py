@@ -9,9 +9,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ..calibration.camera import calibrate_chessboard, parse_board, save_camera_calibration
 from ..errors import ConfigError
-from ..io import load_toml
 from . import checks
 from .app import command, console, emit_json
 from .options import JsonOpt
@@ -27,6 +25,9 @@ def calibrate_camera(
     json_out: bool = JsonOpt,
 ) -> None:
     """Camera intrinsics (K, distortion) and the RMS reprojection error from chessboard images."""
+    from ..calibration.camera import calibrate_chessboard, parse_board, save_camera_calibration
+    from ..io import load_toml
+
     cols_rows = parse_board(board)
     checks.positive("--square-mm", square_mm, "mm")
     if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):

@@ -8,10 +8,7 @@ from typing import List, Optional
 import typer
 from rich.table import Table
 
-from ..analysis.design import limits_for, plan_deflection, plot_plan, read_measurement_files, write_plan
 from ..errors import ConfigError
-from ..io import provenance
-from ..robot import Robot
 from .app import command, console, emit_json, split_names
 from .explain import _base_model, _model_from_file
 from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt
@@ -55,6 +52,10 @@ def design_cmd(
     json_out: bool = JsonOpt,
 ):
     """The next N deflection readings (length, load, pitch) that best separate the candidate models."""
+    from ..analysis.design import limits_for, plan_deflection, plot_plan, read_measurement_files, write_plan
+    from ..io import provenance
+    from ..robot import Robot
+
     if n <= 0:
         raise ConfigError(f"--n must be ≥ 1, not {n}")
     if out.suffix.lower() not in (".csv", ".parquet", ".pq"):

@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 from typing import List, Optional
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -54,6 +53,8 @@ def _truth(path: Optional[Path], effects_file):
 
 
 def _cells_table(cells, pitch: float, title: str) -> Table:
+    import numpy as np
+
     sub = cells[np.isclose(cells["pitch_deg"], pitch)]
     t = Table(title=title)
     t.add_column("L (m) \\ s (mm/s)", no_wrap=True)
@@ -166,6 +167,7 @@ def fit_plant_cmd(
     json_out: bool = JsonOpt,
 ):
     """Fit the simulated plant's dynamic effects to measured trials by simulating them."""
+    import numpy as np
     from ..analysis import plantfit as pf
     from ..analysis.gridcompare import GridData, load_grid
 

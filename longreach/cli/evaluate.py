@@ -4,25 +4,22 @@ pick-speed, compare-maps. Parse, call ``longreach.experiments``, print."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
+from typing import TYPE_CHECKING, List, Optional
 
-import numpy as np
-import pandas as pd
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from ..errors import DataError
-from ..experiments import trials as trials_io
-from ..experiments.error_map import AXES, ErrorMap, OutOfGrid, compare_maps
-from ..experiments.importers import FORMATS, import_files, load_mapping
-from ..experiments.speed import pick_speed, pick_speeds, read_hooks
-from ..experiments.tube import (DEFAULT_MIN_POINTS, METRIC_TEXT, METRICS, evaluate_run, load_reference,
-                                square_path)
-from ..io import claim_output, provenance, write_parquet
+from ..experiments.defaults import DEFAULT_MIN_POINTS, FORMATS
 from . import checks
 from .app import command, console, emit_json, err_console
 from .options import JsonOpt
+
+if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
+    import numpy as np
+    import pandas as pd
+    from ..experiments.error_map import ErrorMap
 
 
 def _warn(cmd: str, warnings: list[str]) -> None:
@@ -31,6 +28,8 @@ def _warn(cmd: str, warnings: list[str]) -> None:
 
 
 def _floats(text: str, n: int, what: str) -> list[float]:
+    import numpy as np
+
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
@@ -43,6 +42,8 @@ def _floats(text: str, n: int, what: str) -> list[float]:
 
 
 def _grid_table(rows: pd.DataFrame, pitch: float, value: str, title: str, scale: float = 1000.0, fmt: str = "{:.2f}") -> Table:
+    import numpy as np
+
     sub = rows[np.isclose(rows["pitch_deg"], pitch)]
     t = Table(title=title)
     t.add_column("length (m) \\ speed (mm/s)")
@@ -73,6 +74,10 @@ def import_trials(
     json_out: bool = JsonOpt,
 ):
     """External trajectory logs → the trials dataset (SPEC §4), laps split into repetitions."""
+    from ..experiments import trials as trials_io
+    from ..experiments.importers import import_files, load_mapping
+    from ..io import provenance
+
     checks.choice("--format", fmt, list(FORMATS))
     checks.number("--min-points", min_points, ge=1)
     checks.input_files("FILES", files, "trajectory log")
@@ -108,6 +113,10 @@ def import_trials(
 
 def _run_references(run: Path, trials: pd.DataFrame, samples: pd.DataFrame, reference: Optional[Path],
                     square_m: Optional[float], plane: str, center_m: Optional[str]) -> tuple[pd.DataFrame, dict]:
+    import numpy as np
+    from ..experiments import trials as trials_io
+    from ..experiments.tube import load_reference, square_path
+
     trials = trials.copy()
     if reference is not None:
         trials["reference_id"] = "given"
@@ -152,6 +161,8 @@ def _run_references(run: Path, trials: pd.DataFrame, samples: pd.DataFrame, refe
 
 def _resample_path(pts: np.ndarray, n: int = 200) -> np.ndarray:
     """Goal points from a runner's commanded positions: n points evenly along the path."""
+    import numpy as np
+
     if len(pts) < 3:
         raise DataError("a trial's reference columns hold fewer than 3 finite points")
     keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
@@ -165,6 +176,8 @@ def _resample_path(pts: np.ndarray, n: int = 200) -> np.ndarray:
 
 def _tube_plots(plot: Path, report, samples: pd.DataFrame, plot_condition: Optional[str],
                 plot_pitch: Optional[float]) -> list[str]:
+    import numpy as np
+    import pandas as pd
     from ..experiments import figures
 
     plot.mkdir(parents=True, exist_ok=True)
@@ -234,6 +247,10 @@ def tube_report(
     json_out: bool = JsonOpt,
 ):
     """Task tubes per condition (union of its repetitions) and per trial, and the task error e."""
+    from ..experiments import trials as trials_io
+    from ..experiments.tube import evaluate_run, METRIC_TEXT, METRICS
+    from ..io import claim_output, provenance, write_parquet
+
     if metric not in METRICS:
         raise DataError(f"--metric '{metric}' must be one of {', '.join(METRICS)}")
     if run.exists() and not run.is_dir():
@@ -300,6 +317,11 @@ def build_map(
     json_out: bool = JsonOpt,
 ):
     """The trilinear error map e(θ2, d3, s) of paper eq. 11, saved with its grid and provenance."""
+    import numpy as np
+    from ..experiments.error_map import ErrorMap
+    from ..experiments.speed import read_hooks
+    from ..io import claim_output, provenance
+
     checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
     for v in _floats(slice_speeds, len(slice_speeds.split(",")), "--slice-speeds"):
         checks.positive("--slice-speeds", v, "mm/s")
@@ -362,6 +384,8 @@ def _suspect_text(emap: ErrorMap, verb: str) -> str:
 
 
 def _pick_warnings(emap: ErrorMap, picks: list) -> list[str]:
+    from ..experiments.error_map import OutOfGrid
+
     warnings = [_suspect_text(emap, "built on")] if emap.suspect else []
     outside = []
     for p in picks:
@@ -393,6 +417,10 @@ def pick_speed_cmd(
     json_out: bool = JsonOpt,
 ):
     """The largest speed s* with e ≤ ē at every speed up to it (paper eq. 12); exit 1 if no measured speed is safe."""
+    import numpy as np
+    from ..experiments.error_map import ErrorMap
+    from ..experiments.speed import pick_speed, pick_speeds, read_hooks
+
     checks.positive("--max-error-mm", max_error_mm, "mm")
     checks.number("--pitch-deg", pitch_deg, unit="°")
     checks.positive("--length-m", length_m, "m")
@@ -451,6 +479,9 @@ def compare_maps_cmd(
     json_out: bool = JsonOpt,
 ):
     """Two error maps side by side per condition (BEFORE's grid) with the ratio after/before."""
+    import numpy as np
+    from ..experiments.error_map import compare_maps, ErrorMap
+
     checks.output_dir("--plot", plot)
     mb, ma = ErrorMap.load(before), ErrorMap.load(after)
     warnings = []

@@ -8,27 +8,21 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Callable, List, Optional
+from typing import TYPE_CHECKING, Callable, List, Optional
 
-import numpy as np
 import typer
 from rich.table import Table
 
-from ..analysis.compare import cell_label, compare, plot_comparison
-from ..analysis.diagnose import DELTA_BIC, CV_FOLDS, diagnose, plot_diagnosis, save_calibration
-from ..analysis.history import history_path, history_summary, read_history
-from ..analysis.measurements import Measurements, read_measurements
-from ..analysis.simulate import check_physical, load_design, simulate_deflection, simulate_vibration, write_measurements
-from ..calibration.vibration import adequacy_summary, frequency_adequacy
+from ..analysis.defaults import CV_FOLDS, DELTA_BIC
 from ..errors import ConfigError
-from ..io import file_sha256, provenance
-from ..io.schema import load_checked
-from ..physics.model import BoomModel, load_model_file, make_registry
-from ..robot import Robot
 from . import checks
 from .app import app, command, console, emit_json, split_names
 from .options import (EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, TrustEffectsOpt, start_model,
                       use_effects)
+
+if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
+    from ..analysis.measurements import Measurements
+    from ..physics.model import BoomModel
 
 # ---- simulate: a sub-app other areas extend ----------------------------------------------
 
@@ -56,6 +50,8 @@ def _truth_path(arg: Optional[Path], opt: Optional[Path]) -> Path:
 
 
 def _truth(path: Path, kind: str) -> BoomModel:
+    from ..physics.model import load_model_file
+
     model = load_model_file(path)[kind]
     if model is None:
         table = "[static]" if kind == "static" else "[vibration]"
@@ -93,6 +89,10 @@ def simulate_deflection_cmd(
     json_out: bool = JsonOpt,
 ):
     """Static deflection measurements of the truth model ([static] table) over a design, with noise."""
+    from ..analysis.simulate import load_design, simulate_deflection, write_measurements
+    from ..io import file_sha256, provenance
+    from ..robot import Robot
+
     use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
     checks.nonnegative("--noise-mm", noise_mm, "mm")
@@ -145,6 +145,9 @@ def simulate_vibration_cmd(
     json_out: bool = JsonOpt,
 ):
     """First-mode frequency measurements (SPEC §4 frequency columns) of the truth model ([vibration] table)."""
+    from ..analysis.simulate import load_design, simulate_vibration, write_measurements
+    from ..io import file_sha256, provenance
+
     use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
     checks.nonnegative("--noise-rel", noise_rel)
@@ -189,6 +192,9 @@ def simulate_poses_cmd(
     The truth file is read as run-grid's sim reads it: its [static] model (absent: the
     simulator's default robot, giraf_truth.toml); the tip is the deflection-corrected FK.
     """
+    from ..analysis.simulate import check_physical
+    from ..io import file_sha256, provenance
+    from ..robot import Robot
     from ..drivers.sim.truth import load_truth
     from ..experiments.poses import load_design as load_pose_design, simulate_poses, write_poses
 
@@ -220,12 +226,16 @@ def simulate_poses_cmd(
 
 def _base_model(kind: str, robot_file, effects, effects_files, tip_mass_kg, rho_kg_m) -> BoomModel:
     """The start model from the robot file (the one way: ``BoomModel.from_robot``)."""
+    from ..robot import Robot
+
     return start_model(Robot.load(robot_file), "static" if kind in ("static", "poses") else "vibration", effects,
                        effects_files, tip_mass_kg, rho_kg_m)
 
 
 def _model_from_file(path: Path, data: Measurements, effects_files, tip_mass_kg, rho_kg_m,
                      effects: Optional[str] = None) -> BoomModel:
+    from ..physics.model import load_model_file, make_registry
+
     files = [str(f) for f in effects_files or []]
     model = load_model_file(path, make_registry(files))[data.model_kind]
     if model is None:
@@ -243,6 +253,8 @@ def _model_from_file(path: Path, data: Measurements, effects_files, tip_mass_kg,
 
 
 def _check_save(save: Optional[Path]) -> None:
+    from ..io.schema import load_checked
+
     if save is None:
         return
     if save.suffix.lower() != ".toml" or save.is_dir():
@@ -274,6 +286,11 @@ def compare_cmd(
     json_out: bool = JsonOpt,
 ):
     """Residuals of one or more models on the same data: by condition, worst first, structure, plots."""
+    import numpy as np
+    from ..analysis.compare import cell_label, compare, plot_comparison
+    from ..analysis.measurements import read_measurements
+    from ..robot import Robot
+
     use_effects(effects_file, trust_effects)
     checks.output_dir("--plot", plot)
     checks.model_options(tip_mass_kg, rho_kg_m)
@@ -352,6 +369,8 @@ def _params_text(params: dict, skip_base: bool = True) -> str:
 
 def _frequency_adequacy(meas, diag) -> dict:
     """Frequency data: does the selected f(L) model explain them to their noise? (calibration.vibration)"""
+    from ..calibration.vibration import frequency_adequacy
+
     if meas.kind != "vibration":
         return {}
     fr = meas.frame
@@ -387,6 +406,10 @@ def diagnose_cmd(
 ):
     """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs;
     then: does the result explain the data to the noise, and if not, what form has the missing term?"""
+    from ..analysis.diagnose import diagnose, plot_diagnosis, save_calibration
+    from ..calibration.vibration import adequacy_summary
+    from ..robot import Robot
+
     use_effects(effects_file, trust_effects)
     checks.output_dir("--plot", plot)
     _check_save(save)
@@ -519,6 +542,8 @@ def history_cmd(
     json_out: bool = JsonOpt,
 ):
     """How the error fell across the versions of a calibration (every --save appends one)."""
+    from ..analysis.history import history_path, history_summary, read_history
+
     rows = history_summary(read_history(calibration))
     if json_out:
         emit_json({"calibration": str(calibration), "history": str(history_path(calibration)), "versions": rows})

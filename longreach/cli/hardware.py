@@ -9,7 +9,6 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ..robot import Robot
 from .app import app, command, console, emit_json  # noqa: F401
 from .options import JsonOpt, RobotOpt
 
@@ -28,6 +27,7 @@ def doctor(
     json_out: bool = JsonOpt,
 ) -> None:
     """Check the CAN interface, the Dynamixel port and servo IDs, the camera and the mocap; exit 1 if any is missing."""
+    from ..robot import Robot
     from ..drivers.hardware.doctor import run_checks
 
     robot = Robot.load(robot_file)
@@ -81,6 +81,7 @@ def measure_poses_cmd(
     json_out: bool = JsonOpt,
 ) -> None:
     """Park the robot at static poses and record the joints and the mocap tip (robot base frame)."""
+    from ..robot import Robot
     import sys
 
     from ..errors import ConfigError

@@ -9,13 +9,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ..calibration.vibration import (
-    adequacy_summary, compare_models, fit_record, frequency_table, parse_window, read_record, write_frequencies,
-)
 from ..errors import ConfigError, DataError, FitError
-from ..io import file_sha256, load_toml, provenance
-from ..physics.model import save_model
-from ..robot import Robot
 from . import checks
 from .app import command, console, emit_json
 from .options import EffectsFileOpt, JsonOpt, RhoOpt, RobotOpt, start_model
@@ -39,6 +33,8 @@ def _fmt_ci(ci) -> str:
 
 
 def _print_summary(payload: dict) -> None:
+    from ..calibration.vibration import adequacy_summary
+
     t = Table(title="fit-vibration: damped-sinusoid fit per record (95% CIs)")
     t.add_column("record", overflow="fold")
     for col in ("L (m)", "f_n (Hz)", "ζ", "window (s)", "R²"):
@@ -110,6 +106,11 @@ def fit_vibration(
     json_out: bool = JsonOpt,
 ):
     """Fit a damped sinusoid to each record (f_n, ζ with 95% CIs, chosen window, R²) and the f_n(L) model."""
+    from ..calibration.vibration import compare_models, fit_record, frequency_table, parse_window, read_record, write_frequencies
+    from ..io import file_sha256, load_toml, provenance
+    from ..physics.model import save_model
+    from ..robot import Robot
+
     _, w0, w1 = parse_window(window)
     for end in (w0, w1):
         checks.nonnegative("--window", end, "s", why=f"'{window}' names times in the record")

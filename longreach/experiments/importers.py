@@ -68,16 +68,16 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DataError
 from ..io.schema import load_checked
 from ..io.tables import UNITS
+from ..kinematics.rotation import matrix_from_quat
+from .defaults import FORMATS  # beside the CLI, which shows them
 from .tube import DEFAULT_MIN_POINTS, check_reference, load_reference, path_frame, square_path
 
 log = logging.getLogger(__name__)
 
-FORMATS = ("converted", "natnet", "motive")
 NATNET_COLUMNS = ["timestamp", "rigid_body_id", "x", "y", "z", "qx", "qy", "qz", "qw"]
 SNAP_TOLERANCE = 0.05   # a parsed condition snaps to a nominal [snap] value within 5 %
 FULL_LAP = 0.99   # fraction of the path a lap must cover to count as a full repetition
@@ -379,7 +379,7 @@ def to_task_frame(p_tool: np.ndarray, frame_pos: np.ndarray | None, frame_quat_x
     """p_task = C · inv(T_frame) · p_tool, batched (T_frame None: p_task = C · p_tool)."""
     p = np.asarray(p_tool, dtype=float)
     if frame_pos is not None:
-        R = Rotation.from_quat(frame_quat_xyzw).as_matrix()          # (n, 3, 3), frame → world
+        R = matrix_from_quat(frame_quat_xyzw, normalise=True)        # (n, 3, 3), frame → world
         p = np.einsum("nji,nj->ni", R, p - frame_pos)                 # inv(T) p = Rᵀ (p − t)
     return p @ C[:3, :3].T + C[:3, 3]
 

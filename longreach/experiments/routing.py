@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DataError
 from ..io import load_toml, read_table
 from ..io.schema import validate
 from ..kinematics import resolved_rate
+from ..kinematics.rotation import rotation_rpy
 from ..physics.arm import Arm
 
 
@@ -40,7 +40,7 @@ class Hook:
 
     @property
     def rotation(self) -> np.ndarray:
-        return Rotation.from_euler("xyz", self.rpy_deg, degrees=True).as_matrix()
+        return rotation_rpy(*np.radians(self.rpy_deg))
 
     def to_base(self, points_tag: np.ndarray) -> np.ndarray:
         return np.asarray(points_tag) @ self.rotation.T + self.position_m

@@ -29,6 +29,7 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from ..errors import DataError
+from .defaults import DEFAULT_MIN_POINTS  # beside the CLI, which shows it
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +38,6 @@ METRIC_TEXT = {
     "point95": "95th percentile of point-to-nearest-reference distances (the authors' code; their published numbers)",
     "tube95": "95th percentile of task-tube radii (the paper's text)",
 }
-DEFAULT_MIN_POINTS = 20
 # A task error above this fraction of the reference path's size is not a tracking error:
 # points that followed the path at all lie within a fraction of its size of it (the
 # authors' 0.1 m square gives e of 3-30 mm). Above it the points follow something else:

@@ -6,12 +6,13 @@ Poses are 4x4 homogeneous matrices ``T = [[R, t], [0, 1]]`` (``T_a_b`` maps b-fr
 coordinates to a). Every function takes leading batch axes (``R`` is ``(…, 3, 3)``,
 ``q`` is ``(…, 4)``, ``T`` is ``(…, 4, 4)``) and returns new arrays.
 
-The functions are hand-written numpy, not scipy's ``Rotation``/``Slerp``: in the
-controller's tick (B = 75 robots, a few calls per camera frame) they are 3–10x faster
-than building a ``Rotation`` (docs/architecture.md has the numbers), importing this
-module costs no scipy, and the grid runs stay bit-identical to the (w, x, y, z) code
-they replace — sums over a quaternion's components run scalar part first, as before.
-scipy stays the reference the tests check against.
+The functions are hand-written numpy, not scipy's ``Rotation``/``Slerp``, because the
+grid runs must stay bit-identical to the (w, x, y, z) code these replace (sums over a
+quaternion's components run scalar part first, as before) and scipy's conversions differ
+in the last bits. Measured in the controller's tick (B = 75, ``make bench``
+bench_rotation): scipy converts matrices ↔ quaternions 1.2–1.9x faster, ours SLERPs
+pairs 5x faster; importing this module costs no scipy. scipy stays the reference the
+tests check against.
 """
 
 from __future__ import annotations
@@ -161,6 +162,11 @@ def make_pose(R, t) -> np.ndarray:
     T[..., :3, 3] = t
     T[..., 3, 3] = 1.0
     return T
+
+
+def pose_from_position_quat(p, q) -> np.ndarray:
+    """T from a position (…, 3) and a quaternion (…, 4) from outside (normalised here)."""
+    return make_pose(matrix_from_quat(q, normalise=True), p)
 
 
 def pose_from_xyz_rpy(xyz_m, rpy_deg) -> np.ndarray:

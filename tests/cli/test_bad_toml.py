@@ -59,6 +59,8 @@ CASES = {
                           ["[hardware.joints.theta1]", "kp", "must be a number"]),
     "robot: required yes": ("robot", edit(ROBOT, "required = false", 'required = "yes"'),
                             ["[hardware.camera]", "required", "true or false"]),
+    "robot: removed filter_tau_s": ("robot", edit(ROBOT, "lost_timeout_s = 0.5", "lost_timeout_s = 0.5\nfilter_tau_s = 0.05"),
+                                    ["[hardware.camera]", "filter_tau_s", "was removed", "filter_alpha"]),
     "robot: safety negative": ("robot", edit(ROBOT, "max_deflection_m = 0.6", "max_deflection_m = -0.6"),
                                ["[hardware.safety]", "max_deflection_m", "> 0"]),
     "robot: mocap inf": ("robot", edit(ROBOT, "dropout_s = 0.25", "dropout_s = inf"),

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from longreach.kinematics.rotation import (
     IDENTITY_QUAT, average_quaternions, board_frame, compose, inv_pose, make_pose, matrix_from_quat,
-    pose_from_xyz_rpy, quat_from_matrix, quat_mean, rot_exp, rot_log, rotation_angle, rotation_rpy, slerp,
+    pose_from_position_quat, pose_from_xyz_rpy, quat_from_matrix, quat_mean, rot_exp, rot_log, rotation_angle, rotation_rpy, slerp,
 )
 
 
@@ -122,3 +122,9 @@ def test_bit_identical_to_the_scalar_first_code_it_replaced():
     q0, q1 = old[:2000], old[2000:]
     t = np.random.default_rng(1).uniform(0, 1, 2000)
     assert np.array_equal(slerp(q0[:, xyzw], q1[:, xyzw], t), _old_slerp(q0, q1, t)[:, xyzw])
+
+
+def test_pose_from_a_streamed_position_and_quaternion():
+    r = Rotation.from_rotvec([0.2, -0.1, 0.4])
+    T = pose_from_position_quat([1.0, 2.0, 3.0], 3.0 * r.as_quat())  # not unit: normalised
+    assert np.allclose(T[:3, :3], r.as_matrix(), atol=1e-12) and np.allclose(T[:3, 3], [1, 2, 3])

@@ -37,16 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import ConfigError, HardwareError
+from ...kinematics.rotation import pose_from_position_quat
 
 log = logging.getLogger(__name__)
 
 RAW_COLUMNS = ["t_s", "timestamp", "rigid_body_id", "x", "y", "z", "qx", "qy", "qz", "qw"]
-
-
-def pose_from_position_quat(p, q) -> np.ndarray:
-    from ...kinematics.rotation import make_pose, matrix_from_quat
-
-    return make_pose(matrix_from_quat(np.asarray(q, dtype=float), normalise=True), np.asarray(p, dtype=float))
 
 
 def task_position(p_gripper, T_table, C) -> np.ndarray:
@@ -180,7 +175,7 @@ class MocapStream:
                     self.rows.append((t, stamp, i, *p, *q))
             ref = self.cfg.reference_body
             if ref in bodies:
-                self._table = pose_from_position_quat(*bodies[ref])
+                self._table = pose_from_position_quat(*bodies[ref])  # NatNet: (x, y, z, w)
             if self.cfg.gripper_body in bodies and self._table is not None:
                 self.latest_m = task_position(bodies[self.cfg.gripper_body][0], self._table, self.cfg.transform)
                 self.latest_t_s = t
