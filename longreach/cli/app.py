@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 import typer
-from rich.console import Console
 from typer.core import TyperGroup
 
 try:  # newer typer vendors click: its usage errors are then typer's own copies of click's
@@ -71,8 +70,24 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
-console = Console()
-err_console = Console(stderr=True)
+class _LazyConsole:
+    """A rich ``Console`` made on first use: importing rich costs ~0.1 s, and parsing a
+    command line (``--help``, shell completion, a usage error) never prints through it."""
+
+    def __init__(self, **kwargs):
+        self._kwargs = kwargs
+        self._console = None
+
+    def __getattr__(self, name: str):
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._kwargs)
+        return getattr(self._console, name)
+
+
+console = _LazyConsole()
+err_console = _LazyConsole(stderr=True)
 
 DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "calibrations" / "giraf.toml"
 

@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.table import Table
 
 from ..errors import ConfigError
 from . import checks
@@ -18,8 +17,8 @@ CONDITIONS = ["length_m", "load_n", "pitch_deg"]
 
 def fit_summary(result, data, noise_m: float | None = None) -> dict:
     """The JSON body shared by calibrate-ei and friends (SPEC §5 keys), with the fit's adequacy."""
-    from ..analysis.residuals import residual_table
     from ..analysis.adequacy import assess_deflection_fit
+    from ..analysis.residuals import residual_table
 
     base = result.param("gravity_bending.EI")
     table = residual_table(data.frame, result.residuals[: len(data)], CONDITIONS)
@@ -40,6 +39,8 @@ def fit_summary(result, data, noise_m: float | None = None) -> dict:
 
 
 def print_fit(summary: dict, title: str) -> None:
+    from rich.table import Table
+
     t = Table(title=title)
     for col in ("parameter", "value", "95% CI", "unit"):
         t.add_column(col)

@@ -6,8 +6,6 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from ..errors import ConfigError
 from . import checks
@@ -25,6 +23,9 @@ def calibrate_camera(
     json_out: bool = JsonOpt,
 ) -> None:
     """Camera intrinsics (K, distortion) and the RMS reprojection error from chessboard images."""
+    from rich.markup import escape
+    from rich.table import Table
+
     from ..calibration.camera import calibrate_chessboard, parse_board, save_camera_calibration
     from ..io import load_toml
 

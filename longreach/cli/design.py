@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.table import Table
 
 from ..errors import ConfigError
 from .app import command, console, emit_json, split_names
@@ -52,6 +51,8 @@ def design_cmd(
     json_out: bool = JsonOpt,
 ):
     """The next N deflection readings (length, load, pitch) that best separate the candidate models."""
+    from rich.table import Table
+
     from ..analysis.design import limits_for, plan_deflection, plot_plan, read_measurement_files, write_plan
     from ..io import provenance
     from ..robot import Robot

@@ -5,15 +5,17 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import List, Optional
+from typing import TYPE_CHECKING, List, Optional
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from ..errors import ConfigError, DataError
 from .app import command, console, emit_json, err_console, split_names
 from .options import JsonOpt
+
+if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
+    from rich.table import Table
+
 
 def _effects_help() -> str:
     from ..drivers.sim.dynamics import REGISTRY
@@ -54,6 +56,7 @@ def _truth(path: Optional[Path], effects_file):
 
 def _cells_table(cells, pitch: float, title: str) -> Table:
     import numpy as np
+    from rich.table import Table
 
     sub = cells[np.isclose(cells["pitch_deg"], pitch)]
     t = Table(title=title)
@@ -91,8 +94,10 @@ def compare_grid_cmd(
     json_out: bool = JsonOpt,
 ):
     """A simulated grid against a measured one: task error and trajectory features per condition."""
-    from ..analysis.gridcompare import compare_grids, load_grid, plot_grid_comparison
+    from rich.console import Console
+
     from . import checks
+    from ..analysis.gridcompare import compare_grids, load_grid, plot_grid_comparison
 
     checks.number("--reps", reps, ge=1)
     checks.output_dir("--plot", plot)
@@ -132,6 +137,8 @@ def compare_grid_cmd(
 
 
 def _fit_table(fit) -> Table:
+    from rich.table import Table
+
     t = Table(title="fitted plant parameters (95 % interval from the local sensitivity)")
     for col in ("parameter", "start", "value", "95 % interval", "unit"):
         t.add_column(col, no_wrap=True)
@@ -168,6 +175,7 @@ def fit_plant_cmd(
 ):
     """Fit the simulated plant's dynamic effects to measured trials by simulating them."""
     import numpy as np
+
     from ..analysis import plantfit as pf
     from ..analysis.gridcompare import GridData, load_grid
 

@@ -7,8 +7,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, List, Optional
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from ..errors import DataError
 from ..experiments.defaults import DEFAULT_MIN_POINTS, FORMATS
@@ -19,6 +17,8 @@ from .options import JsonOpt
 if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
     import numpy as np
     import pandas as pd
+    from rich.table import Table
+
     from ..experiments.error_map import ErrorMap
 
 
@@ -43,6 +43,7 @@ def _floats(text: str, n: int, what: str) -> list[float]:
 
 def _grid_table(rows: pd.DataFrame, pitch: float, value: str, title: str, scale: float = 1000.0, fmt: str = "{:.2f}") -> Table:
     import numpy as np
+    from rich.table import Table
 
     sub = rows[np.isclose(rows["pitch_deg"], pitch)]
     t = Table(title=title)
@@ -74,6 +75,9 @@ def import_trials(
     json_out: bool = JsonOpt,
 ):
     """External trajectory logs → the trials dataset (SPEC §4), laps split into repetitions."""
+    from rich.console import Console
+    from rich.table import Table
+
     from ..experiments import trials as trials_io
     from ..experiments.importers import import_files, load_mapping
     from ..io import provenance
@@ -114,6 +118,7 @@ def import_trials(
 def _run_references(run: Path, trials: pd.DataFrame, samples: pd.DataFrame, reference: Optional[Path],
                     square_m: Optional[float], plane: str, center_m: Optional[str]) -> tuple[pd.DataFrame, dict]:
     import numpy as np
+
     from ..experiments import trials as trials_io
     from ..experiments.tube import load_reference, square_path
 
@@ -178,6 +183,7 @@ def _tube_plots(plot: Path, report, samples: pd.DataFrame, plot_condition: Optio
                 plot_pitch: Optional[float]) -> list[str]:
     import numpy as np
     import pandas as pd
+
     from ..experiments import figures
 
     plot.mkdir(parents=True, exist_ok=True)
@@ -318,6 +324,7 @@ def build_map(
 ):
     """The trilinear error map e(θ2, d3, s) of paper eq. 11, saved with its grid and provenance."""
     import numpy as np
+
     from ..experiments.error_map import ErrorMap
     from ..experiments.speed import read_hooks
     from ..io import claim_output, provenance
@@ -418,6 +425,8 @@ def pick_speed_cmd(
 ):
     """The largest speed s* with e ≤ ē at every speed up to it (paper eq. 12); exit 1 if no measured speed is safe."""
     import numpy as np
+    from rich.table import Table
+
     from ..experiments.error_map import ErrorMap
     from ..experiments.speed import pick_speed, pick_speeds, read_hooks
 
@@ -480,6 +489,9 @@ def compare_maps_cmd(
 ):
     """Two error maps side by side per condition (BEFORE's grid) with the ratio after/before."""
     import numpy as np
+    from rich.console import Console
+    from rich.table import Table
+
     from ..experiments.error_map import compare_maps, ErrorMap
 
     checks.output_dir("--plot", plot)

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Callable, List, Optional
 
 import typer
-from rich.table import Table
 
 from ..analysis.defaults import CV_FOLDS, DELTA_BIC
 from ..errors import ConfigError
@@ -193,10 +192,10 @@ def simulate_poses_cmd(
     simulator's default robot, giraf_truth.toml); the tip is the deflection-corrected FK.
     """
     from ..analysis.simulate import check_physical
-    from ..io import file_sha256, provenance
-    from ..robot import Robot
     from ..drivers.sim.truth import load_truth
     from ..experiments.poses import load_design as load_pose_design, simulate_poses, write_poses
+    from ..io import file_sha256, provenance
+    from ..robot import Robot
 
     use_effects(effects_file, trust_effects)
     truth = _truth_path(truth, truth_opt)
@@ -287,6 +286,8 @@ def compare_cmd(
 ):
     """Residuals of one or more models on the same data: by condition, worst first, structure, plots."""
     import numpy as np
+    from rich.table import Table
+
     from ..analysis.compare import cell_label, compare, plot_comparison
     from ..analysis.measurements import read_measurements
     from ..robot import Robot
@@ -469,6 +470,8 @@ def diagnose_cmd(
 
 
 def _print_diagnosis(diag, data: Path) -> None:
+    from rich.table import Table
+
     unit = diag.data.unit
     if diag.data.kind == "poses":
         console.print(f"diagnose {data}: {len(diag.data)} poses ({diag.final.n} tip coordinates; RMS = per "
@@ -542,6 +545,8 @@ def history_cmd(
     json_out: bool = JsonOpt,
 ):
     """How the error fell across the versions of a calibration (every --save appends one)."""
+    from rich.table import Table
+
     from ..analysis.history import history_path, history_summary, read_history
 
     rows = history_summary(read_history(calibration))
@@ -592,6 +597,8 @@ def loop_cmd(
 ):
     """run-grid → tube-report/build-map → simulate poses → diagnose → run-grid --model → compare-maps, and the
     acceptance: the median task error where the effect matters falls ≥ 1.5×, no condition worse than its spread."""
+    from rich.table import Table
+
     from ..analysis.loop import Region, run_loop
 
     use_effects(effects_file, trust_effects)

@@ -37,8 +37,8 @@ def _parse_options(items: list[str]) -> dict:
 
 def _check_truth(backend: str, truth: Optional[Path]) -> None:
     """--truth must exist for a backend that reads it (the sim); another backend ignores it."""
-    from ..experiments.grid import backend_option_names
     from . import checks
+    from ..experiments.grid import backend_option_names
 
     known = backend_option_names(backend)
     if truth is not None and (known is None or "truth" in known):
@@ -70,9 +70,8 @@ def run_grid_cmd(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Run the trial grid on a backend, resumable, on local processes or a Dask cluster."""
-    from ..experiments.grid import GridInterrupted, GridSpec, check_runner_options
-
     from ..errors import ConfigError
+    from ..experiments.grid import GridInterrupted, GridSpec, check_runner_options
 
     use_effects(effects_file, trust_effects)
     if on_fault not in ("continue", "stop"):

@@ -6,8 +6,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from .app import app, command, console, emit_json  # noqa: F401
 from .options import JsonOpt, RobotOpt
@@ -27,8 +25,11 @@ def doctor(
     json_out: bool = JsonOpt,
 ) -> None:
     """Check the CAN interface, the Dynamixel port and servo IDs, the camera and the mocap; exit 1 if any is missing."""
-    from ..robot import Robot
+    from rich.markup import escape
+    from rich.table import Table
+
     from ..drivers.hardware.doctor import run_checks
+    from ..robot import Robot
 
     robot = Robot.load(robot_file)
     checks = run_checks(robot, emulate=emulate, probe_motors=probe_motors, can_interface=can_interface,
@@ -81,17 +82,18 @@ def measure_poses_cmd(
     json_out: bool = JsonOpt,
 ) -> None:
     """Park the robot at static poses and record the joints and the mocap tip (robot base frame)."""
-    from ..robot import Robot
+    from rich.markup import escape
     import sys
 
+    from ..drivers import open_robot
     from ..errors import ConfigError
     from ..experiments.grid import route_options
     from ..experiments.measure import MeasureSettings, measure_poses
     from ..experiments.poses import load_design, write_poses
     from ..io import provenance
+    from ..robot import Robot
     from .app import err_console
     from .grid import _parse_options
-    from ..drivers import open_robot
 
     if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
         raise ConfigError(f"{out}: unknown output format '{out.suffix}' (use .csv or .parquet)")

@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.table import Table
 
 from ..errors import ConfigError
 from .app import DEFAULT_ROBOT, command, console, emit_json
@@ -43,6 +42,7 @@ def route_cmd(
 ):
     """Route a cable through hooks: pick s* per hook from the error map, replay the primitive there."""
     import pandas as pd
+    from rich.table import Table
 
     from ..experiments.error_map import ErrorMap
     from ..experiments.grid import controller_model

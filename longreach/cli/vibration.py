@@ -6,8 +6,6 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from ..errors import ConfigError, DataError, FitError
 from . import checks
@@ -33,6 +31,9 @@ def _fmt_ci(ci) -> str:
 
 
 def _print_summary(payload: dict) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
     from ..calibration.vibration import adequacy_summary
 
     t = Table(title="fit-vibration: damped-sinusoid fit per record (95% CIs)")
