@@ -29,7 +29,7 @@ KNOWN_UPWARD = {
     ("longreach.calibration.coverage", "longreach.analysis.simulate"),
 }
 
-HEAVY = ("pandas", "scipy", "pyarrow", "matplotlib", "numba", "pydantic")
+HEAVY = ("pandas", "scipy", "pyarrow", "matplotlib", "numba", "pydantic", "rich")
 
 
 def upward(edges):
