@@ -16,9 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import typer
-from rich.console import Console
 from typer.core import TyperGroup
 
 try:  # newer typer vendors click: its usage errors are then typer's own copies of click's
@@ -72,8 +70,33 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
-console = Console()
-err_console = Console(stderr=True)
+class _LazyConsole:
+    """A rich ``Console`` made on first use: importing rich costs ~0.1 s, and parsing a
+    command line (``--help``, shell completion, a usage error) never prints through it."""
+
+    def __init__(self, **kwargs):
+        self._kwargs = kwargs
+        self._console = None
+
+    def _real(self):
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._kwargs)
+        return self._console
+
+    def __getattr__(self, name: str):
+        return getattr(self._real(), name)
+
+    def __enter__(self):  # special methods bypass __getattr__ (rich's Live enters its console)
+        return self._real().__enter__()
+
+    def __exit__(self, *exc):
+        return self._real().__exit__(*exc)
+
+
+console = _LazyConsole()
+err_console = _LazyConsole(stderr=True)
 
 DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "calibrations" / "giraf.toml"
 
@@ -101,10 +124,10 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
                 err_console.print(f"longreach {label}: interrupted", markup=False)
                 raise typer.Exit(130) from None
             finally:
-                # the effects files one command was allowed to run are not the next one's
-                from ..physics.model import use_effects_files
-
-                use_effects_files()
+                # the effects files one command was allowed to run are not the next one's (a
+                # command that never loaded the model has none to forget)
+                if "longreach.physics.model" in sys.modules:
+                    sys.modules["longreach.physics.model"].use_effects_files()
 
         (parent or app).command(name, **kwargs)(wrapper)
         return wrapper
@@ -118,13 +141,14 @@ def _error_line(label: str, text: str) -> None:
 
 
 def _jsonable(obj: Any) -> Any:
+    np = sys.modules.get("numpy")  # never imported for a command that made no array
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
+    if np is not None and isinstance(obj, np.ndarray):
         return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
+    if np is not None and isinstance(obj, np.generic):
         return _jsonable(obj.item())
     if isinstance(obj, float) and not math.isfinite(obj):
         return None

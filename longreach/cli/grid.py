@@ -58,9 +58,8 @@ def run_grid_cmd(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """Run the trial grid on a backend, resumable, on local processes or a Dask cluster."""
-    from ..experiments.grid import GridInterrupted, GridSpec, check_runner_options
-
     from ..errors import ConfigError
+    from ..experiments.grid import GridInterrupted, GridSpec, check_runner_options
 
     use_effects(effects_file, trust_effects)
     if on_fault not in ("continue", "stop"):

@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.table import Table
 
 from ..errors import ConfigError
 from .app import DEFAULT_ROBOT, command, console, emit_json

@@ -35,7 +35,8 @@ import pandas as pd
 
 from ..errors import HardwareError, LongreachError
 from .joint import BoomPI, JointVelocityControl
-from .pose import KinematicFusion, PoseFilter, fuse_tags, quat_to_mat, slerp, mat_to_quat
+from ..kinematics.rotation import matrix_from_quat, quat_from_matrix, slerp
+from .pose import KinematicFusion, PoseFilter, fuse_tags
 from .reference import BatchPath
 from .task import ControlGains, resolved_rates, task_twist
 
@@ -148,9 +149,9 @@ class _TrialLoop:
         self.joint = JointVelocityControl(robot, B, gains.k_joint, joints=[j for j in range(n) if j != boom])
         self.pi = BoomPI(B, gains.boom_kp, gains.boom_ki, gains.boom_integral_max_m, gains.boom_pi)
         self.filt = PoseFilter(B, gains.filter_alpha)
-        self.q_bt = mat_to_quat(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
+        self.q_bt = quat_from_matrix(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
         self.bt_seen = np.zeros(B, bool)
-        self.R_bt = quat_to_mat(self.q_bt)
+        self.R_bt = matrix_from_quat(self.q_bt)
         self.phase = np.full(B, RESET)
         self.t_run0 = np.full(B, np.inf)
         self.reason = [""] * B
@@ -202,14 +203,14 @@ class _TrialLoop:
         est = seen & (self.phase <= HOLD)
         if est.any():
             T_be, _ = arm.fk_and_jacobian(np.ascontiguousarray(q))
-            q_new = mat_to_quat(T_be[:, :3, :3] @ quat_to_mat(quat_m).swapaxes(-1, -2))
+            q_new = quat_from_matrix(T_be[:, :3, :3] @ matrix_from_quat(quat_m).swapaxes(-1, -2))
             first = est & ~self.bt_seen
             self.q_bt[first] = q_new[first]
             blend = est & self.bt_seen
             if blend.any():
                 self.q_bt[blend] = slerp(self.q_bt[blend], q_new[blend], self.timing.frame_alpha)
             self.bt_seen |= est
-            self.R_bt = quat_to_mat(self.q_bt)
+            self.R_bt = matrix_from_quat(self.q_bt)
         if fusion is not None and seen.any():
             t_c = t if se.tag_t_s is None else float(np.min(se.tag_t_s))
             T_c, _ = arm.fk_and_jacobian(np.ascontiguousarray(fusion.q_at(t_c)))

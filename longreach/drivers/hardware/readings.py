@@ -91,8 +91,6 @@ class DeviceReadings:
                 if obs is not None and obs.ids:
                     s.tag_poses = obs.tag_poses
                     s.tag_t_s = obs.t_s
-                if obs is not None:
-                    s.tag_pose = self._camera.tracker.filter.current(t)
                 cam = self.cfg.camera
                 if cam.required and self._camera_needed is not None:
                     # only while the trial servoes on the camera, counted from when it began to

@@ -225,7 +225,7 @@ class HardwareRobot(DeviceReadings, RobotDriver):
             self._mocap = MocapStream(mc, self.clock, self.mocap_client_factory).start()
 
     def _open_camera(self) -> None:
-        from .apriltag import PoseFilter, TagBoard, TagDetector, TagTracker
+        from .apriltag import TagBoard, TagDetector, TagTracker
         from .camera import CameraWorker, open_source
 
         cam = self.cfg.camera
@@ -236,8 +236,7 @@ class HardwareRobot(DeviceReadings, RobotDriver):
             raise ConfigError(f"{self.cfg.where}.camera: no tags (the board's IDs and offsets)")
         source = self.emulators.get("camera", cam.source)
         tracker = TagTracker(cam.K, cam.dist, TagBoard.from_config(cam.tags), cam.T_ee_cam, cam.T_task_board,
-                             TagDetector(cam.dictionary, **cam.detector),
-                             PoseFilter(cam.filter_tau_s, cam.lost_timeout_s))
+                             TagDetector(cam.dictionary, **cam.detector))
         self._camera = CameraWorker(open_source(source, cam.width, cam.height), tracker, self.clock).start()
 
     def _enable(self) -> None:
