@@ -231,16 +231,8 @@ class MissingForm:
 def _conditions(data, model):
     """L, F, w, c per measurement after the model's length and load stages (what its base sees)."""
     fr = data.frame
-    b = model.conditions(data.free_length_m, fr["load_n"].to_numpy(float), np.radians(fr["pitch_deg"].to_numpy(float)))
-    for stage in ("length", "load"):
-        for name, values in model.params.items():
-            eff = model.effect(name)
-            if eff.stage == stage:
-                out = np.asarray(eff(b, **values), dtype=float)
-                if stage == "length":
-                    b.L = out
-                else:
-                    b.F = out
+    b = model.staged_conditions(data.free_length_m, fr["load_n"].to_numpy(float),
+                                np.radians(fr["pitch_deg"].to_numpy(float)))
     n = len(data)
     return (np.broadcast_to(b.L, (n,)), np.broadcast_to(b.F, (n,)), float(b.w),
             np.broadcast_to(b.c, (n,)), model.EI)

@@ -50,7 +50,8 @@ from ..io.files import MARKER, dir_marker, mark_dir
 from ..physics.arm import Arm
 from ..physics.model import BoomModel, load_static_model, save_model
 from ..robot import Robot
-from .diagnose import Diagnosis, diagnose, save_calibration
+from .diagnose import Diagnosis, diagnose
+from .save import save_calibration
 from .measurements import measurements_from_poses, read_measurements
 
 log = logging.getLogger(__name__)
@@ -351,7 +352,7 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
 def plot_loop(result: LoopResult, out_dir) -> list[Path]:
     """compare-maps figures per pitch and the diagnosis figures, in ``out_dir``."""
     from ..experiments import figures
-    from .diagnose import plot_diagnosis
+    from .diagnose_plots import plot_diagnosis
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -210,6 +210,7 @@ class BoomModel:
                 yield eff, values
 
     def conditions(self, length_m, load_n=0.0, pitch_rad=0.0) -> Conditions:
+        """What the effects see before any of them acts (a static model's view)."""
         L = np.asarray(length_m, dtype=float)
         load = np.asarray(load_n, dtype=float)
         pitch = np.asarray(pitch_rad, dtype=float)
@@ -217,15 +218,48 @@ class BoomModel:
                           s=np.sin(pitch), EI=self.EI, M=self.end_mass, rho=self.rho, g=self.g,
                           load=load, pitch=pitch)
 
+    def staged_conditions(self, length_m, load_n=0.0, pitch_rad=0.0, end_mass_kg=None,
+                          through: str = "load") -> Conditions:
+        """What the base sees: the conditions after the length stage and (``through="load"``) the
+        load stage. The one pipeline :meth:`deflection`, :meth:`frequency` and the analyses share.
+
+        A static model's load effect returns the tip force F; a vibration model's returns the
+        tip force too, and its end mass is F/g (``end_mass_kg`` replaces the model's; a vibration
+        model sees no load and no pitch).
+        """
+        if self.kind == "static":
+            b = self.conditions(length_m, load_n, pitch_rad)
+        else:
+            L = np.asarray(length_m, dtype=float)
+            M = np.asarray(self.end_mass if end_mass_kg is None else end_mass_kg, dtype=float)
+            b = Conditions(L=L, F=M * self.g, w=self.rho * self.g, c=1.0, s=0.0, EI=self.EI, M=M, rho=self.rho,
+                           g=self.g, load=0.0, pitch=0.0)
+        for eff, p in self._staged("length"):
+            b.L = np.asarray(eff(b, **p), dtype=float)
+        if through == "length":
+            return b
+        for eff, p in self._staged("load"):
+            b.F = np.asarray(eff(b, **p), dtype=float)
+            if self.kind == "vibration":
+                # beyond a hundred times the boom's whole mass at its longest, an end mass is no longer a boom
+                # robot's: the model is undefined there (a fit that wanders towards the massless-boom limit
+                # M → ∞, EI → ∞ stops at this wall instead of walking the valley for thousands of steps)
+                b.M = np.where(b.F / self.g <= MAX_END_MASS_PER_RHO_M * self.rho, b.F / self.g, np.nan)
+        return b
+
+    def end_load(self, length_m) -> np.ndarray:
+        """The tip weight (N) with no added load after the length and load stages: F (static) or M·g
+        (vibration); negative means a load effect made the end mass negative."""
+        b = self.staged_conditions(length_m, 0.0, 0.0)
+        L = np.asarray(length_m, dtype=float)
+        value = b.F if self.kind == "static" else np.asarray(b.M) * self.g
+        return np.broadcast_to(np.asarray(value, dtype=float), L.shape)
+
     def deflection(self, length_m, load_n=0.0, pitch_rad=0.0) -> tuple[np.ndarray, np.ndarray]:
         """Tip deflection δ (m, downward) and rotation φ (rad) at cantilever length L."""
         if self.kind != "static":
             raise ConfigError("deflection() needs a static model")
-        b = self.conditions(length_m, load_n, pitch_rad)
-        for eff, p in self._staged("length"):
-            b.L = np.asarray(eff(b, **p), dtype=float)
-        for eff, p in self._staged("load"):
-            b.F = np.asarray(eff(b, **p), dtype=float)
+        b = self.staged_conditions(length_m, load_n, pitch_rad)
         base = self.effect(self.base)
         delta, phi = base(b, **self.params[self.base])
         delta = np.asarray(delta, dtype=float)
@@ -250,16 +284,7 @@ class BoomModel:
             raise ConfigError("frequency() needs a vibration model")
         L = np.asarray(length_m, dtype=float)
         M = np.asarray(self.end_mass if end_mass_kg is None else end_mass_kg, dtype=float)
-        b = Conditions(L=L, F=M * self.g, w=self.rho * self.g, c=1.0, s=0.0, EI=self.EI, M=M, rho=self.rho,
-                       g=self.g, load=0.0, pitch=0.0)
-        for eff, p in self._staged("length"):
-            b.L = np.asarray(eff(b, **p), dtype=float)
-        for eff, p in self._staged("load"):  # a load effect returns the tip force; the end mass is F/g
-            b.F = np.asarray(eff(b, **p), dtype=float)
-            # beyond a hundred times the boom's whole mass at its longest, an end mass is no longer a boom
-            # robot's: the model is undefined there (a fit that wanders towards the massless-boom limit
-            # M → ∞, EI → ∞ stops at this wall instead of walking the valley for thousands of steps)
-            b.M = np.where(b.F / self.g <= MAX_END_MASS_PER_RHO_M * self.rho, b.F / self.g, np.nan)
+        b = self.staged_conditions(L, end_mass_kg=M)
         b.root_c, b.J_h = 0.0, 0.0  # the root: compliance and hub inertia that the base's eigenproblem sees
         for eff, p in self._staged("root"):
             c, J = eff(b, **p)
