@@ -151,6 +151,17 @@ class Diagnosis:
     def model(self) -> BoomModel:
         return self.final.model
 
+    def frequency_adequacy(self) -> dict:
+        """Frequency data: does the selected f(L) model explain them to their noise? ({} otherwise;
+        the keys of ``calibration.frequency_model.frequency_adequacy``)"""
+        if self.data.kind != "vibration":
+            return {}
+        from ..calibration.frequency_model import frequency_adequacy
+
+        fr = self.data.frame
+        ci = [fr[c].to_numpy(float) if c in fr else None for c in ("f_ci95_lo_hz", "f_ci95_hi_hz")]
+        return frequency_adequacy(self.data.length_m, self.data.measured, self.final.predicted, self.final.k, *ci)
+
     def to_dict(self) -> dict:
         u = self.data.unit
         out = {

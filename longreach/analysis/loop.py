@@ -252,8 +252,6 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
     the run's start configurations and model). ``oracle`` runs the grid once more with the
     controller believing the truth's own model (``oracle_verdict``: is the target reachable?).
     """
-    import time
-
     from ..drivers.sim.truth import load_truth
 
     out = Path(out)
@@ -266,40 +264,72 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
     claim_loop_folder(out, resume)
     out.mkdir(parents=True, exist_ok=True)
     mark_dir(out, "loop")
-    wall = {}
+    step = _Steps(progress)
 
-    def step(name, fn):
-        if progress is not None:
-            progress(name)
-        t0 = time.perf_counter()
-        res = fn()
-        wall[name] = time.perf_counter() - t0
-        log.info("loop: %s in %.1f s", name, wall[name])
-        return res
+    def grid(run_name, which, run_dir, model_file, run_seed=seed):
+        """run-grid into ``run_dir``, then its tubes and map: (TubeReport, ErrorMap)."""
+        step(f"run-grid {run_name}", lambda: run_grid(gs, run_dir, seed=run_seed, robot_file=robot_file,
+                                                       model_file=model_file, truth=truth, resume=resume,
+                                                       workers=workers))
+        return step(f"tube-report + build-map ({which})", lambda: evaluate(run_dir, metric))
 
     before_run, after_run = out / "before", out / "after"
-    step("run-grid (nominal model)", lambda: run_grid(gs, before_run, seed=seed, robot_file=robot_file,
-                                                      model_file=start_model, truth=truth, resume=resume,
-                                                      workers=workers))
-    before_tubes, before_map = step("tube-report + build-map (before)", lambda: evaluate(before_run, metric))
+    before_tubes, before_map = grid("(nominal model)", "before", before_run, start_model)
     before_map.save(out / "before_map.parquet", provenance=provenance([before_run / "tubes.parquet"]))
     repeat_map = None
     if repeat:
-        repeat_run = out / "repeat"
-        step("run-grid (nominal model, next seed)", lambda: run_grid(
-            gs, repeat_run, seed=seed + 1, robot_file=robot_file, model_file=start_model, truth=truth,
-            resume=resume, workers=workers))
-        _, repeat_map = step("tube-report + build-map (repeat)", lambda: evaluate(repeat_run, metric))
+        _, repeat_map = grid("(nominal model, next seed)", "repeat", out / "repeat", start_model, seed + 1)
+    poses_file, calibration = out / "poses.parquet", out / "corrected.toml"
+    diag = _diagnose_poses(step, robot, true_robot, design, believed, truth, pose_design, poses_file, calibration,
+                           noise_mm, pose_seed, candidates, resume)
+    after_tubes, after_map = grid("--model corrected", "after", after_run, calibration)
+    after_map.save(out / "after_map.parquet", provenance=provenance([after_run / "tubes.parquet"]))
+    comparison = compare_maps(before_map, after_map)
+    if repeat_map is not None:
+        comparison = with_run_spread(comparison, before_map, repeat_map)
+    comparison.to_csv(out / "compare.csv", index=False, float_format="%.6g")
+    acc = acceptance(comparison, region, min_reduction)
+    if oracle:
+        _, oracle_map = grid("--model truth (the oracle)", "oracle", out / "oracle",
+                            _write_oracle(out, true_robot, truth))
+        acc.update(oracle_verdict(acc, acceptance(compare_maps(before_map, oracle_map), region, min_reduction)))
+    result = LoopResult(out=out, truth=str(truth), spec=gs.source, before_run=before_run, after_run=after_run,
+                        before_tubes=before_tubes, after_tubes=after_tubes, before_map=before_map,
+                        after_map=after_map, poses_file=poses_file, diagnosis=diag, calibration=calibration,
+                        comparison=comparison, region=region, acceptance=acc,
+                        shift=static_shift(robot, believed, diag.model, gs), wall_s=step.wall)
+    if plots:
+        result.plots = plot_loop(result, out / "figures")
+    return result
 
-    poses_file = out / "poses.parquet"
 
+class _Steps:
+    """Runs the loop's steps: says each one (``progress``), times it into ``wall`` and logs it."""
+
+    def __init__(self, progress):
+        self.progress, self.wall = progress, {}
+
+    def __call__(self, name, fn):
+        import time
+
+        if self.progress is not None:
+            self.progress(name)
+        t0 = time.perf_counter()
+        res = fn()
+        self.wall[name] = time.perf_counter() - t0
+        log.info("loop: %s in %.1f s", name, self.wall[name])
+        return res
+
+
+def _diagnose_poses(step, robot, true_robot, design, believed, truth, pose_design, poses_file, calibration,
+                    noise_mm, pose_seed, candidates, resume):
+    """Simulate the poses on the true robot, diagnose the believed model on them, save the calibration."""
     def poses():
         df = simulate_poses(robot, true_robot.static, design, noise_mm=noise_mm, seed=pose_seed)
         write_poses(df, poses_file, robot, provenance([truth] + ([pose_design] if pose_design else []),
                                                       seed=pose_seed, noise_mm=noise_mm))
         return df
 
-    calibration = out / "corrected.toml"
     # resuming: the poses and the calibration the after-run was started with are kept as they are
     keep = resume and poses_file.is_file() and calibration.is_file()
     if keep:
@@ -313,40 +343,17 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
         calibration.unlink(missing_ok=True)
         calibration.with_name(calibration.stem + ".history.parquet").unlink(missing_ok=True)
         save_calibration(diag, calibration, poses_file)
-    step("run-grid --model corrected", lambda: run_grid(gs, after_run, seed=seed, robot_file=robot_file,
-                                                        model_file=calibration, truth=truth, resume=resume,
-                                                        workers=workers))
-    after_tubes, after_map = step("tube-report + build-map (after)", lambda: evaluate(after_run, metric))
-    after_map.save(out / "after_map.parquet", provenance=provenance([after_run / "tubes.parquet"]))
-    comparison = compare_maps(before_map, after_map)
-    if repeat_map is not None:
-        comparison = with_run_spread(comparison, before_map, repeat_map)
-    comparison.to_csv(out / "compare.csv", index=False, float_format="%.6g")
-    acc = acceptance(comparison, region, min_reduction)
-    if oracle:
-        oracle_model = out / "oracle.toml"  # the truth's static model as the controller's calibration
+    return diag
 
-        def write_oracle():
-            m = true_robot.static.copy()
-            m.effects_files = [str(f if Path(f).is_absolute() else (truth.parent / f).resolve()) for f in m.effects_files]
-            oracle_model.unlink(missing_ok=True)
-            save_model(oracle_model, m, header="the oracle: the truth's own static model, as a calibration")
 
-        write_oracle()
-        oracle_run = out / "oracle"
-        step("run-grid --model truth (the oracle)", lambda: run_grid(
-            gs, oracle_run, seed=seed, robot_file=robot_file, model_file=oracle_model, truth=truth, resume=resume,
-            workers=workers))
-        _, oracle_map = step("tube-report + build-map (oracle)", lambda: evaluate(oracle_run, metric))
-        acc.update(oracle_verdict(acc, acceptance(compare_maps(before_map, oracle_map), region, min_reduction)))
-    result = LoopResult(out=out, truth=str(truth), spec=gs.source, before_run=before_run, after_run=after_run,
-                        before_tubes=before_tubes, after_tubes=after_tubes, before_map=before_map,
-                        after_map=after_map, poses_file=poses_file, diagnosis=diag, calibration=calibration,
-                        comparison=comparison, region=region, acceptance=acc,
-                        shift=static_shift(robot, believed, diag.model, gs), wall_s=wall)
-    if plots:
-        result.plots = plot_loop(result, out / "figures")
-    return result
+def _write_oracle(out: Path, true_robot, truth: Path) -> Path:
+    """The truth's static model as the controller's calibration (``oracle.toml``)."""
+    oracle_model = out / "oracle.toml"
+    m = true_robot.static.copy()
+    m.effects_files = [str(f if Path(f).is_absolute() else (truth.parent / f).resolve()) for f in m.effects_files]
+    oracle_model.unlink(missing_ok=True)
+    save_model(oracle_model, m, header="the oracle: the truth's own static model, as a calibration")
+    return oracle_model
 
 
 def plot_loop(result: LoopResult, out_dir) -> list[Path]:

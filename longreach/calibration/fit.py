@@ -271,43 +271,15 @@ def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, s
             r = (np.asarray(predict(work), dtype=float).ravel() - y) * w
         return np.where(np.isfinite(r), r, 1e6)
 
-    u0 = []
-    for (e, p), s, m in zip(free, scales, metas):
-        x0 = (start or {}).get(f"{e}.{p}", model.params[e][p])
-        u0.append(_to_fit(x0, s))
-    u0 = np.asarray(u0, dtype=float)
-
+    u0 = np.asarray([_to_fit((start or {}).get(f"{e}.{p}", model.params[e][p]), s)
+                     for (e, p), s in zip(free, scales)], dtype=float)
     if k == 0:
-        r = resid(u0)
-        best = u0
-        jac = np.zeros((n, 0))
+        r, best, jac = resid(u0), u0, np.zeros((n, 0))
         success, message = True, "no free parameters"
     else:
-        candidates = [u0]
         # second start: every effect 'absent' (compliance 0, offsets 0), the base as given
         alt = np.array([0.0 if (e != model.base) else ui for (e, p), ui in zip(free, u0)])
-        if not np.allclose(alt, u0):
-            candidates.append(alt)
-        best_sol = None
-        for cand in candidates:
-            with _warnings.catch_warnings():
-                _warnings.simplefilter("ignore")
-                try:
-                    # forward differences while iterating (half the model evaluations of central
-                    # ones); the covariance below uses a central-difference Jacobian at the optimum
-                    if loss == "linear":
-                        sol = optimize.least_squares(resid, cand, method="lm", x_scale="jac", jac="2-point",
-                                                     xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000 * (k + 1))
-                    else:  # Levenberg–Marquardt has no robust loss: trust-region reflective does
-                        sol = optimize.least_squares(resid, cand, method="trf", x_scale="jac", jac="2-point",
-                                                     loss=loss, f_scale=f_scale, xtol=1e-12, ftol=1e-12,
-                                                     gtol=1e-12, max_nfev=2000 * (k + 1))
-                except (ValueError, np.linalg.LinAlgError):
-                    continue
-            if best_sol is None or sol.cost < best_sol.cost:
-                best_sol = sol
-        if best_sol is None:
-            raise FitError("the least-squares fit failed from every start value")
+        best_sol = _least_squares(resid, [u0] if np.allclose(alt, u0) else [u0, alt], loss, f_scale, k)
         best = best_sol.x
         r = resid(best)
         jac = _central_jacobian(resid, best, r)
@@ -321,6 +293,43 @@ def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, s
     rss_w = float(np.sum(r**2))
     dof = n - k
     s2 = rss_w / dof if dof > 0 else math.nan
+    cov, corr, notes = _covariance(jac, s2, k)
+    # (a robust fit's profile would need the robust loss in every refit: it keeps the linearisation)
+    profile = loss == "linear" and (intervals == "profile" or (intervals == "auto" and k > 1 and dof > 0))
+    params = _fitted_params(free, metas, best, cov, corr, dof, s2, rss_w, resid, profile, intervals, fitted, notes)
+    _confounded_notes(params, corr, hints or {}, model, notes)
+    return FitResult(model=fitted, params=params, residuals=residuals, predicted=pred, n=n, k=k,
+                     rss=float(np.sum((residuals * w) ** 2)) if sigma is not None else float(np.sum(residuals**2)),
+                     corr=corr, warnings=notes, success=success, message=message)
+
+
+def _least_squares(resid, starts, loss: str, f_scale: float, k: int):
+    """The best of scipy's least squares from each start (Levenberg–Marquardt, or TRF for a robust loss)."""
+    best_sol = None
+    for cand in starts:
+        with _warnings.catch_warnings():
+            _warnings.simplefilter("ignore")
+            try:
+                # forward differences while iterating (half the model evaluations of central
+                # ones); the covariance uses a central-difference Jacobian at the optimum
+                if loss == "linear":
+                    sol = optimize.least_squares(resid, cand, method="lm", x_scale="jac", jac="2-point",
+                                                 xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000 * (k + 1))
+                else:  # Levenberg–Marquardt has no robust loss: trust-region reflective does
+                    sol = optimize.least_squares(resid, cand, method="trf", x_scale="jac", jac="2-point",
+                                                 loss=loss, f_scale=f_scale, xtol=1e-12, ftol=1e-12,
+                                                 gtol=1e-12, max_nfev=2000 * (k + 1))
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+        if best_sol is None or sol.cost < best_sol.cost:
+            best_sol = sol
+    if best_sol is None:
+        raise FitError("the least-squares fit failed from every start value")
+    return best_sol
+
+
+def _covariance(jac, s2: float, k: int):
+    """(covariance, correlation, notes) of the fitted-space parameters from the Jacobian."""
     notes: list[str] = []
     cov = np.full((k, k), math.nan)
     if k:
@@ -333,23 +342,30 @@ def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, s
                              "this data (singular design); add measurements or drop effects")
         except np.linalg.LinAlgError:
             notes.append("uncertainties could not be estimated (singular Jacobian)")
-    se = np.sqrt(np.clip(np.diag(cov), 0, None)) if k else np.zeros(0)
-    tval = stats.t.ppf(0.975, dof) if dof > 0 else math.inf
     with np.errstate(invalid="ignore", divide="ignore"):
         d = np.sqrt(np.diag(cov)) if k else np.zeros(0)
         corr = cov / np.outer(d, d) if k else np.zeros((0, 0))
+    return cov, corr, notes
 
-    params = []
-    # the linearised interval assumes the model is linear in u over the interval; where parameters
-    # trade off strongly (nearly confounded effects) the valley of the RSS is long and curved and
-    # the linearisation can miss the truth by many widths: the profile likelihood is used there
-    # There the interval is the profile's at the threshold of the joint region of the q nearly
-    # confounded parameters (q·F(q, dof)·s², Scheffé's projection): which of them carries the
-    # effect is not separable, so each one's interval must hold for the whole group.
-    # (a robust fit's profile would need the robust loss in every refit: it keeps the linearisation)
-    profile = loss == "linear" and (intervals == "profile" or (intervals == "auto" and k > 1 and dof > 0))
+
+def _fitted_params(free, metas, best, cov, corr, dof: int, s2: float, rss_w: float, resid, profile: bool,
+                   intervals: str, fitted: BoomModel, notes: list[str]) -> list[FitParam]:
+    """Each parameter's value and 95% interval (written into ``fitted.ci95``), implausible values noted.
+
+    The linearised interval assumes the model is linear in u over the interval; where parameters
+    trade off strongly (nearly confounded effects) the valley of the RSS is long and curved and
+    the linearisation can miss the truth by many widths: the profile likelihood is used there.
+    There the interval is the profile's at the threshold of the joint region of the q nearly
+    confounded parameters (q·F(q, dof)·s², Scheffé's projection): which of them carries the
+    effect is not separable, so each one's interval must hold for the whole group.
+    """
+    k = len(free)
+    se = np.sqrt(np.clip(np.diag(cov), 0, None)) if k else np.zeros(0)
+    tval = stats.t.ppf(0.975, dof) if dof > 0 else math.inf
     groups = _confounded_groups(corr, PROFILE_CORR) if k else []
-    for i, ((e, p), s, m) in enumerate(zip(free, scales, metas)):
+    params = []
+    for i, ((e, p), m) in enumerate(zip(free, metas)):
+        s = m.scale
         value = _from_fit(float(best[i]), s)
         half = float(tval * se[i]) if np.isfinite(se[i]) else math.inf
         ci = _interval(float(best[i]), half, s)
@@ -369,7 +385,12 @@ def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, s
                          "stands in for another one")
         elif value <= m.lower or value >= m.upper:
             notes.append(f"{key} = {value:.4g} {m.unit} sits at its bound [{m.lower:g}, {m.upper:g}]")
-    hints = hints or {}
+    return params
+
+
+def _confounded_notes(params: list[FitParam], corr, hints: dict, model: BoomModel, notes: list[str]) -> None:
+    """A note for each pair of parameters correlated beyond CORR_LIMIT, with the effect's hint."""
+    k = len(params)
     for i in range(k):
         for j in range(i + 1, k):
             if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORR_LIMIT:
@@ -377,6 +398,3 @@ def fit_model(model: BoomModel, predict: Callable[[BoomModel], np.ndarray], y, s
                 hint = hints.get(b.effect) or model.effect(b.effect).hint or model.effect(a.effect).hint
                 notes.append(f"{a.key} and {b.key} are confounded in this data design (r = {corr[i, j]:+.3f}): "
                              f"they trade off against each other{'; ' + hint if hint else ''}")
-    return FitResult(model=fitted, params=params, residuals=residuals, predicted=pred, n=n, k=k,
-                     rss=float(np.sum((residuals * w) ** 2)) if sigma is not None else float(np.sum(residuals**2)),
-                     corr=corr, warnings=notes, success=success, message=message)

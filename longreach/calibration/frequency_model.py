@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -212,3 +213,40 @@ def compare_models(freqs: pd.DataFrame, model: BoomModel, source: str = "the fre
     if model.effects:
         fits.append(fit_frequency_model(freqs, model, source=source))
     return fits
+
+
+def fit_length_models(freqs: pd.DataFrame, model: BoomModel, source: str = "the frequency measurements"
+                      ) -> tuple[list[FrequencyModelFit], str]:
+    """The f_n(L) fits of :func:`compare_models`, or ([], why not) when one record cannot fit EI.
+
+    Too few records for the effects asked for is a FitError (drop effects or give more records).
+    """
+    n_needed = 1 + sum(len(model.effect(e).param_names) for e in model.params)
+    if len(freqs) >= n_needed:
+        return compare_models(freqs, model, source=source), ""
+    if model.effects:
+        raise FitError(f"{len(freqs)} record(s) cannot fit the f(L) model cantilever + {', '.join(model.effects)} "
+                       f"({n_needed - 1} parameter(s)); give at least {n_needed} records or drop effects")
+    return [], "one record cannot fit EI: give records at two or more lengths for the f(L) model"
+
+
+def save_frequency_model(path, fit: FrequencyModelFit, end_mass_kg: float, records, window: str,
+                         length_offset_m: float, tip_mass_kg: float) -> None:
+    """Write the fitted f(L) model into the calibration TOML ``path`` ([vibration]; other tables kept),
+    noting the records (with their SHA-256), window and tip mass in its [fit] table.
+
+    The fit's parameters are physical; the model keeps the robot's end mass (``end_mass_kg``).
+    """
+    from ..io import file_sha256, load_toml
+    from ..physics.model import save_model
+
+    path = Path(path)
+    existing = load_toml(path) if path.is_file() else {}
+    saved = fit.model.copy()
+    saved.end_mass = end_mass_kg
+    fit_table = dict(existing.get("fit", {}))
+    fit_table["vibration"] = {
+        "records": [str(p) for p in records], "records_sha256": [file_sha256(p) for p in records],
+        "window": window, "length_offset_m": length_offset_m, "tip_mass_kg": tip_mass_kg,
+        "rms_rel": fit.rms_rel, "n": fit.result.n, "pinned": fit.pinned}
+    save_model(path, saved, extra={"fit": fit_table})

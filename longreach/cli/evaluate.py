@@ -14,11 +14,11 @@ from rich.table import Table
 
 from ..errors import DataError
 from ..experiments import trials as trials_io
-from ..experiments.error_map import AXES, ErrorMap, OutOfGrid, compare_maps
+from ..experiments.error_map import ErrorMap, OutOfGrid, compare_maps, comparison_summary
 from ..experiments.importers import FORMATS, import_files, load_mapping
 from ..experiments.speed import pick_speed, pick_speeds, read_hooks
-from ..experiments.tube import (DEFAULT_MIN_POINTS, METRIC_TEXT, METRICS, evaluate_run, load_reference,
-                                square_path)
+from ..experiments.paths import run_references
+from ..experiments.tube import DEFAULT_MIN_POINTS, METRIC_TEXT, METRICS, evaluate_run
 from ..io import claim_output, provenance, write_parquet
 from . import checks
 from .app import command, console, emit_json, err_console
@@ -108,59 +108,8 @@ def import_trials(
 
 def _run_references(run: Path, trials: pd.DataFrame, samples: pd.DataFrame, reference: Optional[Path],
                     square_m: Optional[float], plane: str, center_m: Optional[str]) -> tuple[pd.DataFrame, dict]:
-    trials = trials.copy()
-    if reference is not None:
-        trials["reference_id"] = "given"
-        return trials, {"given": load_reference(reference)}
-    if square_m is not None:
-        refs = {}
-        center = _floats(center_m, 3, "--center-m") if center_m else None
-        for pitch in trials["pitch_deg"].unique():
-            rid = f"square_pitch{pitch:g}"
-            ids = trials.loc[trials["pitch_deg"] == pitch, "trial_id"]
-            if center is None:
-                pts = samples.loc[samples["trial_id"].isin(ids), ["x_m", "y_m", "z_m"]].to_numpy(float)
-                c = np.nanmean(pts, axis=0)
-            else:
-                c = center
-            refs[rid] = square_path(square_m, c, plane)
-            trials.loc[trials["pitch_deg"] == pitch, "reference_id"] = rid
-        return trials, refs
-    refs = {}
-    stored = set(trials_io.list_references(run))
-    missing_ref = trials["reference_id"].astype(str) == ""
-    for rid in trials.loc[~missing_ref, "reference_id"].unique():
-        if rid not in stored:
-            raise DataError(f"{run}: trials name reference '{rid}' but {run}/references/{rid}.parquet is missing")
-        refs[rid] = trials_io.read_reference(run, rid)
-    if missing_ref.any():
-        cols = list(trials_io.REFERENCE_COLUMNS)
-        if not all(c in samples.columns for c in cols):
-            raise DataError(f"{run}: {int(missing_ref.sum())} trial(s) have no reference path (no reference_id, no "
-                            "x_ref_m/y_ref_m/z_ref_m columns); give --reference FILE or --square-m SIDE")
-        keys = trials.loc[missing_ref, ["pitch_deg", "length_m", "speed_mm_s"]].drop_duplicates()
-        for k in keys.itertuples(index=False):
-            rows = missing_ref & (trials["pitch_deg"] == k.pitch_deg) & (trials["length_m"] == k.length_m) & \
-                (trials["speed_mm_s"] == k.speed_mm_s)
-            first = trials.loc[rows, "trial_id"].iloc[0]
-            pts = samples.loc[samples["trial_id"] == first, cols].to_numpy(float)
-            rid = f"samples_ref_{first}"
-            refs[rid] = _resample_path(pts[np.isfinite(pts).all(axis=1)])
-            trials.loc[rows, "reference_id"] = rid
-    return trials, refs
-
-
-def _resample_path(pts: np.ndarray, n: int = 200) -> np.ndarray:
-    """Goal points from a runner's commanded positions: n points evenly along the path."""
-    if len(pts) < 3:
-        raise DataError("a trial's reference columns hold fewer than 3 finite points")
-    keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
-    pts = pts[keep]
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
-    if s[-1] <= 0:
-        raise DataError("a trial's reference columns do not move (a single point is not a path)")
-    q = np.linspace(0, s[-1], n, endpoint=False)
-    return np.stack([np.interp(q, s, pts[:, i]) for i in range(3)], axis=1)
+    center = _floats(center_m, 3, "--center-m") if center_m and reference is None and square_m is not None else None
+    return run_references(run, trials, samples, reference, square_m, plane, center)
 
 
 def _tube_plots(plot: Path, report, samples: pd.DataFrame, plot_condition: Optional[str],
@@ -470,12 +419,10 @@ def compare_maps_cmd(
                 plots.append(str(figures.compare_figure(mb, ma, p, plot / f"compare_pitch{p:g}.png")))
         else:
             warnings.append("the before map needs two lengths and two speeds for a plot")
-    med_b, med_a = float(cmp["e_before_m"].median()), float(cmp["e_after_m"].median())
+    stats = comparison_summary(cmp)
+    med_b, med_a = stats["median_before_m"], stats["median_after_m"]
     summary = {"before": str(before), "after": str(after), "metric": mb.metric,
-               "conditions": cmp.to_dict("records"), "median_before_m": med_b, "median_after_m": med_a,
-               "median_ratio": float(cmp["ratio"].median()), "reduction_x": med_b / med_a if med_a > 0 else None,
-               "n_better": int((cmp["ratio"] < 1).sum()), "n_worse": int((cmp["ratio"] > 1).sum()),
-               "n_worse_than_spread": int(cmp["worse_than_spread"].sum()), "plots": plots, "warnings": warnings}
+               "conditions": cmp.to_dict("records"), **stats, "plots": plots, "warnings": warnings}
     _warn("compare-maps", warnings)
     if json_out:
         emit_json(summary)

@@ -19,11 +19,11 @@ from ..analysis.diagnose import DELTA_BIC, CV_FOLDS, diagnose, plot_diagnosis, s
 from ..analysis.history import history_path, history_summary, read_history
 from ..analysis.measurements import Measurements, read_measurements
 from ..analysis.simulate import check_physical, load_design, simulate_deflection, simulate_vibration, write_measurements
-from ..calibration.vibration import adequacy_summary, frequency_adequacy
+from ..calibration.vibration import adequacy_summary
 from ..errors import ConfigError
 from ..io import file_sha256, provenance
 from ..io.schema import load_checked
-from ..physics.model import BoomModel, load_model_file, make_registry
+from ..physics.model import BASES, BoomModel, load_model_file, make_registry
 from ..robot import Robot
 from . import checks
 from .app import app, command, console, emit_json, split_names
@@ -342,21 +342,12 @@ def compare_cmd(
 def _params_text(params: dict, skip_base: bool = True) -> str:
     parts = []
     for eff, ps in params.items():
-        if skip_base and eff in ("gravity_bending", "cantilever"):
+        if skip_base and eff in BASES.values():
             continue
         for name, p in ps.items():
             lo, hi = p["ci95"]
             parts.append(f"{name} {p['value']:.3g} [{lo:.3g}, {hi:.3g}] {p['unit']}")
     return "; ".join(parts)
-
-
-def _frequency_adequacy(meas, diag) -> dict:
-    """Frequency data: does the selected f(L) model explain them to their noise? (calibration.vibration)"""
-    if meas.kind != "vibration":
-        return {}
-    fr = meas.frame
-    ci = [fr[c].to_numpy(float) if c in fr else None for c in ("f_ci95_lo_hz", "f_ci95_hi_hz")]
-    return frequency_adequacy(meas.length_m, meas.measured, diag.final.predicted, diag.final.k, *ci)
 
 
 @command("diagnose")
@@ -388,18 +379,7 @@ def diagnose_cmd(
     """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs;
     then: does the result explain the data to the noise, and if not, what form has the missing term?"""
     use_effects(effects_file, trust_effects)
-    checks.output_dir("--plot", plot)
-    _check_save(save)
-    if folds < 2:
-        raise ConfigError(f"--folds must be ≥ 2, not {folds}")
-    checks.model_options(tip_mass_kg, rho_kg_m)
-    checks.number("--min-delta-bic", threshold, ge=0)
-    checks.input_files("DATA", data, "measurements file")
-    checks.input_file("--model", model, "calibration file")
-    checks.number("--noise-mm", noise_mm, gt=0, unit="mm")
-    if write_effect is not None and (write_effect.suffix != ".py" or not write_effect.stem.isidentifier()):
-        raise ConfigError(f"--write-effect {write_effect}: give a .py file whose name is a Python identifier "
-                          "(it names the effect), e.g. missing_term.py")
+    _check_diagnose_options(data, model, plot, save, folds, tip_mass_kg, rho_kg_m, threshold, noise_mm, write_effect)
     from ..analysis.design import read_measurement_files
 
     meas = read_measurement_files(data, robot=Robot.load(robot))
@@ -416,14 +396,8 @@ def diagnose_cmd(
                     max_extra_length_m=behind, noise=noise, robust=robust)
     payload = diag.to_dict()
     if write_effect is not None:
-        from ..analysis.form import write_effect as write_effect_file
-
-        if diag.form is None or not diag.form.found:
-            why = "the model explains the data to the noise" if diag.verdict != "inadequate" else \
-                "no term of the library explains the residual"
-            raise ConfigError(f"--write-effect {write_effect}: nothing written: {why}")
-        payload["effect_written"] = str(write_effect_file(diag.form, write_effect))
-    adequacy = _frequency_adequacy(meas, diag)
+        payload["effect_written"] = _write_effect(diag, write_effect)
+    adequacy = diag.frequency_adequacy()
     for key, value in adequacy.items():  # the general adequacy report, where diagnose has one, takes precedence
         payload.setdefault(key, value)
     if plot:
@@ -443,6 +417,33 @@ def diagnose_cmd(
     if payload.get("effect_written"):
         console.print(f"wrote the missing term as the user effect {write_effect.stem} in {write_effect}: try it with "
                       f"--effects-file {write_effect}", highlight=False)
+
+
+def _check_diagnose_options(data, model, plot, save, folds, tip_mass_kg, rho_kg_m, threshold, noise_mm,
+                            write_effect) -> None:
+    checks.output_dir("--plot", plot)
+    _check_save(save)
+    if folds < 2:
+        raise ConfigError(f"--folds must be ≥ 2, not {folds}")
+    checks.model_options(tip_mass_kg, rho_kg_m)
+    checks.number("--min-delta-bic", threshold, ge=0)
+    checks.input_files("DATA", data, "measurements file")
+    checks.input_file("--model", model, "calibration file")
+    checks.number("--noise-mm", noise_mm, gt=0, unit="mm")
+    if write_effect is not None and (write_effect.suffix != ".py" or not write_effect.stem.isidentifier()):
+        raise ConfigError(f"--write-effect {write_effect}: give a .py file whose name is a Python identifier "
+                          "(it names the effect), e.g. missing_term.py")
+
+
+def _write_effect(diag, path: Path) -> str:
+    """The missing term as a user effect file, or a ConfigError saying why there is none."""
+    from ..analysis.form import write_effect as write_effect_file
+
+    if diag.form is None or not diag.form.found:
+        why = "the model explains the data to the noise" if diag.verdict != "inadequate" else \
+            "no term of the library explains the residual"
+        raise ConfigError(f"--write-effect {path}: nothing written: {why}")
+    return str(write_effect_file(diag.form, path))
 
 
 def _print_diagnosis(diag, data: Path) -> None:

@@ -10,11 +10,11 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..calibration.vibration import (
-    adequacy_summary, compare_models, fit_record, frequency_table, parse_window, read_record, write_frequencies,
+    adequacy_summary, fit_length_models, fit_record, frequency_table, parse_window, read_record,
+    save_frequency_model, write_frequencies,
 )
 from ..errors import ConfigError, DataError, FitError
-from ..io import file_sha256, load_toml, provenance
-from ..physics.model import save_model
+from ..io import provenance
 from ..robot import Robot
 from . import checks
 from .app import command, console, emit_json
@@ -128,18 +128,10 @@ def fit_vibration(
                        axis=axis, tip_mass_kg=mass) for p in records]
     table = frequency_table(fits)
 
-    models, model_note = [], ""
-    n_needed = 1 + sum(len(model.effect(e).param_names) for e in model.params)
-    if len(fits) < n_needed:
-        if model.effects:
-            raise FitError(f"{len(fits)} record(s) cannot fit the f(L) model cantilever + {', '.join(model.effects)} "
-                           f"({n_needed - 1} parameter(s)); give at least {n_needed} records or drop effects")
-        model_note = "one record cannot fit EI: give records at two or more lengths for the f(L) model"
-        if save is not None:
-            raise FitError(f"{save}: --save needs the f(L) model, which needs records at two or more lengths")
-    else:
-        models = compare_models(table, model, source=", ".join(str(p) for p in records[:3])
-                                + (" …" if len(records) > 3 else ""))
+    models, model_note = fit_length_models(table, model, source=", ".join(str(p) for p in records[:3])
+                                           + (" …" if len(records) > 3 else ""))
+    if not models and save is not None:
+        raise FitError(f"{save}: --save needs the f(L) model, which needs records at two or more lengths")
     chosen = models[-1] if models else None
 
     notes = []
@@ -152,15 +144,7 @@ def fit_vibration(
                                                              length_offset_m=length_offset_m, tip_mass_kg=mass))
         outputs["out"] = str(out)
     if save is not None and chosen is not None:
-        existing = load_toml(save) if save.is_file() else {}
-        saved = chosen.model.copy()
-        saved.end_mass = rob.end_mass_kg  # the fit's parameters are physical; the model keeps the robot's end mass
-        fit_table = dict(existing.get("fit", {}))
-        fit_table["vibration"] = {
-            "records": [str(p) for p in records], "records_sha256": [file_sha256(p) for p in records],
-            "window": window, "length_offset_m": length_offset_m, "tip_mass_kg": mass,
-            "rms_rel": chosen.rms_rel, "n": chosen.result.n, "pinned": chosen.pinned}
-        save_model(save, saved, extra={"fit": fit_table})
+        save_frequency_model(save, chosen, rob.end_mass_kg, records, window, length_offset_m, mass)
         outputs["save"] = str(save)
     if plot is not None:
         from ..calibration.vibration_plots import plot_all

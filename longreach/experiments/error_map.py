@@ -243,3 +243,14 @@ def compare_maps(before: ErrorMap, after: ErrorMap, extrapolate: bool = False) -
     out["spread_m"] = spread
     out["worse_than_spread"] = (out["e_after_m"] - out["e_before_m"]) > np.where(np.isfinite(spread), spread, 0.0)
     return out
+
+
+def comparison_summary(comparison: pd.DataFrame) -> dict:
+    """The numbers of a ``compare_maps`` table: medians before/after, the median ratio, the
+    reduction (median before / median after) and how many conditions got better, worse, or
+    worse by more than their run-to-run spread."""
+    med_b, med_a = float(comparison["e_before_m"].median()), float(comparison["e_after_m"].median())
+    return {"median_before_m": med_b, "median_after_m": med_a, "median_ratio": float(comparison["ratio"].median()),
+            "reduction_x": med_b / med_a if med_a > 0 else None, "n_better": int((comparison["ratio"] < 1).sum()),
+            "n_worse": int((comparison["ratio"] > 1).sum()),
+            "n_worse_than_spread": int(comparison["worse_than_spread"].sum())}

@@ -29,6 +29,7 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from ..errors import DataError
+from .paths import check_reference, load_reference, path_frame, path_size, square_path  # noqa: F401 (re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -45,47 +46,7 @@ DEFAULT_MIN_POINTS = 20
 SUSPECT_FRACTION = 0.5
 
 
-# --------------------------------------------------------------------------- paths
-
-def square_path(side_m: float, center_m, plane: str = "xy", n_points: int = 200) -> np.ndarray:
-    """An ordered closed square of side ``side_m`` centred on ``center_m``.
-
-    Laid out like the authors' goal files: ``n_points`` evenly spaced points (step
-    = perimeter / n), starting at the (−, −) corner of ``plane`` and running along
-    +first axis, +second axis, −first, −second.
-    """
-    if plane not in ("xy", "xz", "yz"):
-        raise DataError(f"square plane '{plane}' must be one of xy, xz, yz")
-    if side_m <= 0 or n_points < 4 or n_points % 4:
-        raise DataError(f"square: side must be > 0 and points a multiple of 4 (got {side_m}, {n_points})")
-    center = np.asarray(center_m, dtype=float).reshape(3)
-    k = n_points // 4
-    t = np.arange(k) / k * side_m - side_m / 2
-    h = np.full(k, side_m / 2)
-    a = np.concatenate([t, h, -t, -h])
-    b = np.concatenate([-h, t, h, -t])
-    pts = np.zeros((n_points, 3))
-    i, j = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}[plane]
-    pts[:, i], pts[:, j] = a, b
-    return pts + center
-
-
-def check_reference(points, source: str = "reference") -> np.ndarray:
-    """An ordered N×3 float array of goal points, or a DataError saying what is wrong."""
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise DataError(f"{source}: a reference path must be N rows of x,y,z in metres (N×3); got shape {pts.shape}")
-    if len(pts) < 3:
-        raise DataError(f"{source}: a reference path needs at least 3 points; got {len(pts)}")
-    if not np.isfinite(pts).all():
-        raise DataError(f"{source}: the reference has NaN/inf values (row {int(np.flatnonzero(~np.isfinite(pts).all(1))[0]) + 1})")
-    return pts
-
-
-def path_size(reference: np.ndarray) -> float:
-    """The size of a reference path (m): the longest side of its bounding box."""
-    return float(np.ptp(np.asarray(reference, float), axis=0).max())
-
+# --------------------------------------------------------------------------- core
 
 def suspect_text(rec: dict, size_m: float) -> str:
     return (f"condition pitch {rec['pitch_deg']:g}°, length {rec['length_m']:g} m, speed {rec['speed_mm_s']:g} mm/s: "
@@ -93,50 +54,6 @@ def suspect_text(rec: dict, size_m: float) -> str:
             f"'{rec['reference_id']}' ({size_m * 1000:.0f} mm): the points do not follow this reference (wrong goal "
             "path in the mapping, laps not found, another frame or unit?); this e is not a task error")
 
-
-def load_reference(path) -> np.ndarray:
-    """Read a goal file: CSV of x,y,z (m), with or without a header, or parquet."""
-    from pathlib import Path
-
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: reference file not found")
-    try:
-        if path.suffix.lower() in (".parquet", ".pq"):
-            df = pd.read_parquet(path)
-            cols = [c for c in ("x_m", "y_m", "z_m") if c in df.columns]
-            arr = df[cols].to_numpy(float) if len(cols) == 3 else df.to_numpy(float)
-        else:
-            if path.stat().st_size == 0:
-                raise DataError(f"{path}: the reference file is empty (a goal path is N rows of x,y,z in metres)")
-            import warnings
-
-            with warnings.catch_warnings():  # genfromtxt warns on odd input; the checks below say what is wrong
-                warnings.simplefilter("ignore")
-                arr = np.genfromtxt(path, delimiter=",", dtype=float)
-            if arr.ndim == 2 and len(arr) and np.isnan(arr[0]).all():
-                arr = arr[1:]  # a header line
-            if arr.ndim == 1:
-                arr = arr.reshape(1, -1)
-    except (ValueError, OSError) as exc:
-        raise DataError(f"{path}: cannot be read as a reference path: {str(exc).splitlines()[0]}") from None
-    return check_reference(arr, str(path))
-
-
-def path_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centroid and in-plane unit axes (u, v) of a path, v oriented so that the path
-    runs counter-clockwise (increasing angle) in (u, v)."""
-    c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    u, v = vt[0], vt[1]
-    pu, pv = (points - c) @ u, (points - c) @ v
-    area = 0.5 * np.sum(pu * np.roll(pv, -1) - np.roll(pu, -1) * pv)
-    if area < 0:
-        v = -v
-    return c, u, v
-
-
-# --------------------------------------------------------------------------- core
 
 def nearest_reference(points: np.ndarray, reference: np.ndarray, workers: int = -1,
                       tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -322,6 +239,25 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
     if align not in ("none", "fit", "fit-reference"):
         raise DataError(f"align '{align}' must be none, fit or fit-reference")
     warnings: list[str] = []
+    trials = _usable_trials(trials, references, warnings)
+    pts = _TrialPoints(trials, samples, warnings)
+    cond_index = trials[["pitch_deg", "length_m", "speed_mm_s"]].round(9).groupby(
+        ["pitch_deg", "length_m", "speed_mm_s"], sort=True).ngroup().to_numpy()
+    offsets = _align(pts, trials, references, cond_index, align, metric)
+    dist, tubes = _distances_and_tubes(pts, trials, references, workers)
+    trial_df = _trial_table(trials, pts, dist, tubes, offsets, metric, min_points, warnings)
+    cond_df, cond_radii = _condition_table(trials, pts, dist, tubes, offsets, cond_index, trial_df, metric,
+                                           min_points, warnings)
+    _flag_suspects(cond_df, trial_df, trials, references, min_points, warnings)
+    for w in warnings:  # returned to the caller (the CLI prints them); logged for library users
+        log.info(w)
+    return TubeReport(metric=metric, conditions=cond_df, trials=trial_df, condition_radii=cond_radii,
+                      trial_radii=[np.asarray(r) for r in tubes[0]], references=dict(references),
+                      warnings=warnings)
+
+
+def _usable_trials(trials: pd.DataFrame, references: dict, warnings: list[str]) -> pd.DataFrame:
+    """The trials that did not fail, each with a known, checked reference path."""
     trials = trials.reset_index(drop=True).copy()
     usable = trials["status"].astype(str) != "failed"
     if (~usable).any():
@@ -334,105 +270,122 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
             raise DataError(f"trials use reference '{ref_id}' but no such reference was given "
                             "(give --reference FILE or --square-m)")
         references[ref_id] = check_reference(references[ref_id], f"reference '{ref_id}'")
+    return trials
 
-    # trial code per sample (−1: a sample of no listed trial); factorize is the fast path
-    codes, uniques = pd.factorize(samples["trial_id"])
-    position = {str(t): k for k, t in enumerate(trials["trial_id"].astype(str))}
-    lookup = np.array([position.get(str(u), -1) for u in uniques] + [-1], dtype=np.int64)
-    tcode = lookup[codes]
-    xyz = samples[["x_m", "y_m", "z_m"]].to_numpy(float)
-    keep = tcode >= 0
-    finite = np.isfinite(xyz).all(axis=1)
-    n_nan = np.bincount(tcode[keep & ~finite], minlength=len(trials))
-    if n_nan.sum():
-        warnings.append(f"{int(n_nan.sum())} sample(s) with NaN coordinates dropped "
-                        f"(in {int((n_nan > 0).sum())} trial(s))")
-    keep &= finite
-    n_foreign = _not_ground_truth(trials, samples, tcode, keep, warnings)
-    keep &= n_foreign[1]
-    n_foreign = n_foreign[0]
-    xyz, tcode = xyz[keep], tcode[keep]
-    if len(tcode) and not np.all(tcode[1:] >= tcode[:-1]):   # samples not in trial order: sort them
-        order = np.argsort(tcode, kind="stable")
-        xyz, tcode = xyz[order], tcode[order]
-    bounds = np.searchsorted(tcode, np.arange(len(trials) + 1))
-    n_pts = np.diff(bounds)
 
-    cond_keys = trials[["pitch_deg", "length_m", "speed_mm_s"]].round(9)
-    cond_index = cond_keys.groupby(["pitch_deg", "length_m", "speed_mm_s"], sort=True).ngroup().to_numpy()
-    n_cond = int(cond_index.max()) + 1
+class _TrialPoints:
+    """The samples' points grouped by trial: ``xyz[bounds[r]:bounds[r + 1]]`` are trial r's."""
 
-    # one in-plane offset per condition or per reference, applied to the points
+    def __init__(self, trials: pd.DataFrame, samples: pd.DataFrame, warnings: list[str]):
+        # trial code per sample (−1: a sample of no listed trial); factorize is the fast path
+        codes, uniques = pd.factorize(samples["trial_id"])
+        position = {str(t): k for k, t in enumerate(trials["trial_id"].astype(str))}
+        lookup = np.array([position.get(str(u), -1) for u in uniques] + [-1], dtype=np.int64)
+        tcode = lookup[codes]
+        xyz = samples[["x_m", "y_m", "z_m"]].to_numpy(float)
+        keep = tcode >= 0
+        finite = np.isfinite(xyz).all(axis=1)
+        self.n_nan = np.bincount(tcode[keep & ~finite], minlength=len(trials))
+        if self.n_nan.sum():
+            warnings.append(f"{int(self.n_nan.sum())} sample(s) with NaN coordinates dropped "
+                            f"(in {int((self.n_nan > 0).sum())} trial(s))")
+        keep &= finite
+        self.n_foreign, ground_truth = _not_ground_truth(trials, samples, tcode, keep, warnings)
+        keep &= ground_truth
+        xyz, tcode = xyz[keep], tcode[keep]
+        if len(tcode) and not np.all(tcode[1:] >= tcode[:-1]):   # samples not in trial order: sort them
+            order = np.argsort(tcode, kind="stable")
+            xyz, tcode = xyz[order], tcode[order]
+        self.xyz = xyz
+        self.bounds = np.searchsorted(tcode, np.arange(len(trials) + 1))
+        self.n_pts = np.diff(self.bounds)
+
+    def of(self, rows) -> np.ndarray:
+        return np.concatenate([self.xyz[self.bounds[r]:self.bounds[r + 1]] for r in rows])
+
+
+def _align(pts: _TrialPoints, trials, references, cond_index, align: str, metric: str) -> np.ndarray:
+    """One in-plane offset per condition or per reference (trials × 3), applied to the points."""
     offsets = np.zeros((len(trials), 3))
-    if align != "none":
-        unit = cond_index if align == "fit" else pd.factorize(trials["reference_id"])[0]
-        for u in np.unique(unit):
-            rows = np.flatnonzero(unit == u)
-            ref_ids = trials.loc[rows, "reference_id"].unique()
-            if len(ref_ids) > 1:
-                raise DataError(f"cannot align trials with different references together: {', '.join(ref_ids)}")
-            pts = np.concatenate([xyz[bounds[r]:bounds[r + 1]] for r in rows])
-            if len(pts) >= 3:
-                off = fit_offset(pts, references[ref_ids[0]], metric)
-                offsets[rows] = off
-        shift = np.repeat(offsets, n_pts, axis=0)
-        xyz = xyz - shift  # moving the points by −o is moving the reference by +o
+    if align == "none":
+        return offsets
+    unit = cond_index if align == "fit" else pd.factorize(trials["reference_id"])[0]
+    for u in np.unique(unit):
+        rows = np.flatnonzero(unit == u)
+        ref_ids = trials.loc[rows, "reference_id"].unique()
+        if len(ref_ids) > 1:
+            raise DataError(f"cannot align trials with different references together: {', '.join(ref_ids)}")
+        p = pts.of(rows)
+        if len(p) >= 3:
+            offsets[rows] = fit_offset(p, references[ref_ids[0]], metric)
+    pts.xyz = pts.xyz - np.repeat(offsets, pts.n_pts, axis=0)  # moving the points by −o moves the reference by +o
+    return offsets
 
-    dist = np.empty(len(xyz))
-    t_radii = np.full((len(trials), 0), np.nan)
-    t_radii_list: list[np.ndarray | None] = [None] * len(trials)
-    t_counts: list[np.ndarray | None] = [None] * len(trials)
-    t_fallback: list[np.ndarray | None] = [None] * len(trials)
+
+def _distances_and_tubes(pts: _TrialPoints, trials, references, workers: int):
+    """Each point's distance to its reference, and each trial's (radii, counts, fallback) tube."""
+    dist = np.empty(len(pts.xyz))
+    radii_of: list[np.ndarray | None] = [None] * len(trials)
+    counts_of: list[np.ndarray | None] = [None] * len(trials)
+    fallback_of: list[np.ndarray | None] = [None] * len(trials)
     for ref_id, rows_df in trials.groupby("reference_id", sort=False):
         rows = rows_df.index.to_numpy()
         ref = references[ref_id]
         if len(rows) == len(trials):
             sel = slice(None)          # one reference for the whole run: no copy
         else:
-            sel = np.concatenate([np.arange(bounds[r], bounds[r + 1]) for r in rows])
-        d, i = nearest_reference(xyz[sel], ref, workers=workers)
+            sel = np.concatenate([np.arange(pts.bounds[r], pts.bounds[r + 1]) for r in rows])
+        d, i = nearest_reference(pts.xyz[sel], ref, workers=workers)
         dist[sel] = d
-        local = np.repeat(np.arange(len(rows)), n_pts[rows])
-        radii, counts, fallback = group_tubes(xyz[sel], d, i, local, len(rows), ref)
+        local = np.repeat(np.arange(len(rows)), pts.n_pts[rows])
+        radii, counts, fallback = group_tubes(pts.xyz[sel], d, i, local, len(rows), ref)
         for k, r in enumerate(rows):
-            t_radii_list[r], t_counts[r], t_fallback[r] = radii[k], counts[k], fallback[k]
-    del t_radii
+            radii_of[r], counts_of[r], fallback_of[r] = radii[k], counts[k], fallback[k]
+    return dist, (radii_of, counts_of, fallback_of)
 
-    trial_rows = []
+
+def _trial_table(trials, pts: _TrialPoints, dist, tubes, offsets, metric: str, min_points: int,
+                 warnings: list[str]) -> pd.DataFrame:
+    """One row per trial: its point95/tube95 (NaN with too few points) and its counts."""
+    rows = []
     for r, rec in enumerate(trials.to_dict("records")):
-        d = dist[bounds[r]:bounds[r + 1]]
+        d = dist[pts.bounds[r]:pts.bounds[r + 1]]
         reason = str(rec.get("reason", "") or "")
         enough = len(d) >= min_points
         if not enough:
             note = f"too few points for a per-trial metric ({len(d)} < {min_points})"
             reason = f"{reason}; {note}" if reason else note
-        p95, t95 = (point95(d), tube95(t_radii_list[r])) if enough else (np.nan, np.nan)
-        trial_rows.append({
+        p95, t95 = (point95(d), tube95(tubes[0][r])) if enough else (np.nan, np.nan)
+        rows.append({
             "trial_id": rec["trial_id"], "pitch_deg": rec["pitch_deg"], "length_m": rec["length_m"],
             "speed_mm_s": rec["speed_mm_s"], "rep": int(rec.get("rep", 0)), "status": rec["status"],
             "reason": reason, "reference_id": rec["reference_id"], "metric": metric,
             "e_m": p95 if metric == "point95" else t95, "point95_m": p95, "tube95_m": t95,
             "max_m": float(d.max()) if len(d) else np.nan, "n_points": int(len(d)),
-            "n_nan_dropped": int(n_nan[r]), "n_not_ground_truth": int(n_foreign[r]), "n_trials": 1,
+            "n_nan_dropped": int(pts.n_nan[r]), "n_not_ground_truth": int(pts.n_foreign[r]), "n_trials": 1,
             "offset_x_m": offsets[r, 0], "offset_y_m": offsets[r, 1], "offset_z_m": offsets[r, 2],
         })
-    trial_df = pd.DataFrame(trial_rows)
+    trial_df = pd.DataFrame(rows)
     few = trial_df[trial_df["n_points"] < min_points]
     if len(few):
         warnings.append(f"{len(few)} trial(s) have fewer than {min_points} points: no per-trial metric "
                         f"(their points still count in their condition), e.g. {few['trial_id'].iloc[0]}")
+    return trial_df
 
+
+def _condition_table(trials, pts: _TrialPoints, dist, tubes, offsets, cond_index, trial_df, metric: str,
+                     min_points: int, warnings: list[str]):
+    """One row per condition (all its repetitions' points in one tube) and the conditions' tube radii."""
     cond_rows, cond_radii = [], []
-    for c in range(n_cond):
+    for c in range(int(cond_index.max()) + 1):
         rows = np.flatnonzero(cond_index == c)
         first = trials.loc[rows[0]]
         ref_ids = trials.loc[rows, "reference_id"].unique()
         if len(ref_ids) > 1:
             raise DataError(f"condition pitch {first['pitch_deg']}°, length {first['length_m']} m, speed "
                             f"{first['speed_mm_s']} mm/s mixes references {', '.join(ref_ids)}; one tube needs one reference")
-        d = np.concatenate([dist[bounds[r]:bounds[r + 1]] for r in rows])
-        radii = merge_tubes(np.stack([t_radii_list[r] for r in rows]), np.stack([t_counts[r] for r in rows]),
-                            np.stack([t_fallback[r] for r in rows]))
+        d = np.concatenate([dist[pts.bounds[r]:pts.bounds[r + 1]] for r in rows])
+        radii = merge_tubes(*(np.stack([part[r] for r in rows]) for part in tubes))
         full = trial_df.loc[rows]
         full = full[(full["status"] == "ok") & np.isfinite(full["e_m"])]
         ok = len(d) >= min_points
@@ -446,7 +399,7 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
             "reason": "" if ok else f"only {len(d)} points", "reference_id": ref_ids[0], "metric": metric,
             "e_m": p95 if metric == "point95" else t95, "point95_m": p95, "tube95_m": t95,
             "max_m": float(d.max()) if len(d) else np.nan, "n_points": int(len(d)),
-            "n_nan_dropped": int(n_nan[rows].sum()), "n_not_ground_truth": int(n_foreign[rows].sum()),
+            "n_nan_dropped": int(pts.n_nan[rows].sum()), "n_not_ground_truth": int(pts.n_foreign[rows].sum()),
             "n_trials": int(len(rows)),
             "n_full_trials": int(len(full)),
             # run-to-run spread: standard deviation of the full repetitions' e
@@ -454,7 +407,11 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
             "offset_x_m": offsets[rows[0], 0], "offset_y_m": offsets[rows[0], 1], "offset_z_m": offsets[rows[0], 2],
         })
         cond_radii.append(radii)
-    cond_df = pd.DataFrame(cond_rows)
+    return pd.DataFrame(cond_rows), cond_radii
+
+
+def _flag_suspects(cond_df, trial_df, trials, references, min_points: int, warnings: list[str]) -> None:
+    """Mark (column ``suspect``) and name the errors larger than half their reference path."""
     if not np.isfinite(cond_df["e_m"]).any():
         raise DataError(f"no condition has at least {min_points} points; nothing to report")
     sizes = {rid: path_size(references[rid]) for rid in trials["reference_id"].unique()}
@@ -466,8 +423,3 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
         warnings.append(suspect_text(rec, sizes[rec["reference_id"]]))
     if len(bad) > 5:
         warnings.append(f"… and {len(bad) - 5} more condition(s) with a suspect e (the 'suspect' column)")
-    for w in warnings:  # returned to the caller (the CLI prints them); logged for library users
-        log.info(w)
-    return TubeReport(metric=metric, conditions=cond_df, trials=trial_df, condition_radii=cond_radii,
-                      trial_radii=[np.asarray(r) for r in t_radii_list], references=dict(references),
-                      warnings=warnings)
