@@ -14,8 +14,9 @@ import numpy as np
 
 from .errors import ConfigError
 from .io.schema import load_checked
+from .robot_defaults import DEFAULT_ROBOT_FILE, default
 
-DEFAULT_ROBOT_FILE = Path(__file__).resolve().parents[1] / "calibrations" / "giraf.toml"
+__all__ = ["DEFAULT_ROBOT_FILE", "Robot"]
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,7 @@ class Robot:
     rho_kg_m: float
     EI_Nm2: float
     end_mass_kg: float
-    g: float = 9.81
+    g: float = field(default_factory=lambda: default("g_m_s2"))
     extra: dict = field(default_factory=dict)
     source: str = ""
 
@@ -69,11 +70,6 @@ class Robot:
 
     def clip(self, q):
         return np.clip(q, self.lower, self.upper)
-
-    def with_boom(self, **changes) -> "Robot":
-        from dataclasses import replace
-
-        return replace(self, **changes)
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "Robot":
@@ -109,7 +105,7 @@ class Robot:
                 rho_kg_m=float(boom["rho_kg_m"]),
                 EI_Nm2=float(boom["EI_Nm2"]),
                 end_mass_kg=float(boom["end_mass_kg"]),
-                g=float(rob.get("g_m_s2", 9.81)),
+                g=float(rob.get("g_m_s2", default("g_m_s2"))),
                 extra={k: v for k, v in data.items() if k not in ("robot", "kinematics", "limits", "boom")}
                 | {"boom": boom},
                 source=str(path),

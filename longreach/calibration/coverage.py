@@ -13,8 +13,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..physics.model import BoomModel
+from ..robot_defaults import default
 
-EI, END_MASS, RHO = 91.246, 0.5, 0.188
+EI, END_MASS, RHO = default("EI_Nm2"), default("end_mass_kg"), default("rho_kg_m")
 
 # planted effects: parameter → (low, high) drawn log-uniform; the first two pairs are nearly
 # confounded (a negative length offset is a shoulder spring to first order; an end mass and a

@@ -71,6 +71,7 @@ from ..io.schema import validate
 from ..physics.arm import Arm
 from ..physics.model import BoomModel, load_static_model
 from ..robot import Robot
+from ..robot_defaults import default
 from . import trials as trials_io
 
 log = logging.getLogger(__name__)
@@ -161,7 +162,7 @@ class GridSpec:
         if p.get("kind", "square") != "square":
             raise ConfigError(f"{source}: [path] kind must be 'square'")
         try:
-            path = {"size_m": float(p.get("size_m", 0.1)), "standoff_m": float(p.get("standoff_m", 0.278)),
+            path = {"size_m": float(p.get("size_m", 0.1)), "standoff_m": float(p.get("standoff_m", default("standoff_m"))),
                     "wrist_deg": [float(x) for x in p.get("wrist_deg", [90.0, 120.0, 0.0])],
                     "laps": _count(p.get("laps", 1))}
         except (TypeError, ValueError):
@@ -268,8 +269,7 @@ def controller_model(robot: Robot, model_file: str | None) -> BoomModel:
     """What the controller believes: a calibration file, or the robot description's boom."""
     if model_file:
         return load_static_model(model_file)
-    return BoomModel(kind="static", params={"gravity_bending": {"EI": robot.EI_Nm2}}, rho=robot.rho_kg_m,
-                     end_mass=robot.end_mass_kg, g=robot.g)
+    return BoomModel.from_robot(robot)
 
 
 def _design_model(model: BoomModel, design: dict) -> BoomModel:

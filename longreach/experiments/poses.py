@@ -187,14 +187,6 @@ class PoseData:
         """|measured − model| per pose (m): the tip position error of the corrected kinematics."""
         return np.linalg.norm(self.measured - self.tip(model), axis=1)
 
-    def row_residuals(self, residuals: np.ndarray) -> np.ndarray:
-        """Per-pose vertical error (m; measured − model, up positive) from flattened residuals."""
-        return np.asarray(residuals).reshape(-1, 3)[:, 2]
-
-    def row_error(self, residuals: np.ndarray) -> np.ndarray:
-        """Per-pose tip position error magnitude (m) from flattened residuals."""
-        return np.linalg.norm(np.asarray(residuals).reshape(-1, 3), axis=1)
-
 
 def _add_conditions(df: pd.DataFrame, robot: Robot) -> pd.DataFrame:
     cols = joint_columns(robot)

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DataError
@@ -120,22 +119,9 @@ def inverse_kinematics(arm: Arm, target_m: np.ndarray, q0: np.ndarray, iteration
     return q
 
 
-def hook_configuration(arm: Arm, hook: Hook, primitive: np.ndarray, q0: np.ndarray) -> np.ndarray:
-    """The configuration at the start of the primitive at this hook."""
-    start = hook.to_base(primitive[:1])[0]
-    return inverse_kinematics(arm, start, q0)
-
-
 def capture_point(primitive: np.ndarray) -> np.ndarray:
     """Where the cable wraps the hook: the primitive's point nearest the hook's tag."""
     return primitive[int(np.argmin(np.linalg.norm(primitive, axis=1)))]
-
-
-def paper_hooks_table() -> pd.DataFrame:
-    """The paper's Table I configurations (θ2 deg, d3 m) and reported numbers."""
-    return pd.DataFrame({"hook": [1, 2, 3, 4], "pitch_deg": [35.0, 24.0, 13.0, 31.0], "length_m": [1.27, 1.78, 1.07, 1.55],
-                         "paper_speed_mm_s": [55.0, 19.0, 70.0, 25.0], "paper_e_mm": [15.0] * 4,
-                         "paper_e_meas_mm": [14.8, 11.4, 14.1, 10.9]})
 
 
 # ---- planning and running ---------------------------------------------------------------

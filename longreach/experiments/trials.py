@@ -58,7 +58,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import DataError
-from ..io import atomic_path, provenance as make_provenance, write_parquet
+from ..io import atomic_path, write_parquet
 from ..io.files import LOCK, MARKER, is_own, make_temp_dir, mark_dir
 
 log = logging.getLogger(__name__)
@@ -385,7 +385,3 @@ def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tu
     else:
         samples = pd.DataFrame({c: pd.Series(dtype=float) for c in SAMPLE_COLUMNS})
     return trials.reset_index(drop=True), samples
-
-
-def run_provenance(inputs=None, **params) -> dict:
-    return make_provenance(inputs, **params)

@@ -34,6 +34,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 from pydantic import BaseModel, BeforeValidator, Field, ValidationError, create_model
 
 from ..errors import ConfigError
+from ..robot_defaults import default
 from .schema_errors import describe_error, nearest
 from .schema_types import (
     AnyFloat, Mat3, NonNeg, NonNegInt, Numbers, NumbersOrOne, PosInt, Positive, PositiveNumbers,
@@ -50,7 +51,7 @@ from .tomlio import load_toml
 class RobotInfo(_Table):
     name: str = ""
     description: str = ""
-    g_m_s2: NonNeg = 9.81
+    g_m_s2: NonNeg = default("g_m_s2")
 
 
 class Kinematics(_Table):
@@ -187,11 +188,16 @@ class HardwareTable(_Table):
     safety: SafetyTable = SafetyTable()
 
 
+class TaskTable(_Table):
+    standoff_m: Positive = default("standoff_m")
+
+
 class RobotFile(_Table):
     robot: RobotInfo = RobotInfo()
     kinematics: Kinematics
     limits: Limits
     boom: Boom
+    task: TaskTable | None = None
     pitch_joint: NonNegInt | None = None
     hardware: HardwareTable | None = None
     camera: CameraIntrinsics | None = None  # calibrate-camera --save ROBOT.toml writes it here
@@ -201,9 +207,9 @@ class RobotFile(_Table):
 
 class ModelTable(_Table):
     base: str = ""
-    rho_kg_m: Positive = 0.188
-    end_mass_kg: NonNeg = 0.5
-    g_m_s2: NonNeg = 9.81
+    rho_kg_m: Positive = default("rho_kg_m")
+    end_mass_kg: NonNeg = default("end_mass_kg")
+    g_m_s2: NonNeg = default("g_m_s2")
     effects_files: list[str] = []
     # ∞ is a stiffness fitted as a compliance of 0 (rigid); the effect's own bounds are checked
     # where the model is built (physics.model), which knows each parameter
@@ -261,7 +267,7 @@ class GridAxes(_Table):
 class PathTable(_Table):
     kind: Literal["square"] = "square"
     size_m: Positive = 0.1
-    standoff_m: Positive = 0.278
+    standoff_m: Positive = default("standoff_m")
     wrist_deg: Vec3 = [90.0, 120.0, 0.0]
     laps: Annotated[int, Field(ge=1, le=1000)] = 1
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..robot_defaults import default
 from .effects import Param, Registry, effect
 from .modes import first_mode_omega
 
@@ -18,7 +19,7 @@ INV = "inverse"
 
 # ---- static ---------------------------------------------------------------------
 
-@effect(kind="static", stage="base", params={"EI": Param("EI", "N*m^2", 91.246, 0.0, np.inf, INV, plausible_min=0.0)})
+@effect(kind="static", stage="base", params={"EI": Param("EI", "N*m^2", default("EI_Nm2"), 0.0, np.inf, INV, plausible_min=0.0)})
 def gravity_bending(b, EI):
     """Euler-Bernoulli cantilever under its own weight and a tip force (paper eqs. 1, 6, 7)."""
     delta = b.c * (b.F * b.L**3 / 3 + b.w * b.L**4 / 8) / EI
@@ -90,7 +91,8 @@ def beam_column(b):
 # "root" effects return what they add to the root's (compliance rad/(N·m), hub inertia kg·m²),
 # "flex" effects (a user's) a series term added to 1/ω².
 
-@effect(kind="vibration", stage="base", params={"EI": Param("EI", "N*m^2", 91.246, 0.0, np.inf, INV, plausible_min=0.0)})
+@effect(kind="vibration", stage="base", params={"EI": Param("EI", "N*m^2", default("EI_Nm2"), 0.0, np.inf, INV,
+                                                                 plausible_min=0.0)})
 def cantilever(b, EI):
     """First bending mode of the beam with its end mass on the root (exact Euler–Bernoulli): 1/ω².
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..io import save_toml
+from ..robot_defaults import default
 from .builtin import builtin_registry
 from .effects import Effect, Registry, load_effects_file, load_entry_points
 
@@ -133,9 +134,10 @@ class BoomModel:
 
     kind: str = "static"
     params: dict[str, dict[str, float]] = field(default_factory=dict)
-    rho: float = 0.188
-    end_mass: float = 0.5
-    g: float = 9.81
+    # a model that names no boom has the default robot file's (robot_defaults)
+    rho: float = field(default_factory=lambda: default("rho_kg_m"))
+    end_mass: float = field(default_factory=lambda: default("end_mass_kg"))
+    g: float = field(default_factory=lambda: default("g_m_s2"))
     registry: Registry = field(default_factory=session_registry, repr=False)
     ci95: dict[str, list[float]] = field(default_factory=dict)
     effects_files: list[str] = field(default_factory=list)
@@ -145,7 +147,7 @@ class BoomModel:
             raise ConfigError(f"model kind must be 'static' or 'vibration', not '{self.kind}'")
         base = BASES[self.kind]
         if base not in self.params:
-            self.params = {base: {"EI": 91.246}, **self.params}
+            self.params = {base: {"EI": default("EI_Nm2")}, **self.params}
         for name, values in self.params.items():
             eff = self.registry.get(name, self.kind)
             if name != base and eff.stage == "base":
@@ -337,8 +339,9 @@ class BoomModel:
             params = {name: {k: float(v) for k, v in (vals or {}).items()} for name, vals in effects.items()}
             for name, vals in params.items():
                 _check_values(reg.get(name, kind), vals, f"{where}: [{kind}.effects.{name}]")
-            return cls(kind=kind, params=params, rho=float(data.get("rho_kg_m", 0.188)),
-                       end_mass=float(data.get("end_mass_kg", 0.5)), g=float(data.get("g_m_s2", 9.81)),
+            return cls(kind=kind, params=params, rho=float(data.get("rho_kg_m", default("rho_kg_m"))),
+                       end_mass=float(data.get("end_mass_kg", default("end_mass_kg"))),
+                       g=float(data.get("g_m_s2", default("g_m_s2"))),
                        registry=reg, ci95={k: list(v) for k, v in data.get("ci95", {}).items()},
                        effects_files=list(data.get("effects_files", [])))
         except ConfigError as exc:

@@ -36,8 +36,7 @@ def nominal_model(robot):
     what the controller believes when no calibration is given."""
     from ...physics.model import BoomModel
 
-    return BoomModel(kind="static", params={"gravity_bending": {"EI": robot.EI_Nm2}}, rho=robot.rho_kg_m,
-                     end_mass=robot.end_mass_kg, g=robot.g)
+    return BoomModel.from_robot(robot)
 
 
 @dataclass

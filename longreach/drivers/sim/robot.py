@@ -26,12 +26,13 @@ from dataclasses import fields
 from ...errors import ConfigError, HardwareError
 from ...kinematics.fast import fk_jac_batch, robot_arrays
 from ...robot import Robot
+from ...robot_defaults import default
 from ..base import JointState, RobotDriver, Sensors
 from .plant import Plant
 from .truth import PlantParams, Truth, load_truth
 
 DEFAULT_Q = (0.0, 0.0, 1.2, np.pi / 2, 2 * np.pi / 3, 0.0)  # camera looking sideways at the board
-DEFAULT_STANDOFF_M = 0.278  # the authors' camera-to-board distance (their task frame z)
+DEFAULT_STANDOFF_M = default("standoff_m")  # the authors' camera-to-board distance (their task frame z)
 
 
 def board_in_front(robot: Robot, q, standoff_m: float = DEFAULT_STANDOFF_M) -> np.ndarray:

@@ -26,12 +26,13 @@ import threading
 
 import numpy as np
 
+from ....robot_defaults import default
 from ..apriltag import invert_pose
 
 
 class EmulatedWorld:
     def __init__(self, robot, cfg, ak: dict, dynamixel=None, mocap_frame: str = "task", mocap_noise_m: float = 2e-4,
-                 standoff_m: float = 0.278, seed: int = 0):
+                 standoff_m: float = default("standoff_m"), seed: int = 0):
         from ....physics.arm import Arm
         from ....physics.model import BoomModel
 
@@ -39,8 +40,7 @@ class EmulatedWorld:
         self.cfg = cfg
         self.ak = ak
         self.dynamixel = dynamixel
-        self.arm = Arm(robot, BoomModel(kind="static", params={"gravity_bending": {"EI": robot.EI_Nm2}},
-                                        rho=robot.rho_kg_m, end_mass=robot.end_mass_kg, g=robot.g))
+        self.arm = Arm(robot, BoomModel.from_robot(robot))
         self.mocap_frame = mocap_frame
         self.mocap_noise_m = float(mocap_noise_m)
         self.load_n = 0.0
@@ -77,7 +77,7 @@ class EmulatedWorld:
         return self.arm.fk(self.q() if q is None else q, self.load_n)
 
     # ---- the board ------------------------------------------------------------------------
-    def board_in_front(self, standoff_m: float = 0.278) -> np.ndarray:
+    def board_in_front(self, standoff_m: float = default("standoff_m")) -> np.ndarray:
         """A task frame facing the camera at the present pose (task z = camera axis)."""
         from ....control.reference import board_frame
         from ....kinematics import fk_frames
