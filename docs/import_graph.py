@@ -23,7 +23,7 @@ BEGIN, END = "<!-- import-graph: begin (docs/import_graph.py writes this) -->", 
 # the layer order: a layer may import the ones before it, never one after it
 LAYERS = ["kinematics", "physics", "calibration", "drivers", "control", "experiments", "analysis", "cli"]
 # importable from every layer: errors, files and tables, the robot description, figure style, lazy exports
-FOUNDATION = ["errors", "io", "robot", "plotting", "_lazy", "__init__"]
+FOUNDATION = ["errors", "io", "robot", "robot_defaults", "resources", "plotting", "_lazy", "__init__"]
 # above every layer: the demo script and `python -m longreach`
 TOP = ["demo", "__main__"]
 

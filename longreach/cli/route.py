@@ -134,6 +134,8 @@ def _write_run(out: Path, overwrite: bool, results, trials, prim, backend: str, 
 
 
 def _print_table(results, payload: dict, backend: str, max_error_mm: float) -> None:
+    from rich.table import Table
+
     t = Table(title=f"cable routing on {backend}: ē = {max_error_mm:g} mm (paper Table I)")
     for col in ("hook", "θ2 (°)", "d3 (m)", "s* (mm/s)", "e (mm)", "e_meas (mm)", "success"):
         t.add_column(col, justify="right")

@@ -47,8 +47,7 @@ def controller_model(robot: Robot, model_file: str | None) -> BoomModel:
     """What the controller believes: a calibration file, or the robot description's boom."""
     if model_file:
         return load_static_model(model_file)
-    return BoomModel(kind="static", params={"gravity_bending": {"EI": robot.EI_Nm2}}, rho=robot.rho_kg_m,
-                     end_mass=robot.end_mass_kg, g=robot.g)
+    return BoomModel.from_robot(robot)
 
 
 def plans_for(spec: GridSpec, arm, trials: list[Trial]) -> list[TrialPlan]:

@@ -25,6 +25,7 @@ from ..control.trial import TrialTiming
 from ..errors import ConfigError
 from ..io import load_toml
 from ..io.schema import validate
+from ..robot_defaults import default
 
 DESIGN_AXES = ("g_m_s2", "end_mass_kg", "EI_scale")
 REFERENCE_ID = "square"
@@ -109,7 +110,7 @@ class GridSpec:
         if p.get("kind", "square") != "square":
             raise ConfigError(f"{source}: [path] kind must be 'square'")
         try:
-            path = {"size_m": float(p.get("size_m", 0.1)), "standoff_m": float(p.get("standoff_m", 0.278)),
+            path = {"size_m": float(p.get("size_m", 0.1)), "standoff_m": float(p.get("standoff_m", default("standoff_m"))),
                     "wrist_deg": [float(x) for x in p.get("wrist_deg", [90.0, 120.0, 0.0])],
                     "laps": _count(p.get("laps", 1))}
         except (TypeError, ValueError):
