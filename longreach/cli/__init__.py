@@ -6,7 +6,8 @@ from .app import app
 from . import calibrate  # noqa: F401,E402  calibrate-ei
 from . import vibration  # noqa: F401,E402  fit-vibration
 from . import camera  # noqa: F401,E402  calibrate-camera
-from . import explain  # noqa: F401,E402  simulate, compare, diagnose, history
+from . import simulate  # noqa: F401,E402  simulate deflection, vibration, poses
+from . import explain  # noqa: F401,E402  compare, diagnose, history, loop
 from . import evaluate  # noqa: F401,E402  import-trials, tube-report, build-map, pick-speed, compare-maps
 from . import grid  # noqa: F401,E402  run-grid, boom-test
 from . import route  # noqa: F401,E402  route

@@ -86,6 +86,11 @@ def design_cmd(
     if json_out:
         emit_json(payload)
         return
+    _print_plan(plan, meas, data, out, plot, payload)
+
+
+def _print_plan(plan, meas, data, out: Path, plot: Optional[Path], payload: dict) -> None:
+    """The rivals, the planned readings with each rival's prediction, the pairs, the N needed."""
     console.print(f"design {meas.source}: {len(meas)} readings; noise σ = {plan.sigma_m * 1e3:.3f} mm "
                   f"({plan.noise_source})", highlight=False)
     t = Table(title="rival models (fitted to the data in hand)")

@@ -1,14 +1,10 @@
-"""The explain loop: simulate (deflection, vibration, poses), compare, diagnose, history.
-
-``simulate`` is a sub-app; another area adds its own subcommand with
-``@simulate_command("poses")`` (see :func:`simulate_command`).
-"""
+"""The explain loop: compare, diagnose, history, loop (``simulate`` is in ``cli.simulate``)."""
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Callable, List, Optional
+from typing import List, Optional
 
 import numpy as np
 import typer
@@ -18,203 +14,15 @@ from ..analysis.compare import cell_label, compare, plot_comparison
 from ..analysis.diagnose import DELTA_BIC, CV_FOLDS, diagnose, plot_diagnosis, save_calibration
 from ..analysis.history import history_path, history_summary, read_history
 from ..analysis.measurements import Measurements, read_measurements
-from ..analysis.simulate import check_physical, load_design, simulate_deflection, simulate_vibration, write_measurements
 from ..calibration.vibration import adequacy_summary, frequency_adequacy
 from ..errors import ConfigError
-from ..io import file_sha256, provenance
 from ..io.schema import load_checked
 from ..physics.model import BoomModel, load_model_file, make_registry
 from ..robot import Robot
 from . import checks
-from .app import app, command, console, emit_json, split_names
+from .app import command, console, emit_json, split_names
 from .options import (EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, TrustEffectsOpt, start_model,
                       use_effects)
-
-# ---- simulate: a sub-app other areas extend ----------------------------------------------
-
-simulate_app = typer.Typer(name="simulate", no_args_is_help=True, add_completion=False, rich_markup_mode=None,
-                           help="Synthetic measurements from a truth file (data with a hidden effect), seeded.")
-app.add_typer(simulate_app, name="simulate")
-
-
-def simulate_command(name: str, **kwargs) -> Callable:
-    """Register ``longreach simulate NAME`` with the toolkit's error handling (one line, exit 2)."""
-    return command(name, parent=simulate_app, label=f"simulate {name}", **kwargs)
-
-
-TruthArg = typer.Argument(None, help="truth TOML (the calibration schema with any effects); or --truth")
-TruthOpt = typer.Option(None, "--truth", help="truth TOML (same as the argument)")
-
-
-def _truth_path(arg: Optional[Path], opt: Optional[Path]) -> Path:
-    if arg is not None and opt is not None and arg != opt:
-        raise ConfigError(f"two truth files given ({arg} and --truth {opt}); give one")
-    path = arg or opt
-    if path is None:
-        raise ConfigError("no truth file: give TRUTH.toml (or --truth TRUTH.toml)")
-    return path
-
-
-def _truth(path: Path, kind: str) -> BoomModel:
-    model = load_model_file(path)[kind]
-    if model is None:
-        table = "[static]" if kind == "static" else "[vibration]"
-        raise ConfigError(f"{path}: has no {table} model table; a truth file for this simulation needs one")
-    return model
-
-
-def _check_out(out: Path, overwrite: bool = False) -> None:
-    if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
-        raise ConfigError(f"{out}: unknown output format '{out.suffix}' (use .csv or .parquet)")
-    checks.output_file("--out", out, overwrite)
-
-
-OverwriteOpt = typer.Option(False, "--overwrite", help="replace an existing --out file")
-
-
-@simulate_command("deflection")
-def simulate_deflection_cmd(
-    truth: Optional[Path] = TruthArg,
-    truth_opt: Optional[Path] = TruthOpt,
-    out: Path = typer.Option(..., "--out", help="where to write the measurements (.csv or .parquet)"),
-    design: Optional[Path] = typer.Option(None, "--design", help="design TOML ([deflection]) or a table of "
-                                          "conditions (length_m, load_n, pitch_deg); default: 8 lengths × 4 loads "
-                                          "× 4 pitches"),
-    noise_mm: float = typer.Option(0.5, "--noise-mm", help="Gaussian noise on each deflection reading"),
-    seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
-    resolution_mm: float = typer.Option(0.0, "--resolution-mm", help="round readings to this step (0 = off)"),
-    rotation_noise_mrad: Optional[float] = typer.Option(None, "--rotation-noise-mrad",
-                                                        help="also measure tip rotation, with this noise"),
-    at: Optional[Path] = typer.Option(None, "--at", help="a plan (longreach design --out): measure exactly its "
-                                      "conditions, checked against the robot's limits"),
-    effects_file: Optional[List[Path]] = EffectsFileOpt,
-    trust_effects: bool = TrustEffectsOpt,
-    overwrite: bool = OverwriteOpt,
-    json_out: bool = JsonOpt,
-):
-    """Static deflection measurements of the truth model ([static] table) over a design, with noise."""
-    use_effects(effects_file, trust_effects)
-    truth = _truth_path(truth, truth_opt)
-    checks.nonnegative("--noise-mm", noise_mm, "mm")
-    checks.nonnegative("--resolution-mm", resolution_mm, "mm")
-    checks.nonnegative("--rotation-noise-mrad", rotation_noise_mrad, "mrad")
-    checks.input_file("TRUTH", truth, "truth file")
-    checks.input_file("--at", at, "plan")
-    _check_out(out, overwrite)
-    if at is not None and design is not None:
-        raise ConfigError("--at and --design both given; give one")
-    model = _truth(truth, "static")
-    if at is not None:
-        from ..analysis.design import plan_limits, read_plan
-        from ..analysis.simulate import DeflectionDesign
-
-        design = at
-        d = DeflectionDesign(rows=read_plan(at, plan_limits(Robot.load())))
-    else:
-        d = load_design(design, "static")
-    df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
-                             rotation_noise_rad=None if rotation_noise_mrad is None else rotation_noise_mrad * 1e-3,
-                             resolution_m=resolution_mm * 1e-3, source=str(truth))
-    write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_mm=noise_mm,
-                                           resolution_mm=resolution_mm))
-    summary = {"out": str(out), "n": len(df), "seed": seed, "noise_m": noise_mm * 1e-3,
-               "truth": str(truth), "truth_sha256": file_sha256(truth), "effects": model.describe(),
-               "lengths_m": sorted(set(df["length_m"].round(6))), "pitches_deg": sorted(set(df["pitch_deg"].round(6))),
-               "max_load_n": float(df["load_n"].max()), "max_deflection_m": float(df["deflection_m"].max())}
-    if json_out:
-        emit_json(summary)
-    else:
-        console.print(f"wrote {out}: {len(df)} deflection measurements of {truth} "
-                      f"({', '.join(model.effects) or 'base only'}), noise {noise_mm:g} mm, seed {seed}")
-
-
-@simulate_command("vibration")
-def simulate_vibration_cmd(
-    truth: Optional[Path] = TruthArg,
-    truth_opt: Optional[Path] = TruthOpt,
-    out: Path = typer.Option(..., "--out", help="where to write the frequency measurements (.csv or .parquet)"),
-    design: Optional[Path] = typer.Option(None, "--design", help="design TOML ([vibration]) or a table with "
-                                          "length_m (and tip_mass_kg); default: 8 lengths × 3 repeats"),
-    noise_rel: float = typer.Option(0.005, "--noise-rel", help="relative Gaussian noise on each frequency"),
-    noise_hz: float = typer.Option(0.0, "--noise-hz", help="absolute Gaussian noise on each frequency"),
-    zeta: Optional[float] = typer.Option(None, "--zeta", help="damping ratio to write in the zeta column"),
-    seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
-    effects_file: Optional[List[Path]] = EffectsFileOpt,
-    trust_effects: bool = TrustEffectsOpt,
-    overwrite: bool = OverwriteOpt,
-    json_out: bool = JsonOpt,
-):
-    """First-mode frequency measurements (SPEC §4 frequency columns) of the truth model ([vibration] table)."""
-    use_effects(effects_file, trust_effects)
-    truth = _truth_path(truth, truth_opt)
-    checks.nonnegative("--noise-rel", noise_rel)
-    checks.nonnegative("--noise-hz", noise_hz, "Hz")
-    checks.number("--zeta", zeta, ge=0, lt=1, why="an underdamped boom rings: 0 ≤ ζ < 1")
-    checks.input_file("TRUTH", truth, "truth file")
-    _check_out(out, overwrite)
-    model = _truth(truth, "vibration")
-    d = load_design(design, "vibration")
-    df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta, source=str(truth))
-    write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_rel=noise_rel,
-                                           noise_hz=noise_hz))
-    summary = {"out": str(out), "n": len(df), "seed": seed, "noise_rel": noise_rel, "noise_hz": noise_hz,
-               "truth": str(truth), "truth_sha256": file_sha256(truth), "effects": model.describe(),
-               "lengths_m": sorted(set(df["length_m"].round(6))),
-               "f_hz_range": [float(df["f_hz"].min()), float(df["f_hz"].max())]}
-    if json_out:
-        emit_json(summary)
-    else:
-        console.print(f"wrote {out}: {len(df)} frequency measurements of {truth} "
-                      f"({', '.join(model.effects) or 'cantilever only'}), noise {noise_rel:g} rel., seed {seed}")
-
-
-@simulate_command("poses")
-def simulate_poses_cmd(
-    truth: Optional[Path] = TruthArg,
-    truth_opt: Optional[Path] = TruthOpt,
-    out: Path = typer.Option(..., "--out", help="where to write the pose measurements (.csv or .parquet)"),
-    design: Optional[Path] = typer.Option(None, "--design", help="design TOML ([poses]: pitches_deg, lengths_m, "
-                                          "loads_n, wrists, yaw_deg, seed) or a table of joint values (+ load_n); "
-                                          "default: 7 pitches × 6 lengths × 2 loads × 3 wrist poses"),
-    noise_mm: float = typer.Option(0.5, "--noise-mm", help="Gaussian mocap noise per coordinate"),
-    seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
-    robot: Optional[Path] = RobotOpt,
-    effects_file: Optional[List[Path]] = EffectsFileOpt,
-    trust_effects: bool = TrustEffectsOpt,
-    overwrite: bool = OverwriteOpt,
-    json_out: bool = JsonOpt,
-):
-    """Static poses of the whole robot (joint readings + mocap tip, base frame) on the truth's boom.
-
-    The truth file is read as run-grid's sim reads it: its [static] model (absent: the
-    simulator's default robot, giraf_truth.toml); the tip is the deflection-corrected FK.
-    """
-    from ..drivers.sim.truth import load_truth
-    from ..experiments.poses import load_design as load_pose_design, simulate_poses, write_poses
-
-    use_effects(effects_file, trust_effects)
-    truth = _truth_path(truth, truth_opt)
-    checks.nonnegative("--noise-mm", noise_mm, "mm")
-    checks.input_file("TRUTH", truth, "truth file")
-    _check_out(out, overwrite)
-    rob = Robot.load(robot)
-    model = load_truth(truth).static
-    check_physical(model, str(truth))
-    d = load_pose_design(design, rob)
-    df = simulate_poses(rob, model, d, noise_mm=noise_mm, seed=seed)
-    write_poses(df, out, rob, provenance([truth] + ([design] if design else []) + ([robot] if robot else []),
-                                         seed=seed, noise_mm=noise_mm))
-    summary = {"out": str(out), "n": len(df), "seed": seed, "noise_m": noise_mm * 1e-3,
-               "truth": str(truth), "truth_sha256": file_sha256(truth), "effects": model.describe(),
-               "lengths_m": sorted(set(df["length_m"].round(6))), "pitches_deg": sorted(set(df["pitch_deg"].round(6))),
-               "loads_n": sorted(set(df["load_n"].round(6)))}
-    if json_out:
-        emit_json(summary)
-    else:
-        console.print(f"wrote {out}: {len(df)} poses of {truth} ({', '.join(model.effects) or 'base only'}): "
-                      f"{len(summary['pitches_deg'])} pitches × {len(summary['lengths_m'])} lengths × "
-                      f"{len(summary['loads_n'])} loads, mocap noise {noise_mm:g} mm, seed {seed}")
-
 
 # ---- models from the shared options --------------------------------------------------------
 
