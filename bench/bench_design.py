@@ -57,12 +57,12 @@ def truth_for(effect: str, seed: int, weak: bool = False) -> BoomModel:
 
 
 def trial(effect: str, seed: int, n: int, conditions: pd.DataFrame, between: bool = False,
-          weak: bool = False) -> dict:
+          weak: bool = False, limit_options: dict | None = None) -> dict:
     robot = Robot.load()
     truth = truth_for(effect, seed, weak)
     old = simulate_deflection(truth, DeflectionDesign(rows=conditions), noise_m=NOISE, seed=seed)
     data = measurements_from_frame(old, "static")
-    limits = limits_for(robot, data)
+    limits = limits_for(robot, data, **(limit_options or {}))
     behind = robot.boom_length_offset_m
     names = [effect, CASES[effect][4]] if between else None
 

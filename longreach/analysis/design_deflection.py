@@ -23,6 +23,9 @@ PLAN_COLUMNS = ("length_m", "load_n", "pitch_deg")
 PLAN_UNITS = {"length_m": "m", "load_n": "N", "pitch_deg": "deg"}
 GRID_LENGTHS = 45
 GRID_LOAD_STEPS = 10  # loads at 0, 1/10 … 1 of the allowed load at each length
+MAX_AXIAL_FRACTION = 0.5  # of the buckling load, at pitches where the boom points up
+LOAD_HEADROOM = 2.0  # default largest load: this × the data's largest (the root moment binds first above
+#                      the length where the data's largest load reached its largest moment)
 
 # ---- where the plan may go ----------------------------------------------------------------
 
@@ -37,6 +40,7 @@ class Limits:
     pitches_deg: tuple = (0.0,)
     min_pitch_deg: float = -90.0
     max_pitch_deg: float = 90.0
+    max_moment_nm: float = math.inf  # tip load × length: the root moment the load puts on boom and shoulder
 
     def check(self) -> None:
         if not (math.isfinite(self.min_length_m) and math.isfinite(self.max_length_m)) or self.min_length_m <= 0:
@@ -48,6 +52,8 @@ class Limits:
             raise ConfigError(f"--max-load-n must be ≥ 0, not {self.max_load_n:g}")
         if not math.isfinite(self.max_deflection_ratio) or self.max_deflection_ratio <= 0:
             raise ConfigError(f"--max-deflection-ratio must be > 0, not {self.max_deflection_ratio:g}")
+        if not (self.max_moment_nm > 0):
+            raise ConfigError(f"--max-moment-nm must be > 0, not {self.max_moment_nm:g}")
         if not self.pitches_deg:
             raise ConfigError("no pitch to measure at (--pitch-deg)")
         for p in self.pitches_deg:
@@ -57,7 +63,8 @@ class Limits:
 
     def to_dict(self) -> dict:
         return {"min_length_m": self.min_length_m, "max_length_m": self.max_length_m, "max_load_n": self.max_load_n,
-                "max_deflection_ratio": self.max_deflection_ratio, "pitches_deg": list(self.pitches_deg)}
+                "max_deflection_ratio": self.max_deflection_ratio, "pitches_deg": list(self.pitches_deg),
+                "max_moment_nm": self.max_moment_nm if math.isfinite(self.max_moment_nm) else None}
 
 
 def robot_limits(robot) -> tuple[float, float, float, float]:
@@ -75,7 +82,7 @@ def plan_limits(robot) -> Limits:
 
 
 def limits_for(robot, data: Measurements | None = None, min_length_m=None, max_length_m=None, max_load_n=None,
-               max_deflection_ratio=None, pitches_deg=None) -> Limits:
+               max_deflection_ratio=None, pitches_deg=None, max_moment_nm=None) -> Limits:
     """The design space from the robot file and (for the load defaults) the data in hand."""
     lo, hi, plo, phi = robot_limits(robot)
     if data is not None and len(data):
@@ -83,17 +90,24 @@ def limits_for(robot, data: Measurements | None = None, min_length_m=None, max_l
         ratio = data.measured / data.length_m
         data_load = float(np.nanmax(loads)) if np.isfinite(loads).any() else 0.0
         data_ratio = float(np.nanmax(np.abs(ratio))) if np.isfinite(ratio).any() else 0.0
+        moment = loads * data.length_m
+        data_moment = float(np.nanmax(moment)) if np.isfinite(moment).any() else 0.0
     else:
-        data_load, data_ratio = 0.0, 0.0
+        data_load, data_ratio, data_moment = 0.0, 0.0, 0.0
     lim = Limits(min_length_m=lo if min_length_m is None else float(min_length_m),
                  max_length_m=hi if max_length_m is None else float(max_length_m),
-                 # no load in the data: the simulator's default maximum (a 2 kg mass)
-                 max_load_n=(data_load if data_load > 0 else 20.0) if max_load_n is None else float(max_load_n),
+                 # no load in the data: the simulator's default maximum (a 2 kg mass); else twice the
+                 # data's largest (the root-moment limit below is what binds at all but short lengths)
+                 max_load_n=(LOAD_HEADROOM * data_load if data_load > 0 else 20.0) if max_load_n is None
+                 else float(max_load_n),
                  # the linear beam model holds to ~10 % of L; the data's own largest ratio, at least 2 %
                  max_deflection_ratio=max(data_ratio, 0.02) if max_deflection_ratio is None
                  else float(max_deflection_ratio),
                  pitches_deg=tuple(float(p) for p in (pitches_deg if pitches_deg else (0.0,))),
-                 min_pitch_deg=plo, max_pitch_deg=phi)
+                 min_pitch_deg=plo, max_pitch_deg=phi,
+                 # the root moment the data's loads already put on boom and shoulder (none: no limit)
+                 max_moment_nm=(data_moment if data_moment > 0 else math.inf) if max_moment_nm is None
+                 else float(max_moment_nm))
     if min_length_m is not None and not lo - 1e-9 <= lim.min_length_m <= hi + 1e-9:
         raise ConfigError(f"--min-length-m {lim.min_length_m:g} is outside the robot's cantilever lengths "
                           f"{lo:g}…{hi:g} m (its d3 range minus boom_length_offset_m)")
@@ -115,8 +129,16 @@ def load_limit(model: BoomModel, L, pitch_deg, limits: Limits) -> np.ndarray:
         d1 = np.abs(model.deflection(L, limits.max_load_n, th)[0]) if limits.max_load_n > 0 else d0
         slope = (d1 - d0) / limits.max_load_n if limits.max_load_n > 0 else np.zeros_like(L)
         F = np.where(slope > 0, (cap - d0) / np.where(slope > 0, slope, 1.0), limits.max_load_n)
-    F = np.clip(F, 0.0, limits.max_load_n)
-    return np.where(np.isfinite(d0) & (d0 <= cap), F, np.nan)
+    F = np.clip(F, 0.0, np.minimum(limits.max_load_n, limits.max_moment_nm / L))
+    # boom pointing up: the axial load P = sin θ2 (F + m_e g + w L/2) stays below MAX_AXIAL_FRACTION of the
+    # buckling load π²EI/(4L²), where bending is still (nearly) linear in the load
+    s = np.sin(th)
+    with np.errstate(all="ignore"):
+        Pcr = np.pi**2 * float(model.EI) / (4 * L**2)
+        F_axial = np.where(s > 0, MAX_AXIAL_FRACTION * Pcr / np.where(s > 0, s, 1.0)
+                           - model.end_mass * model.g - model.rho * model.g * L / 2, np.inf)
+    F = np.minimum(F, F_axial)
+    return np.where(np.isfinite(d0) & (d0 <= cap) & (F >= 0), F, np.nan)
 
 
 def candidate_grid(model: BoomModel, limits: Limits, n_lengths: int = GRID_LENGTHS,

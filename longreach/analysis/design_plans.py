@@ -76,7 +76,7 @@ def read_plan(path: str | os.PathLike, limits: Limits | None = None) -> pd.DataF
 # ---- several measurement files as one data set ----------------------------------------------
 
 def read_measurement_files(paths, robot=None) -> Measurements:
-    """Deflection or frequency measurements from several files (e.g. the data and a plan's results) as one set."""
+    """Deflection, frequency or pose measurements from several files (e.g. the data and a plan's results) as one set."""
     paths = list(paths)
     if not paths:
         raise ConfigError("no measurement file given")
@@ -84,7 +84,7 @@ def read_measurement_files(paths, robot=None) -> Measurements:
     if len(paths) == 1:
         return first
     if first.kind == "poses":
-        raise ConfigError(f"{paths[0]}: several pose files cannot be combined yet; give one")
+        return _combined_poses(first, paths)
     frames = [first.frame]
     for p in paths[1:]:
         m = read_measurements(p, robot=robot)
@@ -100,3 +100,21 @@ def read_measurement_files(paths, robot=None) -> Measurements:
     return measurements_from_frame(df, first.kind, source=" + ".join(str(p) for p in paths))
 
 
+
+
+def _combined_poses(first: Measurements, paths) -> Measurements:
+    """Pose files of one robot as one set: the schema's columns, poses numbered again 0, 1, …"""
+    from ..experiments.poses import XYZ, joint_columns, poses_from_frame
+    from .measurements import measurements_from_poses
+
+    robot = first.poses.robot
+    keep = joint_columns(robot) + ["load_n"] + XYZ
+    frames = [first.poses.frame[keep]]
+    for p in paths[1:]:
+        m = read_measurements(p, robot=robot)
+        if m.kind != "poses":
+            raise DataError(f"{p}: {m.what} measurements cannot be combined with the pose measurements of {paths[0]}")
+        frames.append(m.poses.frame[keep])
+    df = pd.concat(frames, ignore_index=True)
+    df.insert(0, "pose_id", np.arange(len(df)))
+    return measurements_from_poses(poses_from_frame(df, robot, " + ".join(str(p) for p in paths)))

@@ -1,4 +1,4 @@
-"""``longreach design``: the next deflection readings that separate the rival models."""
+"""``longreach design``: the next deflection readings or robot poses that separate the rival models."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import typer
 from rich.table import Table
 
 from ..analysis.design import limits_for, plan_deflection, plot_plan, read_measurement_files, write_plan
+from ..analysis.design_poses import plan_poses, pose_limits_for
+from ..experiments.poses import write_poses
 from ..errors import ConfigError
 from ..io import provenance
 from ..robot import Robot
@@ -26,7 +28,8 @@ def _floats(text: Optional[str], option: str) -> list[float]:
 
 @command("design")
 def design_cmd(
-    data: List[Path] = typer.Argument(..., help="deflection measurements in hand (several files are one data set)"),
+    data: List[Path] = typer.Argument(..., help="deflection or pose measurements in hand (several files are one "
+                                      "data set)"),
     n: int = typer.Option(..., "--n", help="how many new readings to plan"),
     out: Path = typer.Option(..., "--out", help="plan file to write (.csv or .parquet: length_m, load_n, pitch_deg)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out"),
@@ -42,7 +45,10 @@ def design_cmd(
                                                  "(default: the robot's d3 minimum − boom_length_offset_m)"),
     max_length_m: Optional[float] = typer.Option(None, "--max-length-m", help="longest cantilever length "
                                                  "(default: the robot's d3 maximum − boom_length_offset_m)"),
-    max_load_n: Optional[float] = typer.Option(None, "--max-load-n", help="largest tip load (default: the data's)"),
+    max_load_n: Optional[float] = typer.Option(None, "--max-load-n", help="largest tip load (default: twice the "
+                                               "data's largest; poses: the data's)"),
+    max_moment_nm: Optional[float] = typer.Option(None, "--max-moment-nm", help="largest root moment of the tip "
+                                                  "load, load × length (default: the data's largest)"),
     max_deflection_ratio: Optional[float] = typer.Option(None, "--max-deflection-ratio",
                                                          help="no load bending the boom past this × L (default: the "
                                                          "data's largest deflection/length)"),
@@ -54,7 +60,8 @@ def design_cmd(
                                         "ΔBIC against N) into this folder"),
     json_out: bool = JsonOpt,
 ):
-    """The next N deflection readings (length, load, pitch) that best separate the candidate models."""
+    """The next N deflection readings (length, load, pitch) or poses (joints, payload) that best separate the
+    candidate models."""
     if n <= 0:
         raise ConfigError(f"--n must be ≥ 1, not {n}")
     if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
@@ -65,21 +72,30 @@ def design_cmd(
         raise ConfigError(f"--plot {plot}: exists and is not a folder")
     rob = Robot.load(robot)
     meas = read_measurement_files(data, robot=rob)
-    if meas.kind != "static":
-        raise ConfigError(f"{meas.source}: design plans deflection measurements; these are {meas.what} data")
+    if meas.kind not in ("static", "poses"):
+        raise ConfigError(f"{meas.source}: design plans deflection or pose measurements; these are {meas.what} data")
     if model:
         start = _model_from_file(model, meas, effects_file, tip_mass_kg, rho_kg_m, effects)
     else:
         start = _base_model("static", robot, effects, effects_file, tip_mass_kg, rho_kg_m)
-    limits = limits_for(rob, meas, min_length_m, max_length_m, max_load_n, max_deflection_ratio,
-                        _floats(pitch_deg, "--pitch-deg") or None)
     names = split_names(between) or None
     if between is not None and not names:
         raise ConfigError("--between is empty: name at least two effects")
+    pitches = _floats(pitch_deg, "--pitch-deg") or None
+    prov = provenance(list(data) + ([model] if model else []), n=n, between=between or "")
+    if meas.kind == "poses":
+        if min_length_m is not None or max_length_m is not None or max_moment_nm is not None or plot is not None:
+            raise ConfigError("--min-length-m, --max-length-m, --max-moment-nm and --plot are for deflection plans; "
+                              "a pose plan uses the robot's joint ranges")
+        plan = plan_poses(meas, start, n, pose_limits_for(rob, meas, pitches, max_load_n, max_deflection_ratio),
+                          between=names, refit=not no_refit)
+        write_poses(plan.design, out, rob, prov)
+        return _print_pose_plan(plan, meas, data, out, json_out)
+    limits = limits_for(rob, meas, min_length_m, max_length_m, max_load_n, max_deflection_ratio, pitches,
+                        max_moment_nm)
     plan = plan_deflection(meas, start, n, limits, between=names, refit=not no_refit,
                            max_extra_length_m=rob.boom_length_offset_m)
-    write_plan(plan, out, overwrite=overwrite,
-               provenance=provenance(list(data) + ([model] if model else []), n=n, between=between or ""))
+    write_plan(plan, out, overwrite=overwrite, provenance=prov)
     payload = {"out": str(out), **plan.to_dict()}
     if plot is not None:
         payload["plots"] = [str(p) for p in plot_plan(plan, plot)]
@@ -109,12 +125,7 @@ def _print_plan(plan, meas, data, out: Path, plot: Optional[Path], payload: dict
                   f"{row['expected_delta_bic']:+.1f}")
     console.print(t)
     d = plan.to_dict()
-    t = Table(title=f"expected ΔBIC after these {len(plan.points)} readings, if each rival were the truth")
-    for col in ("truth", "rival (refitted)", "expected ΔBIC"):
-        t.add_column(col)
-    for p in sorted(d["pairs"], key=lambda p: p["expected_delta_bic"]):
-        t.add_row(p["truth"], p["rival_refitted"], f"{p['expected_delta_bic']:+.1f}")
-    console.print(t)
+    console.print(_pairs_table(d["pairs"]))
     console.print(f"worst-pair ΔBIC now {plan.delta_bic_now:+.1f} → expected {d['expected_delta_bic']:+.1f} after "
                   f"these {len(plan.points)} readings (hardest: {d['hardest_pair'][0]} true, "
                   f"{d['hardest_pair'][1]} refitted)", highlight=False)
@@ -127,3 +138,36 @@ def _print_plan(plan, meas, data, out: Path, plot: Optional[Path], payload: dict
         console.print(f"wrote {len(payload['plots'])} figure(s) in {plot}")
     console.print(f"wrote {out}; measure it (or `simulate deflection TRUTH --at {out}`), then "
                   f"`diagnose {' '.join(str(p) for p in data)} RESULTS.csv`", highlight=False)
+
+
+def _pairs_table(pairs: list) -> Table:
+    t = Table(title="expected ΔBIC after the plan, if each rival were the truth")
+    for col in ("truth", "rival (refitted)", "expected ΔBIC"):
+        t.add_column(col)
+    for p in sorted(pairs, key=lambda p: p["expected_delta_bic"]):
+        t.add_row(p["truth"], p["rival_refitted"], f"{p['expected_delta_bic']:+.1f}")
+    return t
+
+
+def _print_pose_plan(plan, meas, data, out: Path, json_out: bool) -> None:
+    """The rivals, the planned poses, the pairs, the N needed (or the JSON)."""
+    d = {"out": str(out), **plan.to_dict()}
+    if json_out:
+        emit_json(d)
+        return
+    console.print(f"design {meas.source}: {len(meas)} poses; noise σ = {plan.sigma_m * 1e3:.3f} mm per coordinate "
+                  f"({plan.noise_source})", highlight=False)
+    t = Table(title=f"plan: {len(plan.design)} poses (yaw and wrist 0; worst-pair expected ΔBIC after each)")
+    for col in ("#", "pitch", "d3", "load", "ΔBIC"):
+        t.add_column(col)
+    for i, row in plan.points.iterrows():
+        t.add_row(str(i + 1), f"{row['pitch_deg']:g}°", f"{row['d3_m']:.3f} m", f"{row['load_n']:.2f} N",
+                  f"{row['expected_delta_bic']:+.1f}")
+    console.print(t)
+    console.print(_pairs_table(d["pairs"]))
+    console.print(f"rivals: {', '.join(r.name for r in plan.rivals)}; worst-pair ΔBIC now {plan.delta_bic_now:+.1f} "
+                  f"→ expected {d['expected_delta_bic']:+.1f}", highlight=False)
+    console.print(f"smallest N expected to reach ΔBIC ≥ {plan.target:g}: {plan.n_needed}" if plan.n_needed is not None
+                  else f"ΔBIC ≥ {plan.target:g} is not expected within {len(plan.curve)} poses in these limits")
+    console.print(f"wrote {out}; measure it (`measure-poses --plan {out}`, or `simulate poses TRUTH --at {out}`), "
+                  f"then `diagnose {' '.join(str(p) for p in data)} RESULTS.csv`", highlight=False)

@@ -61,6 +61,37 @@ def doctor(
         raise typer.Exit(EXIT_MISSING)
 
 
+def _backend_options(backend: str, option: list[str], truth: Optional[Path], seed: int) -> tuple[dict, dict]:
+    """The backend's options from --option KEY=VALUE, --truth and --seed; a note for each one it ignores."""
+    from ..experiments.grid import backend_option_names, route_options
+    from .app import err_console
+    from .grid import _parse_options
+
+    opts = _parse_options(option)
+    if truth is not None:
+        opts["truth"] = str(truth)
+    known = backend_option_names(backend)
+    if "seed" not in opts and (known is None or "seed" in known):
+        opts["seed"] = seed
+    opts["mocap_frame"] = "base"
+    opts, ignored = route_options(backend, opts)
+    for key, owners in ignored.items():
+        err_console.print(f"longreach measure-poses: note: option '{key}' is for backend {'/'.join(owners)}, "
+                          f"not {backend}: ignored", markup=False, highlight=False)
+    return opts, ignored
+
+
+def _poses_to_measure(plan: Optional[Path], design: Optional[Path], robot: Robot):
+    """(the poses, the file they came from): a checked plan (--plan) or a design (--design, default)."""
+    if plan is not None:
+        from ..analysis.design_poses import read_pose_plan
+
+        return read_pose_plan(plan, robot), plan
+    from ..experiments.poses import load_design
+
+    return load_design(design, robot), design
+
+
 @command("measure-poses")
 def measure_poses_cmd(
     out: Path = typer.Option(..., "--out", help="where to write the poses (.csv or .parquet; the pose schema)"),
@@ -68,6 +99,8 @@ def measure_poses_cmd(
     design: Optional[Path] = typer.Option(None, "--design", help="design TOML ([poses]: pitches_deg, lengths_m, "
                                           "loads_n, wrists) or a table of joint values (+ load_n); default: "
                                           "7 pitches × 6 lengths × 2 loads × 3 wrists"),
+    plan: Optional[Path] = typer.Option(None, "--plan", help="a pose plan (longreach design --out on pose data): "
+                                        "exactly its poses, checked (no pose twice, within the joint limits)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file (what the plant really is)"),
     robot_file: Optional[Path] = RobotOpt,
     seed: int = typer.Option(0, "--seed", help="sim: noise seed"),
@@ -84,41 +117,29 @@ def measure_poses_cmd(
     import sys
 
     from ..errors import ConfigError
-    from ..experiments.grid import route_options
     from ..experiments.measure import MeasureSettings, measure_poses
-    from ..experiments.poses import load_design, write_poses
+    from ..experiments.poses import write_poses
     from ..io import provenance
     from .app import err_console
-    from .grid import _parse_options
     from ..drivers import open_robot
+    from . import checks
 
     if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
         raise ConfigError(f"{out}: unknown output format '{out.suffix}' (use .csv or .parquet)")
     if on_fault not in ("continue", "stop"):
         raise ConfigError(f"--on-fault must be 'continue' or 'stop', not '{on_fault}'")
-    from . import checks
-
     checks.output_file("--out", out, overwrite)
     checks.number("--record-s", record_s, unit="s")  # finite here; MeasureSettings wants > 0
     checks.number("--settle-timeout-s", settle_timeout_s, unit="s")
     checks.input_file("--design", design, "pose design")
+    checks.input_file("--plan", plan, "pose plan")
+    if plan is not None and design is not None:
+        raise ConfigError("--plan and --design both given; give one")
     checks.input_file("--truth", truth, "truth file")
     settings = MeasureSettings().updated(record_s=record_s, settle_timeout_s=settle_timeout_s)
     robot = Robot.load(robot_file)
-    poses = load_design(design, robot)
-    opts = _parse_options(option)
-    if truth is not None:
-        opts["truth"] = str(truth)
-    from ..experiments.grid import backend_option_names
-
-    known = backend_option_names(backend)
-    if "seed" not in opts and (known is None or "seed" in known):
-        opts["seed"] = seed
-    opts["mocap_frame"] = "base"
-    opts, ignored = route_options(backend, opts)
-    for key, owners in ignored.items():
-        err_console.print(f"longreach measure-poses: note: option '{key}' is for backend {'/'.join(owners)}, "
-                          f"not {backend}: ignored", markup=False, highlight=False)
+    poses, design = _poses_to_measure(plan, design, robot)
+    opts, ignored = _backend_options(backend, option, truth, seed)
 
     def ask_payload(load_n: float) -> None:
         err_console.print(f"hang {load_n:g} N at the tip (0 = none), then press Enter", markup=False)

@@ -169,6 +169,8 @@ def simulate_poses_cmd(
                                           "default: 7 pitches × 6 lengths × 2 loads × 3 wrist poses"),
     noise_mm: float = typer.Option(0.5, "--noise-mm", help="Gaussian mocap noise per coordinate"),
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
+    at: Optional[Path] = typer.Option(None, "--at", help="a pose plan (longreach design --out on pose data): "
+                                      "measure exactly its poses, checked against the robot's limits"),
     robot: Optional[Path] = RobotOpt,
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
@@ -187,11 +189,19 @@ def simulate_poses_cmd(
     truth = _truth_path(truth, truth_opt)
     checks.nonnegative("--noise-mm", noise_mm, "mm")
     checks.input_file("TRUTH", truth, "truth file")
+    checks.input_file("--at", at, "pose plan")
     _check_out(out, overwrite)
+    if at is not None and design is not None:
+        raise ConfigError("--at and --design both given; give one")
     rob = Robot.load(robot)
     model = load_truth(truth).static
     check_physical(model, str(truth))
-    d = load_pose_design(design, rob)
+    if at is not None:
+        from ..analysis.design_poses import read_pose_plan
+
+        design, d = at, read_pose_plan(at, rob)
+    else:
+        d = load_pose_design(design, rob)
     df = simulate_poses(rob, model, d, noise_mm=noise_mm, seed=seed)
     write_poses(df, out, rob, provenance([truth] + ([design] if design else []) + ([robot] if robot else []),
                                          seed=seed, noise_mm=noise_mm))
