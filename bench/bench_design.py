@@ -84,6 +84,13 @@ def trial(effect: str, seed: int, n: int, conditions: pd.DataFrame, between: boo
             "rivals": [r.name for r in plan.rivals]}
 
 
+def _median_needed(g: pd.DataFrame) -> float | None:
+    planned = g[g["rivals"].map(len) > 0]
+    if not len(planned):
+        return None
+    return float(np.median(pd.to_numeric(planned["n_needed"], errors="coerce").fillna(41.0)))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -101,8 +108,8 @@ def main(argv=None) -> int:
     for e, g in df.groupby("effect", sort=False):
         summary[e] = {"rival": CASES[e][4], "seeds": len(g), "before_rate": float(g["before"].mean()),
                       "planned_rate": float(g["planned"].mean()), "random_rate": float(g["random"].mean()),
-                      "median_n_needed": float(np.nanmedian(pd.to_numeric(g["n_needed"], errors="coerce")))
-                      if g["n_needed"].notna().any() else None}
+                      # over the seeds that needed a plan (old data undecided); not within 40 readings = 41
+                      "median_n_needed": _median_needed(g)}
     out = {"n": args.n, "noise_m": NOISE, "between": args.between, "weak": args.weak, "cases": summary, "wall_s": time.time() - t0,
            "planned_rate": float(df["planned"].mean()), "random_rate": float(df["random"].mean())}
     if args.json:

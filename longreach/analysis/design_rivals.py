@@ -42,8 +42,8 @@ class Rival:
 def rival_models(data: Measurements, start: BoomModel, between: list[str] | None = None,
                  threshold: float = DELTA_BIC, max_extra_length_m: float | None = None) -> tuple[list[Rival], list[str]]:
     """The rivals (best first) and the effects ``diagnose`` selected on ``data``."""
-    if data.kind not in ("static", "poses"):
-        raise ConfigError(f"{data.source}: design plans deflection or pose measurements; these are {data.what} data")
+    if data.kind not in ("static", "poses", "vibration"):
+        raise ConfigError(f"{data.source}: design plans deflection, frequency or pose measurements, not {data.what}")
     reg = start.registry
     if between is not None:
         if len(between) < 2:

@@ -121,3 +121,14 @@ def history_summary(df: pd.DataFrame) -> list[dict]:
         })
         last[row["kind"]] = rms
     return out
+
+
+def append_design_step(cal_path: str | os.PathLike, plan, data: str, plan_path: str | os.PathLike) -> pd.DataFrame:
+    """Record a ``design`` step in the history of ``cal_path``: the best rival's fit on the data in
+    hand, and in the note the plan written, the rivals and the expected worst-pair ΔBIC."""
+    d = plan.to_dict()
+    what = {"poses": "poses", "vibration": "records"}.get(d.get("kind"), "readings")
+    note = (f"plan {plan_path}: {d['n']} {what} to separate {' | '.join(r['name'] for r in d['rivals'])}; "
+            f"worst-pair ΔBIC {d['delta_bic_now']:+.1f} now, expected {d['expected_delta_bic']:+.1f}")
+    return append_history(cal_path, plan.rivals[0].fit, data, command="design", note=note,
+                          rms_unit="rel" if d.get("kind") == "vibration" else "m")

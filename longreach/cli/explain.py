@@ -344,6 +344,8 @@ def history_cmd(
         cells += [", ".join(r["effects"]) or "base only", str(r["n"]), _mm(r["rms"], unit), change]
         t.add_row(*cells)
     console.print(t)
+    for r in (r for r in rows if r["command"] == "design"):  # a design step: what it planned
+        console.print(f"v{r['version']} design: {r['note']}", highlight=False)
     data = {(Path(r["data_file"]).name, r["data_sha256"][:12]) for r in rows}
     for name, h in sorted(data):
         console.print(f"data: {name} (sha256 {h}…)", highlight=False)

@@ -129,6 +129,8 @@ def simulate_vibration_cmd(
     noise_rel: float = typer.Option(0.005, "--noise-rel", help="relative Gaussian noise on each frequency"),
     noise_hz: float = typer.Option(0.0, "--noise-hz", help="absolute Gaussian noise on each frequency"),
     zeta: Optional[float] = typer.Option(None, "--zeta", help="damping ratio to write in the zeta column"),
+    at: Optional[Path] = typer.Option(None, "--at", help="a vibration plan (longreach design --out on frequency "
+                                      "data): one record per row, checked against the robot's lengths"),
     seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
@@ -142,9 +144,20 @@ def simulate_vibration_cmd(
     checks.nonnegative("--noise-hz", noise_hz, "Hz")
     checks.number("--zeta", zeta, ge=0, lt=1, why="an underdamped boom rings: 0 ≤ ζ < 1")
     checks.input_file("TRUTH", truth, "truth file")
+    checks.input_file("--at", at, "plan")
     _check_out(out, overwrite)
+    if at is not None and design is not None:
+        raise ConfigError("--at and --design both given; give one")
     model = _truth(truth, "vibration")
-    d = load_design(design, "vibration")
+    if at is not None:
+        from ..analysis.design_deflection import plan_limits
+        from ..analysis.design_vibration import read_vibration_plan
+        from ..analysis.simulate import VibrationDesign
+
+        lim = plan_limits(Robot.load())
+        design, d = at, VibrationDesign(rows=read_vibration_plan(at, lim), repeats=1)
+    else:
+        d = load_design(design, "vibration")
     df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta, source=str(truth))
     write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_rel=noise_rel,
                                            noise_hz=noise_hz))

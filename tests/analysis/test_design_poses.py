@@ -66,19 +66,25 @@ def test_pose_plan_measured_on_the_sim_lets_diagnose_find_the_curved_boom(tmp_pa
     (tmp_path / "old.toml").write_text(OLD_DESIGN)
     invoke(["simulate", "poses", truth, "--design", tmp_path / "old.toml", "--noise-mm", "0.5", "--seed", "1",
             "--out", old])
-    before = json.loads(invoke(["diagnose", old, "--json"]).stdout)
+    cal = tmp_path / "cal.toml"
+    before = json.loads(invoke(["diagnose", old, "--save", cal, "--json"]).stdout)
     assert before["selected"] != ["precurvature"], before["selected"]  # the old data are fooled
     d = json.loads(invoke(["design", old, "--between", "shoulder_compliance,precurvature", "--n", "12",
-                           "--out", plan, "--json"]).stdout)
+                           "--out", plan, "--history", cal, "--json"]).stdout)
     assert d["kind"] == "poses" and d["n"] == 12 and d["expected_delta_bic"] >= 10
     assert {r["name"] for r in d["rivals"]} == {"shoulder_compliance", "precurvature"}
     design = read_pose_plan(plan, ROBOT)  # the plan file passes its own reader's checks
     assert len(design) == 12 and len({round(p["pitch_deg"]) for p in d["points"]}) >= 3
     m = json.loads(invoke(["measure-poses", "--backend", "sim", "--truth", truth, "--plan", plan, "--out", new,
-                           "--option", "disturbance_m_s2=0", "--json"]).stdout)
-    assert m["n_ok"] >= 11, m["failed"]
-    after = json.loads(invoke(["diagnose", old, new, "--json"]).stdout)
+                           "--option", "disturbance_m_s2=0", "--settle-timeout-s", "60", "--json"]).stdout)
+    assert m["n_ok"] >= 11, m["failed"]  # the 3 m boom pointing up rings long: a pose may not settle
+    after = json.loads(invoke(["diagnose", old, new, "--save", cal, "--json"]).stdout)
     assert after["selected"] == ["precurvature"], after["selected"]
+    # history shows the step: diagnose (fooled) → design (the plan) → diagnose on old + new (decided)
+    h = json.loads(invoke(["history", cal, "--json"]).stdout)["versions"]
+    assert [v["command"] for v in h] == ["diagnose", "design", "diagnose"]
+    assert str(plan) in h[1]["note"] and h[2]["effects"] == ["precurvature"]
+    assert f"v2 design: plan {plan}" in invoke(["history", cal]).stdout.replace("\n", "")
 
 
 def _fixed(data, model, effects):

@@ -81,6 +81,16 @@ def D(giraf, tmp_path_factory) -> Path:
     truth = (X / "hidden_shoulder.toml").read_text()
     (d / "negEI.toml").write_text(truth.replace("EI = 107.554", "EI = -107.554").replace("EI = 108.78", "EI = -108.78"))
     assert invoke(["simulate", "poses", X / "hidden_shoulder.toml", "--out", d / "poses.csv"]).exit_code == 0
+    # plans (longreach design --out): deflection conditions and poses, each bad in one way
+    (d / "plan_empty.csv").write_text("length_m,load_n,pitch_deg\n")
+    (d / "plan_dup.csv").write_text("length_m,load_n,pitch_deg\n0.5,2,0\n1.0,2,0\n0.5,2,0\n")
+    (d / "plan_long.csv").write_text("length_m,load_n,pitch_deg\n0.5,2,0\n9.0,2,0\n")
+    (d / "plan_cols.csv").write_text("boom_m,force_n\n0.5,2\n")
+    joints = "pose_id,theta1_rad,theta2_rad,d3_m,theta4_rad,theta5_rad,theta6_rad,load_n\n"
+    (d / "pplan_empty.csv").write_text(joints)
+    (d / "pplan_dup.csv").write_text(joints + "0,0,0.5,1.2,0,0,0,2\n1,0,0.5,1.2,0,0,0,2\n")
+    (d / "pplan_out.csv").write_text(joints + "0,0,0.5,1.2,0,0,0,2\n1,0,2.5,1.2,0,0,0,2\n")
+    (d / "pplan_cols.csv").write_text("pose_id,theta2_rad,load_n\n0,0.5,2\n")
     return d
 
 
@@ -303,6 +313,35 @@ CASES = [
                            "--out", "{D}/adir.csv"], "--out", []),
     ("design-out-exists", ["design", "{G}/cantilever_deflection/deflection_test_040425.csv", "--n", "4",
                            "--out", "{T}/plan.csv"], "--overwrite", ["plan.csv"]),
+    ("design-a-plan-as-data", ["design", "{D}/plan_dup.csv", "--n", "4", "--out", "{T}/plan.csv"], "plan_dup.csv",
+     []),
+    ("design-moment-zero", ["design", "{G}/cantilever_deflection/deflection_test_040425.csv", "--n", "4",
+                            "--max-moment-nm", "0", "--out", "{T}/plan.csv"], "--max-moment-nm", []),
+    ("design-poses-length", ["design", "{D}/poses.csv", "--n", "4", "--min-length-m", "0.5", "--out",
+                             "{T}/plan.csv"], "--min-length-m", []),
+    # ---- bad plans: simulate --at, measure-poses --plan
+    ("simd-at-empty", ["simulate", "deflection", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/plan_empty.csv"],
+     "plan_empty.csv", []),
+    ("simd-at-dup", ["simulate", "deflection", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/plan_dup.csv"],
+     "row 4 repeats", []),
+    ("simd-at-outside", ["simulate", "deflection", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/plan_long.csv"],
+     "length_m", []),
+    ("simd-at-columns", ["simulate", "deflection", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/plan_cols.csv"],
+     "length_m", []),
+    ("simd-at-and-design", ["simulate", "deflection", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/plan_dup.csv",
+                            "--design", "{D}/plan_dup.csv"], "--at", []),
+    ("simp-at-dup", ["simulate", "poses", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/pplan_dup.csv"], "repeats", []),
+    ("simp-at-outside", ["simulate", "poses", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/pplan_out.csv"],
+     "theta2_rad", []),
+    ("simp-at-toml", ["simulate", "poses", TRUTH, "--out", "{T}/s.csv", "--at", TRUTH], "a pose plan is a table", []),
+    ("mp-plan-missing", ["measure-poses", "--out", "{T}/p.csv", "--plan", "{T}/nope.csv"], "--plan", []),
+    ("mp-plan-empty", ["measure-poses", "--out", "{T}/p.csv", "--plan", "{D}/pplan_empty.csv"], "pplan_empty.csv",
+     []),
+    ("mp-plan-dup", ["measure-poses", "--out", "{T}/p.csv", "--plan", "{D}/pplan_dup.csv"], "repeats", []),
+    ("mp-plan-outside", ["measure-poses", "--out", "{T}/p.csv", "--plan", "{D}/pplan_out.csv"], "theta2_rad", []),
+    ("mp-plan-columns", ["measure-poses", "--out", "{T}/p.csv", "--plan", "{D}/pplan_cols.csv"], "theta1", []),
+    ("mp-plan-and-design", ["measure-poses", "--out", "{T}/p.csv", "--plan", "{D}/pplan_dup.csv", "--design",
+                            "{D}/pplan_dup.csv"], "--plan", []),
     # ---- compare-grid
     ("cgrid-missing", ["compare-grid", "{T}/nope"], "nope", []),
     ("cgrid-not-a-run", ["compare-grid", "{D}/RUNEMPTY"], "RUNEMPTY", []),
