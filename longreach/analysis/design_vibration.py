@@ -109,7 +109,7 @@ class VibrationPlan:
 
 def plan_vibration(data: Measurements, start: BoomModel, n: int, limits: VibrationLimits,
                    between: list[str] | None = None, refit: bool = True, threshold: float = DELTA_BIC,
-                   max_extra_length_m: float | None = None) -> VibrationPlan:
+                   max_extra_length_m: float | None = None, rivals: list[Rival] | None = None) -> VibrationPlan:
     """The next ``n`` frequency records (length, tip mass) that best separate the rivals on ``data``."""
     if data.kind != "vibration":
         raise ConfigError(f"{data.source}: a vibration plan needs frequency measurements; these are {data.what} data")
@@ -117,7 +117,8 @@ def plan_vibration(data: Measurements, start: BoomModel, n: int, limits: Vibrati
         raise ConfigError(f"--n must be a whole number ≥ 1, not {n}")
     n = int(n)
     limits.check()
-    rivals, _ = rival_models(data, start, between, threshold, max_extra_length_m)
+    if rivals is None:
+        rivals, _ = rival_models(data, start, between, threshold, max_extra_length_m)
     best = rivals[0].fit
     sigma = math.sqrt(best.rss / max(best.n - best.k, 1))  # relative: the fit weighs by 1/f
     if not sigma > 0:

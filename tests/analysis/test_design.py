@@ -176,6 +176,9 @@ def test_authors_file_plan_simulate_and_diagnose(tmp_path):
     assert len(df) == 8 and list(df.columns) == ["length_m", "load_n", "pitch_deg"]
     for p in out["points"]:  # no load bends the boom past the data's largest deflection/length (10.7 %)
         assert max(p["predicted_m"].values()) <= 0.1074 * p["length_m"] * 1.02
+        # nor puts more root moment on it than the data's largest (20 N at 1.000 m), nor more than 2 × 20 N
+        assert p["load_n"] * p["length_m"] <= 20.0 + 1e-9 and p["load_n"] <= 40.0
+    assert out["limits"]["max_moment_nm"] == pytest.approx(20.0) and out["limits"]["max_load_n"] == 40.0
     truth = tmp_path / "t.toml"
     truth.write_text('[static]\nbase = "gravity_bending"\nrho_kg_m = 0.188\nend_mass_kg = 0.025484\n'
                      '[static.effects.gravity_bending]\nEI = 114.46\n[static.effects.precurvature]\nkappa0 = 0.0126\n'

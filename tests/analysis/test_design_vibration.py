@@ -10,7 +10,8 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from longreach.analysis.design_vibration import (VibrationLimits, plan_vibration, read_vibration_plan)
+from longreach.analysis.design import Rival
+from longreach.analysis.design_vibration import VibrationLimits, plan_vibration, read_vibration_plan
 from longreach.analysis.measurements import measurements_from_frame
 from longreach.analysis.simulate import VibrationDesign, simulate_vibration
 from longreach.cli import app
@@ -65,21 +66,13 @@ def test_first_record_is_where_an_end_mass_error_shifts_the_frequency_most():
     heavy = base.with_effect("tip_mass_offset", {"dm": 0.2})
     design = VibrationDesign(rows=pd.DataFrame({"length_m": [1.0, 2.0], "tip_mass_kg": [0.5, 0.5]}), repeats=2)
     data = measurements_from_frame(simulate_vibration(base, design, seed=3), "vibration")
-    from longreach.analysis.design import Rival
 
     def fixed(model, effects):
         return Rival(effects, data.fit(model, fixed=frozenset(f"{e}.{p}" for e, p in model.free_parameters())))
 
     limits = VibrationLimits(0.135, 2.745, (0.5, 1.0, 2.0))
-    from longreach.analysis import design_vibration
-
     rivals = [fixed(base, []), fixed(heavy, ["tip_mass_offset"])]
-    orig = design_vibration.rival_models
-    design_vibration.rival_models = lambda *a, **k: (rivals, [])
-    try:
-        plan = plan_vibration(data, base, 1, limits, refit=False)
-    finally:
-        design_vibration.rival_models = orig
+    plan = plan_vibration(data, base, 1, limits, refit=False, rivals=rivals)
     first = plan.points.iloc[0]
     assert first["length_m"] == pytest.approx(0.135) and first["tip_mass_kg"] == 0.5
 
