@@ -11,9 +11,9 @@ pointing up and level tells a shoulder spring from a curved boom.
 Limits: the robot's d3 and θ2 ranges (pitches every ``PITCH_STEP_DEG`` within them up to
 75° unless given), payloads 0 … the data's largest (20 N when the data carry none), and at each
 configuration no more load than bends the boom (by the best rival) past the data's largest
-deflection/length ratio (at least 2 %) or, pointing up, past half the buckling load. The plan file is a pose design table (``pose_id``,
-the joint columns, ``load_n``): ``simulate poses --at`` fills it from a truth,
-``measure-poses --plan`` drives the robot there.
+deflection/length ratio (at least 2 %) or, pointing up, past half the buckling load. The plan
+file is a pose design table (``pose_id``, the joint columns, ``load_n``): ``simulate poses
+--at`` fills it from a truth, ``measure-poses --plan`` drives the robot there.
 """
 
 from __future__ import annotations
@@ -155,8 +155,11 @@ def plan_poses(data: Measurements, start: BoomModel, n: int, limits: Limits, bet
         data, rivals, grid, sigma, n, refit=refit, target=threshold, predict=pose_predictor(robot, grid))
     design = grid.iloc[chosen[:n]].reset_index(drop=True)
     design["pose_id"] = np.arange(n)
-    points = pd.DataFrame({"pitch_deg": np.degrees(design.iloc[:, robot.boom_joint].to_numpy(float)),
-                           "d3_m": design.iloc[:, robot.boom_joint + 1].to_numpy(float),
+    from ..experiments.poses import joint_columns
+
+    cols = joint_columns(robot)
+    points = pd.DataFrame({"pitch_deg": np.degrees(design[cols[robot.boom_joint - 1]].to_numpy(float)),
+                           "d3_m": design[cols[robot.boom_joint]].to_numpy(float),
                            "load_n": design["load_n"].to_numpy(float), "expected_delta_bic": curve[:n]})
     reached = np.flatnonzero(curve >= threshold)
     n_needed = 0 if now >= threshold else (int(reached[0]) + 1 if reached.size else None)

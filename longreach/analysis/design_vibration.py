@@ -103,7 +103,8 @@ class VibrationPlan:
                 "pairs": [{"truth": a, "rival_refitted": b, "expected_delta_bic": float(by_pair[n - 1, j])}
                           for j, (a, b) in enumerate(names)],
                 "points": [{"length_m": float(r.length_m), "tip_mass_kg": float(r.tip_mass_kg),
-                            "predicted_hz": {rv.name: float(getattr(r, f"f_{i}_hz")) for i, rv in enumerate(self.rivals)},
+                            "predicted_hz": {rv.name: float(getattr(r, f"f_{i}_hz"))
+                                             for i, rv in enumerate(self.rivals)},
                             "expected_delta_bic": float(r.expected_delta_bic)} for r in self.points.itertuples()]}
 
 
@@ -155,7 +156,8 @@ def read_vibration_plan(path, limits: VibrationLimits | None = None) -> pd.DataF
     path = Path(path)
     df = read_table(path)
     if "length_m" not in df:
-        raise DataError(f"{path}: a vibration plan needs a 'length_m' column (columns: {', '.join(map(str, df.columns))})")
+        raise DataError(f"{path}: a vibration plan needs a 'length_m' column "
+                        f"(columns: {', '.join(map(str, df.columns))})")
     if len(df) == 0:
         raise DataError(f"{path}: the plan has no rows")
     out = pd.DataFrame({c: pd.to_numeric(df[c], errors="coerce") for c in ("length_m", "tip_mass_kg") if c in df})
