@@ -276,26 +276,92 @@ def measurements_from_poses(poses) -> Measurements:
                         max_extra_length_m=poses.robot.boom_length_offset_m)
 
 
+def canonical_frame(frame: pd.DataFrame, source: str = "<table>") -> pd.DataFrame:
+    """An in-memory table with its headers brought to canonical names and SI, as ``read_table`` does
+    for a file: the authors' lab sheet (``Boom Extension (mm)``, ``Deflection (mm)``…) reads as
+    ``length_m``, ``deflection_m``…; an unknown unit is a DataError naming the column."""
+    from ..io.tables import canonical_column
+
+    df = frame.copy().reset_index(drop=True)
+    renamed: dict = {}
+    for col in df.columns:
+        name, factor = canonical_column(col, source)
+        if name in renamed.values():
+            raise DataError(f"{source}: column '{col}' duplicates another column's quantity '{name}'")
+        renamed[col] = name
+        if factor != 1.0:
+            values = pd.to_numeric(df[col], errors="coerce")
+            bad = values.isna() & df[col].notna()
+            if bad.any():
+                row = int(np.flatnonzero(bad.to_numpy())[0])
+                raise DataError(f"{source}: column '{col}', row {row}: '{df[col].iloc[row]}' is not a number")
+            df[col] = values * factor
+    return df.rename(columns=renamed)
+
+
+def frame_kind(df: pd.DataFrame, source: str = "<table>") -> str:
+    """The kind of measurements a canonical table holds, from its columns; a DataError naming the
+    columns each kind needs when none fits (never a KeyError)."""
+    cols = set(map(str, df.columns))
+    if "deflection_m" in cols:
+        return "static"
+    if cols & set(_FREQUENCY_ALIASES):
+        return "vibration"
+    if {"x_m", "y_m", "z_m"} <= cols:
+        return "poses"
+    raise DataError(f"{source}: neither deflection measurements (columns length_m, deflection_m), frequency "
+                    f"measurements (length_m, f_hz) nor pose measurements (joint columns and x_m, y_m, z_m); "
+                    f"columns present: {', '.join(map(str, df.columns)) or 'none'}")
+
+
+def _static_frame(df: pd.DataFrame, source: str) -> pd.DataFrame:
+    """The deflection reader's checks (``calibration.deflection.read_deflection``) on a table."""
+    from ..calibration.deflection import check_magnitudes
+    from ..io import require_columns
+
+    if "pitch_deg" not in df and "pitch_rad" in df:
+        df["pitch_deg"] = np.degrees(pd.to_numeric(df["pitch_rad"], errors="coerce").to_numpy(float))
+    for col, default in (("load_n", 0.0), ("pitch_deg", 0.0)):
+        if col not in df:
+            df[col] = default
+    need = {"length_m": "cantilever length", "deflection_m": "tip deflection, downward",
+            "load_n": "added tip load", "pitch_deg": "pitch angle"}
+    if "rotation_rad" in df:
+        need["rotation_rad"] = "tip rotation"
+    require_columns(df, source, need)
+    if (df["length_m"] <= 0).any():
+        row = int(np.flatnonzero(df["length_m"].to_numpy() <= 0)[0])
+        raise DataError(f"{source}: column 'length_m', row {row}: length must be positive")
+    check_magnitudes(df, source)
+    return df
+
+
 def measurements_from_frame(frame: pd.DataFrame, kind: str | None = None, source: str = "<table>",
                             robot=None) -> Measurements:
-    """Measurements from an in-memory table with canonical columns (e.g. ``simulate`` output);
-    pose tables need (or default) the ``robot``."""
-    df = frame.copy().reset_index(drop=True)
-    if kind is None and "deflection_m" not in df and "f_hz" not in df and set(("x_m", "y_m", "z_m")) <= set(df):
-        kind = "poses"
+    """Measurements from an in-memory table: canonical columns (e.g. ``simulate`` output) or lab-sheet
+    headers with units in parentheses (the authors' ``Boom Extension (mm)``…, converted to SI);
+    ``kind`` None = recognised from the columns; pose tables need (or default) the ``robot``.
+    A table of no known kind, or missing a column its kind needs, is a DataError naming the columns."""
+    if not isinstance(frame, pd.DataFrame):
+        raise DataError(f"{source}: measurements must be a pandas DataFrame, not {type(frame).__name__}")
+    df = canonical_frame(frame, source)
+    if kind is not None and kind not in KINDS:
+        raise DataError(f"{source}: unknown measurement kind '{kind}' (static, vibration or poses)")
+    kind = kind or frame_kind(df, source)
     if kind == "poses":
         from ..experiments.poses import poses_from_frame
         from ..robot import Robot
 
         return measurements_from_poses(poses_from_frame(df, robot if robot is not None else Robot.load(), source))
-    kind = kind or ("static" if "deflection_m" in df else "vibration")
     if kind == "static":
-        if "pitch_deg" not in df and "pitch_rad" in df:
-            df["pitch_deg"] = np.degrees(df["pitch_rad"].to_numpy(float))
-        for col, default in (("load_n", 0.0), ("pitch_deg", 0.0)):
-            if col not in df:
-                df[col] = default
+        df = _static_frame(df, source)
         return Measurements("static", df, source, DeflectionData(df, source))
+    for alias in _FREQUENCY_ALIASES:
+        if alias in df and "f_hz" not in df:
+            df = df.rename(columns={alias: "f_hz"})
+    from ..io import require_columns
+
+    require_columns(df, source, {"length_m": "boom length", "f_hz": "natural frequency"})
     if "tip_mass_kg" not in df:
         df["tip_mass_kg"] = np.nan
     return Measurements("vibration", df, source)
