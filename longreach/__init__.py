@@ -14,7 +14,7 @@ __all__ = ["effect", "Param", "__version__"]
 
 # ---- the Python API (longreach.api, longreach.results), imported on first use: `import longreach`
 # stays cheap and never imports matplotlib (PEP 562 module __getattr__)
-_API = ("calibrate_ei", "diagnose", "fit_vibration", "run_grid", "tube_report", "pick_speed", "load_robot",
+_API = ("calibrate_ei", "diagnose", "fit_vibration", "grid_spec", "run_grid", "tube_report", "pick_speed", "load_robot",
         "start_model", "read_measurements")
 _RESULTS = ("CalibrationResult", "DiagnosisResult", "VibrationResult", "GridResult", "TubeResult", "SpeedResult")
 __all__ += [*_API, *_RESULTS]

@@ -33,7 +33,7 @@ PathLike = str | os.PathLike
 Data = PathLike | pd.DataFrame
 DEFAULT_GRID_SPEC = Path(__file__).resolve().parents[1] / "experiments" / "grid_375.toml"
 
-__all__ = ["calibrate_ei", "diagnose", "fit_vibration", "run_grid", "tube_report", "pick_speed", "load_robot",
+__all__ = ["calibrate_ei", "diagnose", "fit_vibration", "grid_spec", "run_grid", "tube_report", "pick_speed", "load_robot",
            "start_model", "read_measurements"]
 
 
@@ -160,6 +160,24 @@ def fit_vibration(records: PathLike | Sequence[PathLike], *, length_m: float | N
     fits, models, payload = fit_vibration_records(paths, model, length_m=length_m, length_offset_m=length_offset_m,
                                                   window=window, axis=axis, mass_source=source)
     return VibrationResult(fits, models, payload)
+
+
+def grid_spec(path: PathLike | None = None, **grid) -> dict:
+    """A grid spec as a dict (default ``experiments/grid_375.toml``), its ``[grid]`` axes replaced by
+    ``grid`` (e.g. ``pitch_deg=[0], length_m=[0.6], speed_mm_s=[17, 80], repetitions=1``): a smaller
+    experiment for ``run_grid(out, spec)`` without writing a TOML."""
+    from .io import load_toml
+
+    path = Path(path) if path is not None else DEFAULT_GRID_SPEC
+    if not path.is_file():
+        raise ConfigError(f"spec {path}: no such file (the grid spec)")
+    spec = load_toml(path)
+    unknown = sorted(set(grid) - set(spec.get("grid", {})) - {"g_m_s2", "end_mass_kg", "EI_scale"})
+    if unknown:
+        raise ConfigError(f"grid_spec: unknown [grid] key(s) {', '.join(unknown)} (known: "
+                          f"{', '.join(sorted(spec.get('grid', {})))})")
+    spec["grid"] = {**spec.get("grid", {}), **grid}
+    return spec
 
 
 def run_grid(out: PathLike, spec: PathLike | dict | None = None, *, backend: str = "sim", truth: PathLike | None = None,
