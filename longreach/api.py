@@ -279,6 +279,11 @@ def pick_speed(error_map, max_error_m: float, *, pitch_deg: float | None = None,
     _positive("max_error_m", max_error_m, unit="m")
     emap = _error_map(error_map)
     if hooks is not None:
+        if isinstance(hooks, pd.DataFrame):
+            missing = [c for c in ("hook", "pitch_deg", "length_m") if c not in hooks.columns]
+            if missing:
+                raise DataError(f"hooks: missing column(s) {', '.join(missing)} (a hook table has hook, pitch_deg, "
+                                f"length_m); columns present: {', '.join(map(str, hooks.columns))}")
         table = pick_speeds(emap, hooks if isinstance(hooks, pd.DataFrame) else read_hooks(hooks), float(max_error_m),
                             extrapolate=extrapolate)
         summary = {"map": emap.source, "max_error_m": float(max_error_m), "hooks": table.to_dict("records"),
