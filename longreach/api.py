@@ -16,6 +16,7 @@ with a one-line message naming the file, column or argument. Nothing here import
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -44,7 +45,7 @@ def _positive(name: str, value, *, zero_ok: bool = False, unit: str = "") -> Non
         v = float(value)
     except (TypeError, ValueError):
         raise ConfigError(f"{name}={value!r}: must be a number{f' ({unit})' if unit else ''}") from None
-    if not (v >= 0 if zero_ok else v > 0) or v != v or v in (float("inf"),):
+    if not math.isfinite(v) or not (v >= 0 if zero_ok else v > 0):
         raise ConfigError(f"{name}={value!r}: must be {'≥ 0' if zero_ok else '> 0'}{f' {unit}' if unit else ''}")
 
 
