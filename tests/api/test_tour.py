@@ -122,3 +122,13 @@ def test_bad_run_arguments_are_one_line_errors(tour, tmp_path):
     with pytest.raises(ConfigError, match="unknown \\[grid\\] key"):
         lr.grid_spec(pitches=[0])
     assert not (tmp_path / "nothing").exists()
+
+
+def test_diagnose_takes_the_lab_sheet_as_a_dataframe(tour, giraf):
+    import longreach as lr
+
+    sheet = pd.read_csv(giraf / "cantilever_deflection" / "deflection_test_040425.csv")
+    d = lr.diagnose(sheet, tip_mass_kg=0.025484, rho_kg_m=0.188)
+    assert d.selected == tour["diag"].selected
+    assert d.to_dict()["rms_after_m"] == pytest.approx(tour["diag"].to_dict()["rms_after_m"], rel=1e-9)
+    assert d.report().startswith("diagnose <DataFrame>: 53 measurements")
