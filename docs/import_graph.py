@@ -25,7 +25,7 @@ LAYERS = ["kinematics", "physics", "calibration", "drivers", "control", "experim
 # importable from every layer: errors, files and tables, the robot description, figure style, lazy exports
 FOUNDATION = ["errors", "io", "robot", "robot_defaults", "resources", "plotting", "_lazy", "__init__"]
 # above every layer: the demo script and `python -m longreach`
-TOP = ["demo", "__main__"]
+TOP = ["demo", "__main__", "api", "results", "results_runs", "reports", "modelbuild"]  # the Python API beside the CLI
 
 
 def module_name(path: Path) -> str:
