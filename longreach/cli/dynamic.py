@@ -246,3 +246,52 @@ def fit_plant_cmd(
                       f"{h['within_35pct']}/{h['n_cells']}, log-ratio RMS {rms} over the "
                       f"{h['n_cells'] - h['n_diverged']} cells whose simulated trials did not diverge")
     console.print(f"→ {out}")
+
+
+@command("fit-blossoming")
+def fit_blossoming_cmd(
+    logs: List[Path] = typer.Argument(..., help="deployer_blossoming logs (timestamp, d3_pos, d3_real) or "
+                                      "boom-test --out logs; the blossoming parameters are shared by all"),
+    out: Optional[Path] = typer.Option(None, "--out", help="truth TOML to write: the fitted [plant] fields "
+                                       "blossom_beta, blossom_slack_m, blossom_tau_s (run-grid --truth, fit-plant "
+                                       "--truth take it)"),
+    truth: Optional[Path] = typer.Option(None, "--truth", help="base truth file whose other tables --out keeps"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    json_out: bool = JsonOpt,
+):
+    """Fit the spool's blossoming (slack β, σ_h and lag τ_b) to the real boom of the logs: swing ratio and lag."""
+    from ..calibration.blossoming import PARAMS, fit_blossoming, read_boom_log, save_blossoming_truth
+    from . import checks
+
+    checks.input_files("LOGS", logs, "boom log")
+    checks.input_file("--truth", truth, "truth file")
+    checks.output_file("--out", out, overwrite, suffixes=(".toml",))
+    if truth is not None:
+        _truth(truth, None)  # a bad base truth is refused before anything is fitted
+    fit = fit_blossoming([read_boom_log(p) for p in logs])
+    if out is not None:
+        save_blossoming_truth(out, fit, base_file=truth)
+    payload = {"out": str(out) if out else None, **fit.to_dict()}
+    if json_out:
+        emit_json(payload)
+        return
+    t = Table(title="blossoming fitted on the logs (95 % interval from the local sensitivity)")
+    for col in ("parameter", "truth plant field", "value", "95 % interval"):
+        t.add_column(col, no_wrap=True)
+    fields = fit.plant_fields()
+    for p, f in zip(PARAMS, fields):
+        lo, hi = fit.ci95[p]
+        t.add_row(p, f, f"{fit.values[p]:.4g}", f"[{lo:.4g}, {hi:.4g}]")
+    console.print(t)
+    m = Table(title="swing ratio and lag over the square cycles: log / fitted law on the log's commands")
+    for col in ("log", "cycles", "spool (mm)", "real (mm)", "ratio", "lag (s)", "RMS (mm)"):
+        m.add_column(col, no_wrap=True)
+    for name in fit.logs:
+        a, b = fit.measured[name], fit.simulated[name]
+        m.add_row(name, str(a["n_cycles"]), f"{a['cmd_swing_m'] * 1e3:.0f}",
+                  f"{a['real_swing_m'] * 1e3:.0f} / {b['real_swing_m'] * 1e3:.0f}",
+                  f"{a['ratio']:.3f} / {b['ratio']:.3f}", f"{a['lag_s']:.2f} / {b['lag_s']:.2f}",
+                  f"{fit.rms_m[name] * 1e3:.1f}")
+    Console(width=max(console.width, 150)).print(m)
+    if out is not None:
+        console.print(f"→ {out}")

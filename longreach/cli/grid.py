@@ -35,6 +35,26 @@ def _parse_options(items: list[str]) -> dict:
     return out
 
 
+def _parse_gains(items: list[str]) -> dict:
+    """boom-test --gain KEY=NUMBER → controller settings (names checked by ControlGains)."""
+    import math
+
+    from ..control.task import ControlGains
+    from ..errors import ConfigError
+
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        try:
+            out[key.strip()] = float(value) if sep else float("nan")
+        except ValueError:
+            out[key.strip()] = float("nan")
+        if not sep or not math.isfinite(out[key.strip()]):
+            raise ConfigError(f"--gain '{item}' must look like KEY=NUMBER (a controller setting, e.g. feedforward=0.25)")
+    ControlGains().updated(**out)  # unknown names: one line naming them
+    return out
+
+
 def _check_truth(backend: str, truth: Optional[Path]) -> None:
     """--truth must exist for a backend that reads it (the sim); another backend ignores it."""
     from ..experiments.grid import backend_option_names
@@ -158,6 +178,8 @@ def boom_test_cmd(
     plot: Optional[Path] = typer.Option(None, "--plot", help="directory for the commanded vs real boom figure"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the boom log (parquet: t_s, d3_pos, d3_real…)"),
     option: list[str] = typer.Option([], "--option", help="backend option KEY=VALUE, repeatable (as for run-grid)"),
+    gain: list[str] = typer.Option([], "--gain", help="controller setting KEY=NUMBER, repeatable (e.g. "
+                                   "feedforward=0.25, the authors' *_25ff log; kp_task=1.0)"),
     effects_file: Optional[list[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
@@ -183,7 +205,7 @@ def boom_test_cmd(
     checks.output_dir("--plot", plot)
     res = boom_test(pi=pi == "on", backend=backend, truth=truth, model_file=model, robot_file=robot_file,
                     pitch_deg=pitch_deg, length_m=length_m, speed_mm_s=speed_mm_s, laps=laps, seed=seed,
-                    backend_options=_parse_options(option))
+                    backend_options=_parse_options(option), gains=_parse_gains(gain))
     files = []
     if out is not None:
         from ..io import provenance, write_parquet

@@ -42,26 +42,22 @@ class BoomTestResult:
                     "cmd_swing_m": nan, "real_swing_m": nan, "ratio": nan, "lag_s": nan,
                     "boom_rms_error_m": nan, "boom_max_error_m": nan, "task_p95_m": nan,
                     "published": {"ratio": 0.40, "lag_s": 1.0}}
-        lap_s = t[-1] / self.laps if len(t) else 1.0
         cmd, real, ref = (d[c].to_numpy() for c in ("d3_pos", "d3_real", "d3_ref"))
-        swings = []
-        for k in range(1, self.laps):  # the first lap settles the slack
-            m = (t >= k * lap_s) & (t < (k + 1) * lap_s)
-            if m.sum() > 10:
-                swings.append((np.ptp(cmd[m]), np.ptp(real[m])))
-        sw = np.median(np.array(swings), axis=0) if swings else (np.nan, np.nan)
-        dt = float(np.median(np.diff(t))) if len(t) > 2 else 0.01
-        a = cmd - cmd.mean()
-        b = real - real.mean()
-        kmax = min(len(a) // 2, int(3.0 / dt))
-        corr = [np.dot(a[: len(a) - k], b[k:]) for k in range(kmax)] if kmax > 0 else [0.0]
-        lag = float(np.argmax(corr) * dt)
+        # swing ratio and lag measured as on the authors' logs (calibration.blossoming)
+        from ..calibration.blossoming import blossoming_metrics
+        from ..errors import DataError
+
+        try:
+            bm = blossoming_metrics(t, cmd, real, where="boom-test")
+        except DataError:  # fewer than one full cycle of the command (e.g. --laps 1)
+            bm = {"cmd_swing_m": np.nan, "real_swing_m": np.nan, "ratio": np.nan, "lag_s": np.nan}
+        sw, lag = (bm["cmd_swing_m"], bm["real_swing_m"]), bm["lag_s"]
         err = (real - real[0]) - (ref - ref[0])
         from scipy.spatial import cKDTree
 
         dist, _ = cKDTree(self.reference).query(d[["x_m", "y_m", "z_m"]].to_numpy())
         return {"status": self.status, "reason": self.reason, "laps": self.laps, "n_samples": int(len(t)),
-                "cmd_swing_m": float(sw[0]), "real_swing_m": float(sw[1]), "ratio": float(sw[1] / sw[0]),
+                "cmd_swing_m": float(sw[0]), "real_swing_m": float(sw[1]), "ratio": float(bm["ratio"]),
                 "lag_s": lag, "boom_rms_error_m": float(np.sqrt(np.mean(err**2))),
                 "boom_max_error_m": float(np.max(np.abs(err))), "task_p95_m": float(np.percentile(dist, 95)),
                 "published": {"ratio": 0.40, "lag_s": 1.0}}
