@@ -1,0 +1,39 @@
+"""pick-speed --truth: each hook's s* from a simulated twin beside the measured map's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from longreach.cli import app
+from longreach.experiments.speed import pick_on_curve, twin_speeds
+
+
+def test_pick_on_curve_known_answers():
+    s = [17.0, 33.0, 50.0]
+    p = pick_on_curve(s, [0.005, 0.010, 0.020], 0, 1, 0.015)      # crosses halfway from 33 to 50
+    assert p.speed_mm_s == pytest.approx(41.5) and p.limited_by == "error"
+    p = pick_on_curve(s, [0.005, 0.020, 0.008], 0, 1, 0.015)      # never jumps past a violation
+    assert p.speed_mm_s == pytest.approx(17 + 16 * (10 / 15)) and p.limited_by == "error"
+    assert pick_on_curve(s, [0.001, 0.002, 0.003], 0, 1, 0.015).limited_by == "grid"
+    assert not pick_on_curve(s, [0.02, 0.03, 0.04], 0, 1, 0.015).safe
+
+
+def test_twin_speeds_follow_the_simulated_errors():
+    hooks = pd.DataFrame({"hook": ["a"], "pitch_deg": [0.0], "length_m": [0.9]})
+    speeds = [17.0, 80.0]
+    out = twin_speeds(None, hooks, speeds, 1.0, repetitions=1).iloc[0]   # ē of 1 m: never reached
+    e = list(out["e_by_speed_m"].values())
+    assert len(e) == 2 and 0 < e[0] < e[1] < 0.1  # the default plant's error grows with speed
+    assert out["limited_by"] == "grid" and out["speed_mm_s"] == 80.0
+    mid = 0.5 * (e[0] + e[1])                       # an ē halfway between: s* halfway, by the same rule
+    again = twin_speeds(None, hooks, speeds, mid, repetitions=1).iloc[0]
+    assert again["speed_mm_s"] == pytest.approx(48.5, rel=1e-6)
+
+
+def test_cli_truth_needs_hooks(tmp_path):
+    res = CliRunner().invoke(app, ["pick-speed", "--map", "x.parquet", "--max-error-mm", "15", "--truth",
+                                   "experiments/giraf_twin.toml"])
+    assert res.exit_code == 2 and "--hooks" in res.output
