@@ -97,8 +97,15 @@ def compare_grid_cmd(
     checks.output_dir("--plot", plot)
     checks.output_file("--out", out, overwrite, suffixes=(".json",))
     meas = load_grid(measured)
+    from ..analysis.gridchecks import check_conditions, check_same_robot, feature_exclusions
+
+    if model is None or not model.is_dir():
+        check_conditions(meas, str(measured))  # a truth is simulated on the measured conditions
+    else:
+        check_same_robot([measured, model])
     sim = _model_grid(model, meas, reps, seed, spec, effects_file)
     cmp = compare_grids(meas, sim)
+    cmp.warnings.extend(feature_exclusions(cmp.cells.rename(columns=lambda c: c.removeprefix("meas_")), "compared"))
     payload = cmp.to_dict()
     plots = [str(p) for p in plot_grid_comparison(cmp, plot)] if plot else []
     payload["plots"] = plots
@@ -173,7 +180,12 @@ def fit_plant_cmd(
         raise ConfigError("--reps and --max-iter must be >= 1")
     if out.suffix != ".toml":
         raise ConfigError(f"--out {out}: the truth file must end in .toml")
+    from ..analysis.gridchecks import check_conditions, check_same_robot, feature_exclusions
+
+    check_same_robot(runs)
     datas = [load_grid(r) for r in runs]
+    for r, d in zip(runs, datas):
+        check_conditions(d, str(r))
     if len(datas) > 1:
         import pandas as pd
 
@@ -191,6 +203,7 @@ def fit_plant_cmd(
         data = datas[0]
     t0 = _truth(truth, effects_file)
     target = pf.Target.from_data(data)
+    _warn("fit-plant", feature_exclusions(target.cells))
     if pitches:
         want = [float(p) for p in split_names(pitches)]
         missing = [p for p in want if not np.isclose(target.cells["pitch_deg"], p).any()]

@@ -47,6 +47,16 @@ def D(giraf, tmp_path_factory) -> Path:
     sample = sorted((d / "RUNTRUNC" / "samples").glob("*.parquet"))[0]
     sample.write_bytes(sample.read_bytes()[:300])
     (d / "RUNEMPTY").mkdir()
+    # a measured run without the conditions a truth needs; two runs of different robots (run.toml)
+    shutil.copytree(d / "RUN", d / "RUNNOSPEED")
+    tr = pd.read_parquet(d / "RUNNOSPEED" / "trials.parquet")
+    tr.loc[1, "speed_mm_s"] = np.nan
+    tr.to_parquet(d / "RUNNOSPEED" / "trials.parquet")
+    for n in (1, 2):
+        shutil.copytree(d / "RUN", d / f"RUNROBOT{n}")
+        (d / f"RUNROBOT{n}" / "run.toml").write_text(f'[robot]\npath = "robot{n}.toml"\nsha256 = "{n:064d}"\n')
+    (d / "ramp_boom.csv").write_text("timestamp,d3_pos,d3_real\n" + "".join(f"{0.02 * i},{0.01 * i},{0.01 * i}\n"
+                                                                            for i in range(50)))
     (d / "adir").mkdir()
     (d / "adir.csv").mkdir()
     (d / "adir.parquet").mkdir()
@@ -309,6 +319,19 @@ CASES = [
     ("cgrid-model-missing", ["compare-grid", "{D}/RUN", "--model", "{T}/nope.toml"], "nope.toml", []),
     ("cgrid-reps-zero", ["compare-grid", "{D}/RUN", "--reps", "0"], "--reps", []),
     ("cgrid-plot-is-file", ["compare-grid", "{D}/RUN", "--plot", "{D}/afile.txt"], "--plot", []),
+    ("cgrid-no-speed", ["compare-grid", "{D}/RUNNOSPEED"], "speed_mm_s", []),
+    ("cgrid-two-robots", ["compare-grid", "{D}/RUNROBOT1", "--model", "{D}/RUNROBOT2"], "different robots", []),
+    ("fitplant-no-speed", ["fit-plant", "{D}/RUNNOSPEED", "--out", "{T}/twin.toml"], "speed_mm_s", []),
+    ("fitplant-two-robots", ["fit-plant", "{D}/RUNROBOT1", "{D}/RUNROBOT2", "--out", "{T}/twin.toml"],
+     "different robots", []),
+    # ---- fit-blossoming
+    ("blossom-missing", ["fit-blossoming", "{T}/nope.csv"], "nope.csv", []),
+    ("blossom-columns", ["fit-blossoming", "{D}/tubes.csv", "--out", "{T}/b.toml"], "d3_real", []),
+    ("blossom-no-cycles", ["fit-blossoming", "{D}/ramp_boom.csv", "--out", "{T}/b.toml"], "turning points", []),
+    ("blossom-out-suffix", ["fit-blossoming", "{D}/ramp_boom.csv", "--out", "{T}/b.csv"], "--out", []),
+    ("speed-truth-no-hooks", ["pick-speed", "--map", MAP, "--max-error-mm", "15", "--truth", TRUTH], "--hooks", []),
+    ("speed-truth-missing", ["pick-speed", "--map", MAP, "--max-error-mm", "15", "--hooks", "{X}/giraf_hooks.csv",
+                             "--truth", "{T}/nope.toml"], "nope.toml", []),
     # ---- fit-plant
     ("fitplant-missing", ["fit-plant", "{T}/nope", "--out", "{T}/twin.toml"], "nope", []),
     ("fitplant-not-a-run", ["fit-plant", "{D}/RUNEMPTY", "--out", "{T}/twin.toml"], "RUNEMPTY", []),
