@@ -331,7 +331,7 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     import copy
 
     from ..drivers.sim.truth import load_truth
-    from ..experiments.grid import GridSpec, REFERENCE_ID, RunContext, iter_chunk
+    from ..experiments.grid import GridSpec, REFERENCE_ID, RunContext
     spec = GridSpec.load(DEFAULT_GRID) if spec is None else (GridSpec.load(spec) if not isinstance(spec, GridSpec)
                                                                else spec)
     tr = load_truth(truth)
@@ -347,14 +347,15 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     ctx = RunContext(spec=raw, spec_source=spec.source, backend="sim",
                      robot_file=str(robot_file) if robot_file else None,
                      model_file=str(model_file) if model_file else None, backend_options=(("truth", tr),))
+    from .simcluster import run_chunks  # here, or on the Dask cluster fit-plant --scheduler opened
+
     rows, samples = [], []
-    for ch in gs.chunks(todo):
-        for batch in iter_chunk(ctx, ch):
-            for row, s in batch:
-                rows.append(row)
-                s = s[["t_s", "x_m", "y_m", "z_m"]].copy()
-                s.insert(0, "trial_id", row["trial_id"])
-                samples.append(s)
+    for done in run_chunks(ctx, gs.chunks(todo)):
+        for row, s in done:
+            rows.append(row)
+            s = s[["t_s", "x_m", "y_m", "z_m"]].copy()
+            s.insert(0, "trial_id", row["trial_id"])
+            samples.append(s)
     trials = pd.DataFrame(rows)
     return GridData(trials, pd.concat(samples, ignore_index=True), {REFERENCE_ID: gs.reference_points()},
                     str(getattr(tr, "source", "") or "default truth"), "timestamps")

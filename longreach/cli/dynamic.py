@@ -170,37 +170,21 @@ def fit_plant_cmd(
     scan: int = typer.Option(5, "--scan", help="grid points per parameter of the coarse pass before the "
                              "least squares (0: none)"),
     spec: Optional[Path] = typer.Option(None, "--spec", help="grid spec for the path, timing and controller"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="simulate on a Dask cluster: tcp://HOST:PORT, "
+                                            "or local[:N] for a LocalCluster of N worker processes (same parameters "
+                                            "as the local fit; needs longreach[cluster])"),
     json_out: bool = JsonOpt,
 ):
     """Fit the simulated plant's dynamic effects to measured trials by simulating them."""
     from ..analysis import plantfit as pf
-    from ..analysis.gridcompare import GridData, load_grid
+    from ..analysis.gridchecks import feature_exclusions
+    from ..analysis.simcluster import cluster
 
     if reps < 1 or max_evals < 1:
         raise ConfigError("--reps and --max-iter must be >= 1")
     if out.suffix != ".toml":
         raise ConfigError(f"--out {out}: the truth file must end in .toml")
-    from ..analysis.gridchecks import check_conditions, check_same_robot, feature_exclusions
-
-    check_same_robot(runs)
-    datas = [load_grid(r) for r in runs]
-    for r, d in zip(runs, datas):
-        check_conditions(d, str(r))
-    if len(datas) > 1:
-        import pandas as pd
-
-        backends = {str(b) for d in datas for b in d.trials.get("backend", pd.Series(["?"])).unique()}
-        data = GridData(pd.concat([d.trials for d in datas], ignore_index=True),
-                        pd.concat([d.samples for d in datas], ignore_index=True),
-                        {k: v for d in datas for k, v in d.references.items()}, ",".join(str(r) for r in runs),
-                        datas[0].time_basis)
-        if data.trials["trial_id"].duplicated().any():
-            raise DataError("the runs share trial ids: give runs of different trials (one robot, one set-up)")
-        if len(backends) > 1:
-            err_console.print(f"longreach fit-plant: warning: the runs come from different backends "
-                              f"({', '.join(sorted(backends))})", markup=False)
-    else:
-        data = datas[0]
+    data = _load_runs(runs)
     t0 = _truth(truth, effects_file)
     target = pf.Target.from_data(data)
     _warn("fit-plant", feature_exclusions(target.cells))
@@ -213,38 +197,80 @@ def fit_plant_cmd(
     keys = split_names(params) or list(pf.DEFAULT_PARAMS)
     for k in keys:
         pf._param(k)
-    cands = None
-    if effects:
-        cands = {}
-        for name in split_names(effects):
-            if name not in pf.CANDIDATES:
-                from ..drivers.sim.dynamics import get
-
-                eff = get(name)
-                cands[name] = tuple(f"{name}.{p}" for p in eff.param_names)
-            else:
-                cands[name] = pf.CANDIDATES[name]
+    cands = _candidates(effects)
     held = None
-    if hold_out is not None:
-        fit, held = pf.hold_out(target, t0, keys, hold_out, reps, seed, spec, max_evals)
-    elif cands:
-        fit = pf.select_effects(target, t0, keys, cands, reps, seed, spec, max_evals)
-    else:
-        fit = pf.fit_plant(target, t0, keys, reps, seed, spec, max_evals, scan=max(scan, 1), scan_passes=int(scan > 1))
+    with cluster(scheduler):
+        if hold_out is not None:
+            fit, held = pf.hold_out(target, t0, keys, hold_out, reps, seed, spec, max_evals)
+        elif cands:
+            fit = pf.select_effects(target, t0, keys, cands, reps, seed, spec, max_evals)
+        else:
+            fit = pf.fit_plant(target, t0, keys, reps, seed, spec, max_evals, scan=max(scan, 1),
+                               scan_passes=int(scan > 1))
     pf.save_truth(out, fit, base_file=truth, data_file=None, note=f"fit-plant {' '.join(str(r) for r in runs)}")
     payload = {"out": str(out), "runs": [str(r) for r in runs], **fit.to_dict()}
     if held is not None:
-        lr = held["log_ratio"].to_numpy(float)
-        ok = np.isfinite(lr)  # a condition whose simulated trials all diverged has no prediction
-        payload["held_out"] = {"pitch_deg": hold_out, "within_25pct": int((np.abs(held["ratio"] - 1) <= 0.25).sum()),
-                               "within_35pct": int((np.abs(held["ratio"] - 1) <= 0.35).sum()), "n_cells": len(held),
-                               "n_diverged": int((~ok).sum()),
-                               "log_ratio_rms": float(np.sqrt(np.mean(lr[ok] ** 2))) if ok.any() else None,
-                               "conditions": held.to_dict("records")}
+        payload["held_out"] = _held_summary(held, hold_out)
     _warn("fit-plant", fit.warnings)
     if json_out:
         emit_json(payload)
         return
+    _print_fit(fit, payload.get("held_out"), out)
+
+
+def _load_runs(runs):
+    """The measured runs as one trial set, after the checks a truth fit needs (gridchecks)."""
+    from ..analysis.gridchecks import check_conditions, check_same_robot
+    from ..analysis.gridcompare import GridData, load_grid
+
+    check_same_robot(runs)
+    datas = [load_grid(r) for r in runs]
+    for r, d in zip(runs, datas):
+        check_conditions(d, str(r))
+    if len(datas) == 1:
+        return datas[0]
+    import pandas as pd
+
+    backends = {str(b) for d in datas for b in d.trials.get("backend", pd.Series(["?"])).unique()}
+    data = GridData(pd.concat([d.trials for d in datas], ignore_index=True),
+                    pd.concat([d.samples for d in datas], ignore_index=True),
+                    {k: v for d in datas for k, v in d.references.items()}, ",".join(str(r) for r in runs),
+                    datas[0].time_basis)
+    if data.trials["trial_id"].duplicated().any():
+        raise DataError("the runs share trial ids: give runs of different trials (one robot, one set-up)")
+    if len(backends) > 1:
+        err_console.print(f"longreach fit-plant: warning: the runs come from different backends "
+                          f"({', '.join(sorted(backends))})", markup=False)
+    return data
+
+
+def _candidates(effects: Optional[str]):
+    from ..analysis import plantfit as pf
+
+    if not effects:
+        return None
+    cands = {}
+    for name in split_names(effects):
+        if name not in pf.CANDIDATES:
+            from ..drivers.sim.dynamics import get
+
+            cands[name] = tuple(f"{name}.{p}" for p in get(name).param_names)
+        else:
+            cands[name] = pf.CANDIDATES[name]
+    return cands
+
+
+def _held_summary(held, hold_out: float) -> dict:
+    lr = held["log_ratio"].to_numpy(float)
+    ok = np.isfinite(lr)  # a condition whose simulated trials all diverged has no prediction
+    return {"pitch_deg": hold_out, "within_25pct": int((np.abs(held["ratio"] - 1) <= 0.25).sum()),
+            "within_35pct": int((np.abs(held["ratio"] - 1) <= 0.35).sum()), "n_cells": len(held),
+            "n_diverged": int((~ok).sum()),
+            "log_ratio_rms": float(np.sqrt(np.mean(lr[ok] ** 2))) if ok.any() else None,
+            "conditions": held.to_dict("records")}
+
+
+def _print_fit(fit, h: Optional[dict], out: Path) -> None:
     console.print(_fit_table(fit))
     s = fit.summary()
     console.print(f"fitted cells within ±25 %: {s['within_25pct']}/{s['n_cells']}, log-ratio RMS "
@@ -252,10 +278,9 @@ def fit_plant_cmd(
     for st in fit.steps[1:]:
         cand = ", ".join(f"{k} ΔBIC {v:+.1f}" for k, v in st.get("candidates", {}).items())
         console.print(f"step {st['step']}: {cand} → added {st.get('added') or 'nothing'}")
-    if held is not None:
-        h = payload["held_out"]
+    if h is not None:
         rms = "n/a" if h["log_ratio_rms"] is None else f"{h['log_ratio_rms']:.3f}"
-        console.print(f"held-out pitch {hold_out:g}°: within ±25 % {h['within_25pct']}/{h['n_cells']}, ±35 % "
+        console.print(f"held-out pitch {h['pitch_deg']:g}°: within ±25 % {h['within_25pct']}/{h['n_cells']}, ±35 % "
                       f"{h['within_35pct']}/{h['n_cells']}, log-ratio RMS {rms} over the "
                       f"{h['n_cells'] - h['n_diverged']} cells whose simulated trials did not diverge")
     console.print(f"→ {out}")
