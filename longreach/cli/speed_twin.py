@@ -18,7 +18,8 @@ def pick_speed_twin(map_file: Path, max_error_mm: float, hooks: Optional[Path], 
                     json_out: bool) -> None:
     from ..drivers.sim.truth import load_truth
     from ..experiments.error_map import ErrorMap
-    from ..experiments.speed import pick_speeds, read_hooks, twin_speeds
+    from ..analysis.twinspeed import twin_speeds
+    from ..experiments.speed import pick_speeds, read_hooks
 
     checks.positive("--max-error-mm", max_error_mm, "mm")
     checks.number("--reps", reps, ge=1)

@@ -8,7 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from longreach.cli import app
-from longreach.experiments.speed import pick_on_curve, twin_speeds
+from longreach.analysis.twinspeed import twin_speeds
+from longreach.experiments.speed import pick_on_curve
 
 
 def test_pick_on_curve_known_answers():
@@ -28,9 +29,8 @@ def test_twin_speeds_follow_the_simulated_errors():
     e = list(out["e_by_speed_m"].values())
     assert len(e) == 2 and 0 < e[0] < e[1] < 0.1  # the default plant's error grows with speed
     assert out["limited_by"] == "grid" and out["speed_mm_s"] == 80.0
-    mid = 0.5 * (e[0] + e[1])                       # an ē halfway between: s* halfway, by the same rule
-    again = twin_speeds(None, hooks, speeds, mid, repetitions=1).iloc[0]
-    assert again["speed_mm_s"] == pytest.approx(48.5, rel=1e-6)
+    # an ē halfway between: s* halfway, by the map's rule on the twin's curve
+    assert pick_on_curve(speeds, e, 0, 0.9, 0.5 * (e[0] + e[1])).speed_mm_s == pytest.approx(48.5, rel=1e-6)
 
 
 def test_cli_truth_needs_hooks(tmp_path):
