@@ -24,14 +24,16 @@ GIRAF = Path(os.environ.get("LONGREACH_GIRAF", ROOT.parent / "shared" / "data" /
 ARGS = ["--max-iter", "4", "--json"]
 
 
-def _fit(run: Path, out: Path, extra: list[str]) -> tuple[float, dict]:
-    t0 = time.perf_counter()
+def _fit(run: Path, out: Path, extra: list[str]) -> tuple[float, float, dict]:
+    t0, c0 = time.perf_counter(), time.process_time()
     res = CliRunner().invoke(app, ["fit-plant", str(run), "--out", str(out), *ARGS, *extra])
-    wall = time.perf_counter() - t0
-    print(f"  fit-plant {' '.join(extra) or '(here)'}: {wall:.0f} s wall", flush=True)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # on a shared machine the wall time is the load's; the CPU time of this process is the fit's
+    # (the LocalCluster's workers are other processes: their CPU is not in it)
+    print(f"  fit-plant {' '.join(extra) or '(here)'}: {wall:.0f} s wall, {cpu:.0f} s CPU here", flush=True)
     if res.exit_code != 0:
         raise RuntimeError(f"fit-plant failed: {res.output[-2000:]}")
-    return wall, json.loads(res.stdout)
+    return wall, cpu, json.loads(res.stdout)
 
 
 def run() -> list[dict]:
@@ -45,8 +47,8 @@ def run() -> list[dict]:
                                        "--out", str(tmp / "RUN"), "--json"])
         if res.exit_code != 0:
             raise RuntimeError(res.output[-2000:])
-        wall_here, here = _fit(tmp / "RUN", tmp / "here.toml", [])
-        wall_dask, dask = _fit(tmp / "RUN", tmp / "dask.toml", ["--scheduler", "local:2"])
+        wall_here, cpu_here, here = _fit(tmp / "RUN", tmp / "here.toml", [])
+        wall_dask, _, dask = _fit(tmp / "RUN", tmp / "dask.toml", ["--scheduler", "local:2"])
     vh = {k: v["value"] for k, v in here["params"].items()}
     vd = {k: v["value"] for k, v in dask["params"].items()}
     diff = max(abs(vh[k] - vd[k]) / max(abs(vh[k]), 1e-12) for k in vh)
@@ -56,6 +58,7 @@ def run() -> list[dict]:
     return [
         {"name": f"fit-plant, full measured grid, here ({n} simulations)", "value": wall_here, "unit": "s",
          "target": "<= 600 s"},
+        {"name": "  the same, CPU time of the fitting process", "value": cpu_here, "unit": "s", "target": "<= 600 s"},
         {"name": "fit-plant, full measured grid, Dask LocalCluster(2)", "value": wall_dask, "unit": "s",
          "baseline": wall_here, "ratio": wall_dask / wall_here, "target": "<= 600 s"},
         {"name": "largest relative parameter difference, Dask vs here", "value": diff, "unit": "1", "target": "0"},
