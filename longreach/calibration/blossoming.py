@@ -231,8 +231,8 @@ def fit_blossoming(logs: list[BoomLog], start: dict | None = None) -> BlossomFit
         raise DataError("fit-blossoming needs at least one boom log")
     measured, windows = {}, []
     for log in logs:
-        m, w = _window(log)
-        measured[log.name], _ = m, windows.append(w)
+        measured[log.name], w = _window(log)
+        windows.append(w)
     st = {"beta": 0.5, "slack_m": 0.11, "lag_s": 0.1, **(start or {})}
     lo = [BOUNDS[k][0] for k in PARAMS] + [-1.0] * len(logs)
     hi = [BOUNDS[k][1] for k in PARAMS] + [1.0] * len(logs)
