@@ -361,6 +361,8 @@ CASES = [
     ("boom-speed-huge", ["boom-test", "--speed-mm-s", "1e9"], "velocity limit", []),
     ("boom-speed-zero", ["boom-test", "--speed-mm-s", "0"], "--speed-mm-s", []),
     ("boom-speed-nan", ["boom-test", "--speed-mm-s", "nan"], "--speed-mm-s", []),
+    ("boom-gain-unknown", ["boom-test", "--gain", "warp=1"], "warp", []),
+    ("boom-gain-nan", ["boom-test", "--gain", "kp_task=nan"], "--gain", []),
     ("boom-laps-zero", ["boom-test", "--laps", "0"], "--laps", []),
     ("boom-length-neg", ["boom-test", "--length-m", "-1"], "--length-m", []),
     ("boom-pi", ["boom-test", "--pi", "maybe"], "--pi", []),
