@@ -390,15 +390,13 @@ def pick_speed_cmd(
     hooks: Optional[Path] = typer.Option(None, "--hooks", help="CSV or TOML of hooks (hook, pitch_deg, length_m): "
                                          "print a Table I style table"),
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow configurations outside the measured grid"),
-    truth: Optional[Path] = typer.Option(None, "--truth", help="with --hooks: also simulate each hook at the map's "
-                                         "speeds with this truth (a fitted twin) and give its s* beside the map's"),
+    truth: Optional[Path] = typer.Option(None, "--truth", help="with --hooks: a twin's s* beside the map's (simulated)"),
     reps: int = typer.Option(2, "--reps", help="with --truth: simulated trials per hook and speed"),
     json_out: bool = JsonOpt,
 ):
     """The largest speed s* with e ≤ ē at every speed up to it (paper eq. 12); exit 1 if no measured speed is safe."""
-    if truth is not None:
+    if truth is not None:  # each hook simulated with the twin at the map's speeds (cli/speed_twin.py)
         from .speed_twin import pick_speed_twin
-
         return pick_speed_twin(map_file, max_error_mm, hooks, truth, reps, json_out)
     checks.positive("--max-error-mm", max_error_mm, "mm")
     checks.number("--pitch-deg", pitch_deg, unit="°")
