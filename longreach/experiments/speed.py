@@ -50,6 +50,12 @@ def pick_speed(emap: ErrorMap, pitch_deg: float, length_m: float, max_error_m: f
         raise DataError(f"the error threshold must be a positive number of metres (got {max_error_m})")
     s = emap.speed_mm_s
     e = np.atleast_1d(emap(np.full(len(s), pitch_deg), np.full(len(s), length_m), s, extrapolate=extrapolate))
+    return pick_on_curve(s, e, pitch_deg, length_m, max_error_m)
+
+
+def pick_on_curve(s, e, pitch_deg: float, length_m: float, max_error_m: float) -> SpeedPick:
+    """s* on a curve e(s) known at the speeds ``s`` (increasing), linear between them."""
+    s, e = np.asarray(s, float), np.asarray(e, float)
     common = dict(pitch_deg=float(pitch_deg), length_m=float(length_m), max_error_m=float(max_error_m),
                   e_slowest_m=float(e[0]))
     if e[0] > max_error_m:
@@ -166,3 +172,4 @@ def check_grid_speeds(spec, robot_file=None, model_file=None) -> None:
     for t, plan in zip(trials, plans_for(spec, arm, trials)):
         check_path_speed(arm, plan.q_start, plan.task_frame, plan.path.points[0], fastest,
                          where=f"{spec.source}: [grid] speed_mm_s at pitch {t.pitch_deg:g}°, length {t.length_m:g} m: ")
+
