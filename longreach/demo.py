@@ -21,6 +21,8 @@ import shlex
 import subprocess
 import sys
 import time
+
+from .resources import resource
 from pathlib import Path
 
 from longreach.io import atomic_write_text
@@ -186,7 +188,7 @@ def grid_story(s: Story) -> None:
 def loop_story(s: Story) -> None:
     out = s.out / "loop"
     s.section("3. A hidden effect in the robot, found from its own measurements")
-    truth = ROOT / "experiments" / "hidden_shoulder.toml"
+    truth = resource("experiments/hidden_shoulder.toml")
     s.say("The robot's shoulder is a torsional spring (k = 300 N·m/rad) that the controller's model "
           "does not know. The loop: run the grid with the nominal model → where is the task error large → "
           "measure static poses on the robot → diagnose → run the grid again with the corrected model.")

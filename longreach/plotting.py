@@ -1,16 +1,17 @@
-"""Shared matplotlib set-up: headless backend, consistent style, atomic PNG saving."""
+"""Shared matplotlib set-up: consistent style, atomic PNG saving.
+
+Importing this module leaves matplotlib's backend alone (a notebook keeps its own); the
+command line chooses the headless Agg backend itself (``longreach.cli.main``).
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from .io.files import atomic_path  # noqa: E402
+from .io.files import atomic_path
 
 
 def new_figure(ncols: int = 1, nrows: int = 1, size=(5.5, 4.0)):

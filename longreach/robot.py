@@ -14,8 +14,9 @@ import numpy as np
 
 from .errors import ConfigError
 from .io.schema import load_checked
+from .resources import resource
 
-DEFAULT_ROBOT_FILE = Path(__file__).resolve().parents[1] / "calibrations" / "giraf.toml"
+DEFAULT_ROBOT_FILE = resource("calibrations/giraf.toml")  # shipped with the package
 
 
 @dataclass(frozen=True)

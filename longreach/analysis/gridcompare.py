@@ -43,6 +43,7 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from ..errors import DataError
+from ..resources import resource
 from ..experiments.tube import evaluate_run
 
 log = logging.getLogger(__name__)
@@ -52,7 +53,7 @@ FEATURES = ("lag_s", "corner_overshoot_m", "osc_amp_m", "osc_freq_hz", "err_axis
             "mean_offset_m")
 MIN_FEATURE_POINTS = 60
 CORNER_CUT_PER_LAG = 0.5089  # min distance to a 90° corner of a first-order lag τ at speed v, in units of v·τ
-DEFAULT_GRID = Path(__file__).resolve().parents[2] / "experiments" / "grid_375.toml"
+DEFAULT_GRID = resource("experiments/grid_375.toml")  # shipped with the package
 RATIO_TOL = 0.25  # "within ±25 %" in the acceptance; cells beyond it are named in the findings
 
 
@@ -364,9 +365,6 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
 
 def plot_grid_comparison(cmp: GridComparison, out_dir, stem: str = "compare_grid") -> list:
     """Per pitch: measured, predicted (point95, mm) and the ratio map; one PNG each."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import TwoSlopeNorm
 

@@ -16,6 +16,10 @@ from . import design  # noqa: F401,E402  design
 
 
 def main() -> None:
+    import os
+
+    # figures are files here, never windows: the headless backend unless the user chose one
+    os.environ.setdefault("MPLBACKEND", "Agg")
     app()
 
 

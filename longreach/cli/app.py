@@ -29,6 +29,7 @@ except ImportError:  # pragma: no cover - typer on the public click
     from click.utils import echo
 
 from ..errors import LongreachError
+from ..resources import resource
 
 
 class OneLineUsageError(click_errors.UsageError):
@@ -75,7 +76,7 @@ app = typer.Typer(
 console = Console()
 err_console = Console(stderr=True)
 
-DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "calibrations" / "giraf.toml"
+DEFAULT_ROBOT = resource("calibrations/giraf.toml")  # shipped with the package
 
 
 def command(name: str, parent: typer.Typer | None = None, label: str | None = None, **kwargs) -> Callable:
@@ -146,8 +147,18 @@ def split_names(text: str | None) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        typer.echo(f"longreach {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what the library does")) -> None:
+def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what the library does"),
+          version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                       help="print the version and exit")) -> None:
     """Calibrate, run, evaluate and explain long-reach deployable-boom manipulators."""
     import logging
 

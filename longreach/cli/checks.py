@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
 from ..errors import ConfigError
+from ..resources import resolve
 from ..io.files import is_own  # the one test of "the toolkit wrote this"
 
 
@@ -74,11 +75,17 @@ def _file_ancestor(path: Path) -> Path | None:
     return None
 
 
+# options that take the bare name of a file longreach ships (longreach.resources)
+SHIPPED_NAMES = ("--spec", "--truth", "TRUTH")
+
+
 def input_file(option: str, path: Optional[Path], what: str = "file") -> Optional[Path]:
     if path is None:
         return None
     if path.is_dir():
         raise OptionError(f"{option} {path}: is a folder; give the {what}")
+    if not path.is_file() and option in SHIPPED_NAMES and resolve(path).is_file():
+        return resolve(path)  # a shipped spec or truth named bare, e.g. --spec grid_375
     if not path.is_file():
         raise OptionError(f"{option} {path}: no such file (the {what})")
     return path

@@ -21,6 +21,7 @@ from ..analysis.measurements import Measurements, read_measurements
 from ..analysis.simulate import check_physical, load_design, simulate_deflection, simulate_vibration, write_measurements
 from ..calibration.vibration import adequacy_summary, frequency_adequacy
 from ..errors import ConfigError
+from ..resources import resource
 from ..io import file_sha256, provenance
 from ..io.schema import load_checked
 from ..physics.model import BoomModel, load_model_file, make_registry
@@ -549,7 +550,8 @@ def loop_cmd(
                                "experiments/hidden_shoulder.toml"),
     out: Path = typer.Option(..., "--out", help="folder for every step's files (before/, after/, maps, poses, "
                              "corrected.toml, compare.csv, figures/)"),
-    spec: Path = typer.Option(Path(__file__).resolve().parents[2] / "experiments" / "grid_375_fused.toml", "--spec",
+    spec: Path = typer.Option(resource("experiments/grid_375_fused.toml"), "--spec",
+                              show_default="shipped grid_375_fused.toml",
                               help="grid spec (default experiments/grid_375_fused.toml: the model-aware controller)"),
     model: Optional[Path] = typer.Option(None, "--model", help="what the controller believes at first (default: "
                                          "the robot file's boom)"),

@@ -8,10 +8,12 @@ from typing import Optional
 
 import typer
 
+from ..resources import resource
+
 from .app import DEFAULT_ROBOT, app, command, console, emit_json, err_console  # noqa: F401
 from .options import EffectsFileOpt, TrustEffectsOpt, use_effects
 
-DEFAULT_GRID = Path(__file__).resolve().parents[2] / "experiments" / "grid_375.toml"
+DEFAULT_GRID = resource("experiments/grid_375.toml")  # shipped with the package
 EXIT_STOPPED = 1  # --on-fault stop ended the run early (bad input stays 2)
 
 
@@ -47,14 +49,14 @@ def _check_truth(backend: str, truth: Optional[Path]) -> None:
 
 @command("run-grid")
 def run_grid_cmd(
-    spec: Path = typer.Option(DEFAULT_GRID, "--spec", help="grid spec TOML (default experiments/grid_375.toml)"),
+    spec: Path = typer.Option(DEFAULT_GRID, "--spec", show_default="shipped grid_375.toml", help="grid spec TOML (default experiments/grid_375.toml)"),
     out: Path = typer.Option(..., "--out", help="RUN directory (trials.parquet, samples/, references/, run.toml)"),
     backend: str = typer.Option("sim", "--backend", help="robot backend: sim (default) or hardware"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file (what the plant really is; "
                                          "default the paper's robot)"),
     model: Optional[Path] = typer.Option(None, "--model", help="calibration the controller believes "
                                          "(default: the robot description's boom)"),
-    robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", help="robot description TOML"),
+    robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", show_default="shipped giraf.toml", help="robot description TOML"),
     seed: int = typer.Option(0, "--seed", help="run seed; each trial's seed derives from it and the trial id"),
     resume: bool = typer.Option(False, "--resume", help="finish an interrupted run: only missing trials run"),
     workers: int = typer.Option(1, "--workers", help="local worker processes"),
@@ -149,7 +151,7 @@ def boom_test_cmd(
     backend: str = typer.Option("sim", "--backend", help="robot backend"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file"),
     model: Optional[Path] = typer.Option(None, "--model", help="calibration the controller believes"),
-    robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", help="robot description TOML"),
+    robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", show_default="shipped giraf.toml", help="robot description TOML"),
     pitch_deg: float = typer.Option(0.0, "--pitch-deg", help="pitch of the square"),
     length_m: float = typer.Option(0.9, "--length-m", help="boom coordinate d3 at the square's centre"),
     speed_mm_s: float = typer.Option(33.0, "--speed-mm-s", help="task speed"),

@@ -10,19 +10,20 @@ import typer
 from rich.table import Table
 
 from ..errors import ConfigError
+from ..resources import resource
 from .app import DEFAULT_ROBOT, command, console, emit_json
 from .options import EffectsFileOpt, TrustEffectsOpt, use_effects
 
 ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_HOOKS = ROOT / "experiments" / "hooks_paper.toml"
-DEFAULT_MAP_TABLE = ROOT / "experiments" / "giraf_published_errors.csv"
+DEFAULT_HOOKS = resource("experiments/hooks_paper.toml")  # shipped with the package
+DEFAULT_MAP_TABLE = resource("experiments/giraf_published_errors.csv")
 DEFAULT_PRIMITIVE = Path(os.environ.get("LONGREACH_GIRAF", ROOT.parent / "shared" / "data" / "giraf")) \
     / "cable_routing" / "CLIVE_TRAJ_SMOOTH.csv"
 
 
 @command("route")
 def route_cmd(
-    hooks: Path = typer.Option(DEFAULT_HOOKS, "--hooks", help="hook tag poses (TOML [[hook]] or CSV); "
+    hooks: Path = typer.Option(DEFAULT_HOOKS, "--hooks", show_default="shipped hooks_paper.toml", help="hook tag poses (TOML [[hook]] or CSV); "
                                "default: the paper's four hooks"),
     primitive: Path = typer.Option(DEFAULT_PRIMITIVE, "--primitive", help="demonstrated motion, x,y,z in the "
                                    "hook-tag frame (default: the authors' CLIVE_TRAJ_SMOOTH.csv)"),
@@ -32,7 +33,7 @@ def route_cmd(
     backend: str = typer.Option("sim", "--backend", help="robot backend: sim (default) or hardware"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file (default: the paper's robot)"),
     model: Optional[Path] = typer.Option(None, "--model", help="calibration the controller believes"),
-    robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", help="robot description TOML"),
+    robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", show_default="shipped giraf.toml", help="robot description TOML"),
     seed: int = typer.Option(0, "--seed", help="seed of the simulated run"),
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow hooks outside the map's grid"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the executed trajectories as a RUN dataset"),

@@ -100,9 +100,6 @@ def boom_test(pi: bool = True, backend: str = "sim", truth=None, model_file=None
 
 def plot_boom_test(res: BoomTestResult, out_dir) -> Path:
     """Commanded vs real boom coordinate over the cycles, like the authors' figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from ..io import atomic_path

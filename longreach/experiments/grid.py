@@ -65,6 +65,7 @@ from ..control.task import ControlGains
 from ..control.trial import TrialPlan, TrialResult, TrialTiming, run_trials
 from ..drivers.base import BACKENDS
 from ..errors import ConfigError, HardwareError, LongreachError
+from ..resources import resolve
 from ..io import file_sha256, load_toml, provenance, save_toml
 from ..io.files import LOCK, MARKER, RunLock, dir_marker, is_own, mark_dir
 from ..io.schema import validate
@@ -113,7 +114,7 @@ class GridSpec:
 
     @classmethod
     def load(cls, path) -> "GridSpec":
-        path = Path(path)
+        path = resolve(Path(path), "experiments")  # a bare name may be a shipped spec
         if not path.is_file():
             raise ConfigError(f"{path}: grid spec not found")
         return cls.from_dict(load_toml(path), str(path))

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
+from ...resources import resolve
 from ...io.schema import load_checked
 from ...physics.model import BoomModel, load_model_file
 
@@ -166,7 +167,7 @@ def load_truth(source: "str | os.PathLike | Truth | BoomModel | None" = None) ->
         if source.kind == "static":
             return replace(default, static=source, source="BoomModel")
         return replace(default, vibration=source, source="BoomModel")
-    return _load_file(Path(source), default)
+    return _load_file(resolve(Path(source), "experiments"), default)  # a bare name may be shipped
 
 
 def _load_file(path: Path, default: Truth | None) -> Truth:
