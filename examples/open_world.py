@@ -89,6 +89,7 @@ def dataset(kind: str, seed: int, noise_m: float, repeats: int = 1) -> tuple[pd.
 
 if __name__ == "__main__":
     import argparse
+from pathlib import Path
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("effect", choices=sorted(GENERATORS))
@@ -98,6 +99,7 @@ if __name__ == "__main__":
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     frame, truth = dataset(a.effect, a.seed, a.noise_mm * 1e-3, a.repeats)
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     frame.to_csv(a.out, index=False)
     print(f"wrote {a.out}: {len(frame)} deflections, hidden {a.effect} "
           + ", ".join(f"{k} = {v:.4g}" for k, v in truth.items()))

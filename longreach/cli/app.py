@@ -19,7 +19,7 @@ from typing import Any, Callable
 import numpy as np
 import typer
 from rich.console import Console
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 try:  # newer typer vendors click: its usage errors are then typer's own copies of click's
     from typer._click import exceptions as click_errors
@@ -41,9 +41,27 @@ class OneLineUsageError(click_errors.UsageError):
         echo(f"{where}: error: {self.format_message()}", file=file or sys.stderr)
 
 
+def _rich_help(obj, ctx) -> None:
+    """--help drawn by rich (panels, the example) while errors keep click's one line:
+    typer ties both to one markup mode, so the help asks for rich itself."""
+    from typer import rich_utils
+
+    rich_utils.rich_format_help(obj=obj, ctx=ctx, markup_mode="rich")
+
+
+class Command(TyperCommand):
+    """A command whose --help is drawn by rich (see :func:`_rich_help`)."""
+
+    def format_help(self, ctx, formatter) -> None:
+        _rich_help(self, ctx)
+
+
 class Group(TyperGroup):
     """The toolkit's command group: click's usage errors (several lines of usage and a
     hint) become one line, as the promise for bad input is one line, exit 2."""
+
+    def format_help(self, ctx, formatter) -> None:
+        _rich_help(self, ctx)
 
     def _one_line(self, exc: click_errors.UsageError) -> click_errors.UsageError:
         if isinstance(exc, (OneLineUsageError, click_errors.NoArgsIsHelpError)):
@@ -68,9 +86,9 @@ app = typer.Typer(
     name="longreach",
     help="Calibrate, run, evaluate and explain long-reach deployable-boom manipulators.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
-    rich_markup_mode=None,
+    rich_markup_mode=None,  # errors stay one line (click's show); help is drawn by rich below
 )
 
 console = Console()
@@ -107,7 +125,9 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
 
                 use_effects_files()
 
-        (parent or app).command(name, **kwargs)(wrapper)
+        from .help import prepare  # the panel, the example and rich-safe help texts
+
+        (parent or app).command(name, cls=Command, **{**prepare(fn, label), **kwargs})(wrapper)
         return wrapper
 
     return decorate

@@ -27,15 +27,15 @@ from ..io.schema import load_checked
 from ..physics.model import BoomModel, load_model_file, make_registry
 from ..robot import Robot
 from . import checks
-from .app import app, command, console, emit_json, split_names
+from .app import Group, app, command, console, emit_json, split_names
 from .options import (EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, TrustEffectsOpt, start_model,
                       use_effects)
 
 # ---- simulate: a sub-app other areas extend ----------------------------------------------
 
-simulate_app = typer.Typer(name="simulate", no_args_is_help=True, add_completion=False, rich_markup_mode=None,
+simulate_app = typer.Typer(name="simulate", cls=Group, no_args_is_help=True, add_completion=False, rich_markup_mode=None,
                            help="Synthetic measurements from a truth file (data with a hidden effect), seeded.")
-app.add_typer(simulate_app, name="simulate")
+app.add_typer(simulate_app, name="simulate", rich_help_panel="Explain")
 
 
 def simulate_command(name: str, **kwargs) -> Callable:
