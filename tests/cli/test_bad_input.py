@@ -428,12 +428,11 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, D, giraf, tmp_path):
 
 def test_the_suite_reaches_every_command():
     """Every command of ``longreach --help`` (and each simulate subcommand) has cases here."""
-    res = invoke(["--help"])
-    commands = []
-    listing = res.stdout.split("Commands:")[1]
-    for line in listing.splitlines():
-        if line.startswith("  ") and not line.startswith("    ") and line.strip():
-            commands.append(line.split()[0])
+    import typer
+
+    from longreach.cli import app
+
+    commands = list(typer.main.get_command(app).commands)  # every registered command
     assert len(commands) >= 18
     covered = {c[1][0] for c in CASES} | {" ".join(c[1][:2]) for c in CASES if c[1][0] == "simulate"}
     missing = [c for c in commands if c not in covered]
