@@ -25,6 +25,7 @@ from typing import Iterable, Sequence
 import pandas as pd
 
 from .errors import ConfigError, DataError
+from .resources import resource
 from .modelbuild import as_model, effect_names, load_robot, start_model
 from .physics.model import BoomModel
 from .results import CalibrationResult, DiagnosisResult, GridResult, SpeedResult, TubeResult, VibrationResult
@@ -32,7 +33,7 @@ from .robot import Robot
 
 PathLike = str | os.PathLike
 Data = PathLike | pd.DataFrame
-DEFAULT_GRID_SPEC = Path(__file__).resolve().parents[1] / "experiments" / "grid_375.toml"
+DEFAULT_GRID_SPEC = resource("experiments/grid_375.toml")  # shipped with the package
 
 __all__ = ["calibrate_ei", "diagnose", "fit_vibration", "grid_spec", "run_grid", "tube_report", "pick_speed", "load_robot",
            "start_model", "read_measurements"]

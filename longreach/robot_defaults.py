@@ -11,7 +11,9 @@ import tomllib
 from functools import lru_cache
 from pathlib import Path
 
-DEFAULT_ROBOT_FILE = Path(__file__).resolve().parents[1] / "calibrations" / "giraf.toml"
+from .resources import resource
+
+DEFAULT_ROBOT_FILE = resource("calibrations/giraf.toml")  # shipped with the package (longreach.resources)
 
 
 @lru_cache(maxsize=1)

@@ -19,6 +19,8 @@ from . import design  # noqa: F401,E402  design
 def main() -> None:
     import os
 
+    # figures are files here, never windows: the headless backend unless the user chose one
+    os.environ.setdefault("MPLBACKEND", "Agg")
     if "_LONGREACH_COMPLETE" in os.environ:  # shell completion (docs/architecture.md): typer's
         from typer._completion_classes import completion_init  # classes, without the --install options
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 try:  # newer typer vendors click: its usage errors are then typer's own copies of click's
     from typer._click import exceptions as click_errors
@@ -27,6 +27,7 @@ except ImportError:  # pragma: no cover - typer on the public click
     from click.utils import echo
 
 from ..errors import LongreachError
+from ..resources import resource
 
 
 class OneLineUsageError(click_errors.UsageError):
@@ -38,9 +39,27 @@ class OneLineUsageError(click_errors.UsageError):
         echo(f"{where}: error: {self.format_message()}", file=file or sys.stderr)
 
 
+def _rich_help(obj, ctx) -> None:
+    """--help drawn by rich (panels, the example) while errors keep click's one line:
+    typer ties both to one markup mode, so the help asks for rich itself."""
+    from typer import rich_utils
+
+    rich_utils.rich_format_help(obj=obj, ctx=ctx, markup_mode="rich")
+
+
+class Command(TyperCommand):
+    """A command whose --help is drawn by rich (see :func:`_rich_help`)."""
+
+    def format_help(self, ctx, formatter) -> None:
+        _rich_help(self, ctx)
+
+
 class Group(TyperGroup):
     """The toolkit's command group: click's usage errors (several lines of usage and a
     hint) become one line, as the promise for bad input is one line, exit 2."""
+
+    def format_help(self, ctx, formatter) -> None:
+        _rich_help(self, ctx)
 
     def _one_line(self, exc: click_errors.UsageError) -> click_errors.UsageError:
         if isinstance(exc, (OneLineUsageError, click_errors.NoArgsIsHelpError)):
@@ -65,9 +84,9 @@ app = typer.Typer(
     name="longreach",
     help="Calibrate, run, evaluate and explain long-reach deployable-boom manipulators.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
-    rich_markup_mode=None,
+    rich_markup_mode=None,  # errors stay one line (click's show); help is drawn by rich below
 )
 
 class _LazyConsole:
@@ -98,7 +117,7 @@ class _LazyConsole:
 console = _LazyConsole()
 err_console = _LazyConsole(stderr=True)
 
-DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "calibrations" / "giraf.toml"
+DEFAULT_ROBOT = resource("calibrations/giraf.toml")  # shipped with the package
 
 
 def command(name: str, parent: typer.Typer | None = None, label: str | None = None, **kwargs) -> Callable:
@@ -129,7 +148,9 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
                 if "longreach.physics.model" in sys.modules:
                     sys.modules["longreach.physics.model"].use_effects_files()
 
-        (parent or app).command(name, **kwargs)(wrapper)
+        from .help import prepare  # the panel, the example and rich-safe help texts
+
+        (parent or app).command(name, cls=Command, **{**prepare(fn, label), **kwargs})(wrapper)
         return wrapper
 
     return decorate
@@ -170,8 +191,18 @@ def split_names(text: str | None) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        typer.echo(f"longreach {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what the library does")) -> None:
+def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what the library does"),
+          version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                       help="print the version and exit")) -> None:
     """Calibrate, run, evaluate and explain long-reach deployable-boom manipulators."""
     import logging
 

@@ -10,6 +10,7 @@ import typer
 
 from ..analysis.defaults import CV_FOLDS, DELTA_BIC
 from ..errors import ConfigError
+from ..resources import resource
 from . import checks
 from .app import command, console, emit_json, split_names
 from .options import (EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, TrustEffectsOpt, start_model,
@@ -380,7 +381,8 @@ def loop_cmd(
                                "experiments/hidden_shoulder.toml"),
     out: Path = typer.Option(..., "--out", help="folder for every step's files (before/, after/, maps, poses, "
                              "corrected.toml, compare.csv, figures/)"),
-    spec: Path = typer.Option(Path(__file__).resolve().parents[2] / "experiments" / "grid_375_fused.toml", "--spec",
+    spec: Path = typer.Option(resource("experiments/grid_375_fused.toml"), "--spec",
+                              show_default="shipped grid_375_fused.toml",
                               help="grid spec (default experiments/grid_375_fused.toml: the model-aware controller)"),
     model: Optional[Path] = typer.Option(None, "--model", help="what the controller believes at first (default: "
                                          "the robot file's boom)"),

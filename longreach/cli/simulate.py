@@ -14,7 +14,7 @@ import typer
 
 from ..errors import ConfigError
 from . import checks
-from .app import app, command, console, emit_json
+from .app import Group, app, command, console, emit_json
 from .options import EffectsFileOpt, JsonOpt, RobotOpt, TrustEffectsOpt, use_effects
 
 if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
@@ -22,9 +22,9 @@ if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
 
 # ---- simulate: a sub-app other areas extend ----------------------------------------------
 
-simulate_app = typer.Typer(name="simulate", no_args_is_help=True, add_completion=False, rich_markup_mode=None,
+simulate_app = typer.Typer(name="simulate", cls=Group, no_args_is_help=True, add_completion=False, rich_markup_mode=None,
                            help="Synthetic measurements from a truth file (data with a hidden effect), seeded.")
-app.add_typer(simulate_app, name="simulate")
+app.add_typer(simulate_app, name="simulate", rich_help_panel="Explain")
 
 
 def simulate_command(name: str, **kwargs) -> Callable:

@@ -23,6 +23,7 @@ from ..control.reference import densify, square_points
 from ..control.task import ControlGains
 from ..control.trial import TrialTiming
 from ..errors import ConfigError
+from ..resources import resolve
 from ..io import load_toml
 from ..io.schema import validate
 from ..robot_defaults import default
@@ -62,7 +63,7 @@ class GridSpec:
 
     @classmethod
     def load(cls, path) -> "GridSpec":
-        path = Path(path)
+        path = resolve(Path(path), "experiments")  # a bare name may be a shipped spec
         if not path.is_file():
             raise ConfigError(f"{path}: grid spec not found")
         return cls.from_dict(load_toml(path), str(path))
