@@ -4,7 +4,7 @@ pick-speed, compare-maps. Parse, call ``longreach.experiments``, print."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, List, Optional
+from typing import TYPE_CHECKING, List, Literal, Optional
 
 import typer
 
@@ -179,14 +179,14 @@ def _tube_plots(plot: Path, report, samples: pd.DataFrame, plot_condition: Optio
 @command("tube-report")
 def tube_report(
     run: Path = typer.Argument(..., help="RUN directory (from import-trials or run-grid)"),
-    metric: str = typer.Option("point95", "--metric", help="point95: 95th pct of point-to-nearest-reference distances "
+    metric: Literal["point95", "tube95"] = typer.Option("point95", "--metric", help="point95: 95th pct of point-to-nearest-reference distances "
                                "(the authors' code, reproduces their numbers); tube95: 95th pct of tube radii (the paper's text)"),
     reference: Optional[Path] = typer.Option(None, "--reference", help="goal file (x,y,z m) to use for every trial"),
     square_m: Optional[float] = typer.Option(None, "--square-m", help="use a square of this side (m) as the reference"),
     plane: str = typer.Option("xy", "--plane", help="plane of the --square-m square: xy, xz or yz"),
     center_m: Optional[str] = typer.Option(None, "--center-m", help="centre x,y,z (m) of the square (default: the "
                                            "centroid of each pitch's points)"),
-    align: str = typer.Option("none", "--align", help="none; fit: in-plane offset minimising e per condition; "
+    align: Literal["none", "fit", "fit-reference"] = typer.Option("none", "--align", help="none; fit: in-plane offset minimising e per condition; "
                               "fit-reference: one offset per reference path"),
     out: Optional[Path] = typer.Option(None, "--out", help="where to write the tubes table (default RUN/tubes.parquet)"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write Fig. 5A (one condition) and 5B (tube grid) PNGs here"),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import typer
 
@@ -73,7 +73,7 @@ def run_grid_cmd(
                                      "field; hardware: emulate=true, can_channel=…); each goes only to the "
                                      "backend that knows it"),
     limit: Optional[int] = typer.Option(None, "--limit", help="run at most this many of the missing trials"),
-    on_fault: str = typer.Option("continue", "--on-fault", help="after a failed trial (a fault): continue "
+    on_fault: Literal["continue", "stop"] = typer.Option("continue", "--on-fault", help="after a failed trial (a fault): continue "
                                  "(default) or stop the run, keeping every finished trial"),
     effects_file: Optional[list[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
@@ -154,7 +154,7 @@ def _run_with_bar(gs, out, json_out: bool, **kwargs):
 
 @command("boom-test")
 def boom_test_cmd(
-    pi: str = typer.Option("on", "--pi", help="the boom's PI loop on the encoder wheel: on or off"),
+    pi: Literal["on", "off"] = typer.Option("on", "--pi", help="the boom's PI loop on the encoder wheel: on or off"),
     backend: str = typer.Option("sim", "--backend", help="robot backend"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file"),
     model: Optional[Path] = typer.Option(None, "--model", help="calibration the controller believes"),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING, Literal, Optional
 
 import typer
 
@@ -112,7 +112,7 @@ def measure_poses_cmd(
     record_s: float = typer.Option(3.0, "--record-s", help="motion capture averaged this long at each pose"),
     settle_timeout_s: float = typer.Option(30.0, "--settle-timeout-s", help="give a pose up if the boom has not "
                                            "settled by then"),
-    on_fault: str = typer.Option("continue", "--on-fault", help="after a pose that failed: continue or stop"),
+    on_fault: Literal["continue", "stop"] = typer.Option("continue", "--on-fault", help="after a pose that failed: continue or stop"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
     json_out: bool = JsonOpt,
 ) -> None:
