@@ -74,8 +74,7 @@ def design_cmd(
                                            "this calibration TOML (`longreach history` shows it)"),
     json_out: bool = JsonOpt,
 ):
-    """The next N deflection readings (length, load, pitch) or poses (joints, payload) that best separate the
-    candidate models."""
+    """The next N deflection readings (length, load, pitch) or poses (joints, payload) that best separate the models."""
     from ..analysis.design import limits_for, plan_deflection, plot_plan, read_measurement_files, write_plan
     from ..io import provenance
     from ..robot import Robot

@@ -86,11 +86,9 @@ def compare_cmd(
     """Residuals of one or more models on the same data: by condition, worst first, structure, plots."""
     import numpy as np
     from rich.table import Table
-
     from ..analysis.compare import cell_label, compare, plot_comparison
     from ..analysis.measurements import read_measurements
     from ..robot import Robot
-
     use_effects(effects_file, trust_effects)
     checks.output_dir("--plot", plot)
     checks.model_options(tip_mass_kg, rho_kg_m)
