@@ -89,7 +89,7 @@ def dataset(kind: str, seed: int, noise_m: float, repeats: int = 1) -> tuple[pd.
 
 if __name__ == "__main__":
     import argparse
-from pathlib import Path
+    from pathlib import Path
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("effect", choices=sorted(GENERATORS))
