@@ -93,8 +93,9 @@ class Target:
     def from_data(cls, data: GridData) -> "Target":
         ce, _ = condition_errors(data)
         fe, _ = grid_features(data)
-        cells = ce[KEYS + ["point95_m"]].merge(fe[KEYS + list(FIT_FEATURES)], on=KEYS, how="left") if len(fe) else \
-            ce[KEYS + ["point95_m"]].assign(**{f: np.nan for f in FIT_FEATURES})
+        base = ce[KEYS + ["point95_m", "spread_m", "n_trials"]]
+        cells = base.merge(fe[KEYS + list(FIT_FEATURES)], on=KEYS, how="left") if len(fe) else \
+            base.assign(**{f: np.nan for f in FIT_FEATURES})
         cells = cells[np.isfinite(cells["point95_m"]) & (cells["point95_m"] > 0)].reset_index(drop=True)
         if cells.empty:
             raise DataError(f"{data.source}: no condition with a task error to fit")
@@ -130,7 +131,8 @@ class Simulator:
             return self.target.cells[KEYS].assign(point95_m=np.nan, tube95_m=np.nan, **{f: np.nan for f in FEATURES})
         ce, _ = condition_errors(sim)
         fe, _ = grid_features(sim)
-        out = ce[KEYS + ["point95_m", "tube95_m"]].merge(fe[KEYS + list(FEATURES)], on=KEYS, how="left")
+        out = ce[KEYS + ["point95_m", "tube95_m", "spread_m", "n_trials"]].merge(fe[KEYS + list(FEATURES)], on=KEYS,
+                                                                                 how="left")
         return out
 
     def residuals(self, truth) -> tuple[np.ndarray, pd.DataFrame]:
@@ -178,7 +180,7 @@ class PlantFit:
         return {"n_cells": int(len(c)), "within_25pct": int((np.abs(c["ratio"] - 1) <= 0.25).sum()),
                 "within_35pct": int((np.abs(c["ratio"] - 1) <= 0.35).sum()),
                 "log_ratio_rms": float(np.sqrt(np.mean(lr ** 2))),
-                "monotone": monotone_agreement(c)}
+                "monotone": monotone_agreement(c), "adequacy": adequacy(c)}
 
     def to_dict(self) -> dict:
         params = {}
@@ -196,12 +198,58 @@ def _cells(m: pd.DataFrame) -> pd.DataFrame:
     out["pred_point95_m"] = m["point95_m_pred"]
     out["ratio"] = out["pred_point95_m"] / out["meas_point95_m"]
     out["log_ratio"] = np.log(out["ratio"])
+    out["noise_log"] = _noise_log(m)
     return out
+
+
+def _noise_log(m: pd.DataFrame) -> np.ndarray:
+    """Per condition, the log-ratio's standard error from repetition alone: the trial-to-trial
+    spread of the measured and the simulated task error over √(number of trials), relative."""
+    out = np.zeros(len(m))
+    for side in ("meas", "pred"):
+        if f"spread_m_{side}" not in m:
+            continue
+        cv = m[f"spread_m_{side}"].to_numpy(float) / m[f"point95_m_{side}"].to_numpy(float)
+        n = m[f"n_trials_{side}"].to_numpy(float)
+        pooled = np.nanmedian(cv) if np.isfinite(cv).any() else 0.0   # one trial: the pooled spread
+        cv = np.where(np.isfinite(cv), cv, pooled)
+        out += cv ** 2 / np.clip(np.nan_to_num(n, nan=1.0), 1.0, None)
+    return np.sqrt(out)
+
+
+ADEQUATE_FACTOR = 2.0  # log-ratio RMS beyond this many times the repetition noise: the model misses something
+
+
+def adequacy(cells: pd.DataFrame) -> dict:
+    """Is what is left after the fit repetition noise? The fitted log-ratios against their standard
+    errors (chi-square per cell) and the structure ``compare-grid`` names (trends along length,
+    speed, pitch). A fit that leaves structure or misses by more than ``ADEQUATE_FACTOR`` × its
+    noise is no confident answer: the model still lacks a mechanism."""
+    from .gridcompare import findings as grid_findings
+
+    lr = cells["log_ratio"].to_numpy(float)
+    ok = np.isfinite(lr)
+    noise = cells.get("noise_log", pd.Series(np.zeros(len(cells)))).to_numpy(float)
+    rms = float(np.sqrt(np.mean(lr[ok] ** 2))) if ok.any() else math.inf
+    noise_rms = float(np.sqrt(np.mean(noise[ok] ** 2))) if ok.any() else 0.0
+    trends = [f for f in grid_findings(cells[ok].reset_index(drop=True)) if "(t = " in f] if ok.sum() >= 4 else []
+    adequate = bool(ok.all() and rms <= ADEQUATE_FACTOR * max(noise_rms, 0.02) and not trends)
+    if adequate:
+        text = (f"adequate: the fitted log-ratio RMS {rms:.3f} is within {ADEQUATE_FACTOR:g}× the repetition "
+                f"noise ({noise_rms:.3f})")
+    else:
+        why = [f"log-ratio RMS {rms:.3f} against a repetition noise of {noise_rms:.3f}"]
+        if not ok.all():
+            why.append(f"{int((~ok).sum())} condition(s) diverged")
+        why += trends
+        text = ("the model is still inadequate (a mechanism is missing or wrong; do not trust the fitted values "
+                "as physics): " + "; ".join(why))
+    return {"adequate": adequate, "log_ratio_rms": rms, "noise_log_rms": noise_rms, "statement": text}
 
 
 def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0, spec=None,
               max_evals: int = 60, feature_weight: float = FEATURE_WEIGHT, fixed: dict | None = None,
-              scan: int = 5, scan_passes: int = 1) -> PlantFit:
+              scan: int = 5, scan_passes: int = 1, scan_keys=None) -> PlantFit:
     """Least-squares fit of ``params`` ("effect.param") of ``truth`` to ``target``; see the module."""
     from scipy.optimize import least_squares
 
@@ -252,6 +300,8 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     x0 = x0.copy()
     for _ in range(max(0, int(scan_passes))):
         for i in range(len(x0)):
+            if scan_keys is not None and params[i] not in scan_keys:
+                continue  # only the named parameters get the coarse pass (the rest start near their fit)
             best = (float(fun(x0) @ fun(x0)), x0[i])
             for g in np.linspace(0.0, 1.0, int(scan)):
                 xi = x0.copy()
@@ -283,7 +333,11 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
             warnings.append(f"{key}: not constrained by these data (its 95 % interval spans its bounds)")
     warnings += plausibility_warnings(vals)
     fitted = with_values(truth, vals)
-    return PlantFit(fitted, vals, ci, start, n, k, rss, _cells(m), sim.n_evals, warnings)
+    cells = _cells(m)
+    verdict = adequacy(cells)
+    if not verdict["adequate"]:
+        warnings.append(verdict["statement"])
+    return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings)
 
 
 def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=None) -> pd.DataFrame:
@@ -293,10 +347,10 @@ def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=Non
 
 
 def select_effects(target: Target, truth, base, candidates=None, repetitions: int = 1, seed: int = 0, spec=None,
-                   max_evals: int = 40, max_steps: int = 2) -> PlantFit:
+                   max_evals: int = 40, max_steps: int = 2, **fit_options) -> PlantFit:
     """Forward stepwise selection by ΔBIC: base parameters, then the candidate effects that help."""
     cands = dict(CANDIDATES if candidates is None else candidates)
-    fit = fit_plant(target, truth, base, repetitions, seed, spec, max_evals)
+    fit = fit_plant(target, truth, base, repetitions, seed, spec, max_evals, **fit_options)
     steps = [{"step": 0, "effects": fit.effects, "bic": fit.bic, "rss": fit.rss, "k": fit.k}]
     chosen = list(base)
     for step in range(1, max_steps + 1):
@@ -306,7 +360,7 @@ def select_effects(target: Target, truth, base, candidates=None, repetitions: in
             if not new:
                 continue
             # the candidate's own parameters with the rest held at the current fit: cheap and honest about ΔBIC
-            f = fit_plant(target, fit.truth, new, repetitions, seed, spec, max(8, max_evals // 3))
+            f = fit_plant(target, fit.truth, new, repetitions, seed, spec, max(2, max_evals // 3), **fit_options)
             dbic = fit.n * math.log(max(f.rss, 1e-300) / max(fit.rss, 1e-300)) + len(new) * math.log(fit.n)
             trials.append((dbic, name, new, f))
             log.info("fit-plant: candidate %s ΔBIC %.1f", name, dbic)
@@ -320,14 +374,14 @@ def select_effects(target: Target, truth, base, candidates=None, repetitions: in
             break
         steps[-1]["added"] = name
         chosen += new
-        fit = fit_plant(target, f.truth, chosen, repetitions, seed, spec, max_evals)
+        fit = fit_plant(target, f.truth, chosen, repetitions, seed, spec, max_evals, **dict(fit_options, scan_passes=0))
         steps[-1]["bic"] = fit.bic
     fit.steps = steps
     return fit
 
 
 def hold_out(target: Target, truth, params, pitch: float, repetitions: int = 1, seed: int = 0, spec=None,
-             max_evals: int = 60) -> tuple[PlantFit, pd.DataFrame]:
+             max_evals: int = 60, **fit_options) -> tuple[PlantFit, pd.DataFrame]:
     """Fit on every pitch but ``pitch``; predict ``pitch`` with the fitted plant."""
     pitches = sorted(target.cells["pitch_deg"].unique())
     if not np.any(np.isclose(pitches, pitch)):
@@ -335,7 +389,7 @@ def hold_out(target: Target, truth, params, pitch: float, repetitions: int = 1, 
     rest = [p for p in pitches if not np.isclose(p, pitch)]
     if not rest:
         raise DataError("cross-validation needs at least two pitches in the measured run")
-    fit = fit_plant(target.subset(rest), truth, params, repetitions, seed, spec, max_evals)
+    fit = fit_plant(target.subset(rest), truth, params, repetitions, seed, spec, max_evals, **fit_options)
     return fit, predict(target.subset([pitch]), fit.truth, repetitions, seed, spec)
 
 

@@ -96,6 +96,10 @@ _builtin("base_disturbance", "Torque ripple of the base joints: white tip accele
          "growing toward vertical by (1 + vertical_gain·sinθ2).",
          {"level_m_s2": ("m/s^2", 0.35, 0.0, 1.5, 0.01, 1.0, "disturbance_m_s2"),
           "vertical_gain": ("1", 1.0, 0.0, 4.0, 0.0, 3.0, "disturbance_vertical_gain")}, off={"level_m_s2": 0.0})
+_builtin("tracking_excitation", "Ripple of the moving drives: the base disturbance grows with the tip speed the "
+         "pitch and spool motors make, ×(1 + gain·v_tip) (excitation by tracking, not white noise alone).",
+         {"speed_gain_s_m": ("s/m", 0.0, 0.0, 100.0, 0.0, 60.0, "disturbance_speed_gain")},
+         off={"speed_gain_s_m": 0.0})
 _builtin("vertical_destabilisation", "Toward vertical gravity stops restoring the mode (inverted pendulum "
          "k·g·sinθ2/d3 off ω²) and the unloaded gear trains lose damping (ζ·(1 − c·sinθ2)).",
          {"stiffness_k": ("1", 3.0, 0.0, 12.0, 0.5, 6.0, "destab_stiffness"),
@@ -114,7 +118,8 @@ _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (t
           "boom_s": ("s", 0.04, 0.0, 0.5, 0.005, 0.2, "servo_tau_s[2]")})
 # Mechanisms the paper's discussion and the data point to (absent by default).
 _builtin("shoulder_spring", "Compliant shoulder: the boom rotates on a torsional spring about the pitch axis, "
-         "a mode of ω² = 1/(C·(ρL³/3 + ML²)) the motor's acceleration excites; the tip moves L·ε.",
+         "a mode of ω² = (1/C − g(ρL²/2 + ML)sinθ2)/(ρL³/3 + ML²) (gravity softens it toward vertical) "
+         "the motor's acceleration excites; the tip moves L·ε.",
          {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.03, 0.0, 0.02, "shoulder_compliance_rad_Nm"),
           "zeta": ("1", 0.1, 0.005, 1.0, 0.01, 0.5, "shoulder_zeta")}, off={"compliance_rad_Nm": 0.0})
 _builtin("shoulder_backlash", "Play in the pitch gear train: the boom stays put while the motor crosses the "

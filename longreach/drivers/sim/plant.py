@@ -106,7 +106,12 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                 # the quasi-static deflection when the spring is too stiff to ring at this step
                 Ls = r[b] if r[b] > 0.05 else 0.05
                 inertia = rho * Ls * Ls * Ls / 3.0 + mass * Ls * Ls
-                ws2 = 1.0 / (comp * inertia)
+                # toward vertical gravity's torque about the pitch axis turns against the spring
+                # (an inverted pendulum: g·(ρL²/2 + ML)·sinθ2 per radian), softening the mode
+                kg = g * (0.5 * rho * Ls * Ls + mass * Ls) * s_p
+                ws2 = (1.0 / comp - kg) / inertia
+                if ws2 < 1e-6:
+                    ws2 = 1e-6  # past the buckling point the spring barely holds: the slowest mode kept
                 if ws2 * h * h > 0.04:
                     eps[b] = -acc_p / ws2
                     epsd[b] = 0.0
@@ -320,6 +325,11 @@ class Plant:
         delta_s, phi_s = self._static(self.qm[:, self.pitch], self.r)
         dist = self.streams.take("disturbance", self.tick_count).copy()
         dist *= p.disturbance_m_s2 * (1.0 + p.disturbance_vertical_gain * np.clip(np.sin(self.qm[:, self.pitch]), 0, None))
+        if p.disturbance_speed_gain != 0.0:
+            # tracking-induced excitation: the drives' ripple grows with how fast they turn
+            # (tip speed from the pitch and spool motors, m/s)
+            v_tip = np.abs(self.vm[:, self.pitch]) * np.abs(self.r) + np.abs(self.vm[:, self.boom])
+            dist *= 1.0 + p.disturbance_speed_gain * v_tip
         if self._user:
             c = _State(self.t, self.qm[:, self.pitch].copy(), self.r.copy(), self.z.copy(), self.zd.copy(),
                        self.truth.static.g)

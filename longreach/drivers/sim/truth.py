@@ -36,6 +36,7 @@ class PlantParams:
     destab_damping: float = 0.3
     disturbance_m_s2: float = 0.35
     disturbance_vertical_gain: float = 1.0
+    disturbance_speed_gain: float = 0.0
     blossom_beta: float = 0.5
     blossom_slack_m: float = 0.11
     blossom_tau_s: float = 0.1

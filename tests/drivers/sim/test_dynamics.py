@@ -16,7 +16,7 @@ from longreach.errors import ConfigError
 
 def test_every_builtin_effect_is_documented_with_units_bounds_and_plausibility():
     assert {"base_disturbance", "vertical_destabilisation", "blossoming", "camera_latency", "servo_lag",
-            "shoulder_spring", "shoulder_backlash", "damping_length"} <= set(dynamics.BUILTIN)
+            "shoulder_spring", "shoulder_backlash", "damping_length", "tracking_excitation"} <= set(dynamics.BUILTIN)
     plant = PlantParams()
     for name in dynamics.BUILTIN:
         eff = dynamics.get(name)
@@ -93,6 +93,8 @@ def test_lockstep_batch_is_bit_identical_with_every_effect_on(tmp_path):
         preload = 0.5
         [plant.effects.damping_length]
         exponent = 0.7
+        [plant.effects.tracking_excitation]
+        speed_gain_s_m = 20.0
         [plant.effects.motor_ripple]
         a_m_s2 = 0.3
     """))
@@ -129,3 +131,69 @@ def test_gravity_preloaded_backlash_opens_only_toward_vertical():
     # horizontal: gravity closes the gap (all but the cos of the square's few degrees of pitch)
     assert play[(0.0, 1.8)] == pytest.approx(base[(0.0, 1.8)], rel=1e-3)
     assert play[(90.0, 1.8)] != pytest.approx(base[(90.0, 1.8)], rel=0.02)
+
+
+def test_gravity_softens_the_shoulder_spring_toward_vertical_only():
+    """The shoulder mode of the kernel against its closed form: ω² = (1/C − g·m1·sinθ2)/I."""
+    from longreach.drivers.sim.plant import Plant
+    from longreach.drivers.sim.robot import DEFAULT_Q
+    from longreach.robot import Robot
+
+    robot = Robot.load(None)
+    C, L = 0.02, 1.8
+    tr = load_truth(None).with_plant(shoulder_compliance_rad_Nm=C, shoulder_zeta=0.005, disturbance_m_s2=0.0)
+    rho, M, g = tr.static.rho, tr.static.end_mass, tr.static.g
+    inertia = rho * L**3 / 3 + M * L**2
+    freqs = {}
+    for pitch in (0.0, math.pi / 2):
+        plant = Plant(robot, tr, batch=1)
+        q = np.array(DEFAULT_Q, float)
+        q[plant.pitch], q[plant.boom] = pitch, L
+        plant.reset(q[None], np.eye(4)[None], [0])
+        plant.eps[:] = 0.01   # a kick to the shoulder, then free ringing
+        eps = []
+        for _ in range(600):
+            plant.step(np.zeros(robot.n_joints))
+            eps.append(float(plant.eps[0]))
+        eps = np.asarray(eps)
+        zc = np.flatnonzero(np.diff(np.sign(eps)) != 0)
+        freqs[pitch] = 1.0 / (2 * np.mean(np.diff(zc)) * plant.period_s)
+    m1 = rho * L**2 / 2 + M * L
+    want0 = math.sqrt(1 / (C * inertia)) / (2 * math.pi)
+    want90 = math.sqrt((1 / C - g * m1) / inertia) / (2 * math.pi)
+    assert freqs[0.0] == pytest.approx(want0, rel=0.03)
+    assert freqs[math.pi / 2] == pytest.approx(want90, rel=0.03)
+    assert freqs[math.pi / 2] < 0.9 * freqs[0.0]   # sqrt(1 − C·g·m1) = 0.88 here
+
+
+def _ringing(truth, boom_speed, ticks=300):
+    """The bending mode's deflection (z) per tick with the spool running at ``boom_speed`` m/s."""
+    from longreach.drivers.sim.plant import Plant
+    from longreach.drivers.sim.robot import DEFAULT_Q
+    from longreach.robot import Robot
+
+    robot = Robot.load(None)
+    plant = Plant(robot, truth, batch=1)
+    plant.reset(np.array(DEFAULT_Q, float)[None], np.eye(4)[None], [5])
+    v = np.zeros(robot.n_joints)
+    v[plant.boom] = boom_speed
+    z = []
+    for _ in range(ticks):
+        plant.step(v)
+        z.append(float(plant.z[0]))
+    return np.asarray(z)
+
+
+def test_tracking_excitation_scales_the_disturbance_with_the_drives_speed():
+    quiet = load_truth(None).with_plant(disturbance_m_s2=0.0)
+    noisy = quiet.with_plant(disturbance_m_s2=0.2)
+    excited = noisy.with_plant(disturbance_speed_gain=40.0)
+    # at rest the drives make no extra ripple: bit-identical to the plain disturbance
+    assert np.array_equal(_ringing(noisy, 0.0), _ringing(excited, 0.0))
+    # running at 0.08 m/s the noise-driven part of the deflection grows by 1 + 40·0.08 = 4.2
+    # (the mode is linear in its forcing; the deterministic part is the same in both runs; the
+    # mode remembers the slower first ticks for a few seconds, hence the 8 %)
+    det = _ringing(quiet, 0.08)
+    a = _ringing(noisy, 0.08)[150:] - det[150:]
+    b = _ringing(excited, 0.08)[150:] - det[150:]
+    assert np.sqrt(np.mean(b ** 2)) / np.sqrt(np.mean(a ** 2)) == pytest.approx(4.2, rel=0.08)
