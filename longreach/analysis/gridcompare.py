@@ -279,12 +279,34 @@ def findings(cells: pd.DataFrame) -> list[str]:
         out.append(f"the model {word} by more than {RATIO_TOL:.0%} in {len(b)} of {len(cells)} cells "
                    f"({', '.join(where)}; worst: pitch {b.iloc[0]['pitch_deg']:g}°, {b.iloc[0]['length_m']:g} m, "
                    f"{b.iloc[0]['speed_mm_s']:g} mm/s, ×{b.iloc[0]['ratio']:.2f})")
+    out += _split_findings(cells)
     for f, unit, scale in (("lag_s", "s", 1.0), ("osc_amp_m", "mm", 1000.0)):
         a, b = f"pred_{f}", f"meas_{f}"
         if a in cells and cells[[a, b]].notna().all(axis=1).sum() >= 4:
             pr, me = cells[a].median(), cells[b].median()
             if me > 0 and abs(math.log(max(pr, 1e-12) / me)) > math.log(1.3):
                 out.append(f"median {f}: model {pr * scale:.3g} {unit}, measured {me * scale:.3g} {unit}")
+    return out
+
+
+def _split_findings(cells: pd.DataFrame) -> list[str]:
+    """Per pitch, a sentence when measurement and model put their error on different task axes
+    (median RMS along task x over along task y on opposite sides of 1, ×1.5 apart): either
+    a mechanism acts in the wrong direction or the two frames are not the same."""
+    need = ["meas_err_axis_rms_m", "meas_err_across_rms_m", "pred_err_axis_rms_m", "pred_err_across_rms_m"]
+    if not set(need) <= set(cells.columns):
+        return []
+    out = []
+    for p, g in cells.groupby("pitch_deg"):
+        g = g.dropna(subset=need)
+        if len(g) < 3:
+            continue
+        rm = float(np.median(g[need[0]] / g[need[1]]))
+        rp = float(np.median(g[need[2]] / g[need[3]]))
+        if (rm > 1) != (rp > 1) and abs(math.log(rm / rp)) > math.log(1.5):
+            out.append(f"at pitch {p:g}° the measured error lies more along task {'x' if rm > 1 else 'y'} "
+                       f"(x/y RMS ×{rm:.2f}), the model's more along task {'x' if rp > 1 else 'y'} (×{rp:.2f}): "
+                       "a mechanism acts in the wrong direction, or the measured task frame is turned")
     return out
 
 

@@ -150,3 +150,17 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, giraf_run):
     assert not (tmp_path / "o.json").exists()
     res = runner.invoke(app, ["compare-grid", str(giraf_run), "--reps", "0"])
     assert res.exit_code == 2 and "--reps" in res.output
+
+
+def test_split_finding_names_errors_on_different_task_axes():
+    from longreach.analysis.gridcompare import _split_findings
+
+    rows = []
+    for p, (mx, my, px, py) in ((0.0, (1.0, 2.0, 1.0, 2.1)), (90.0, (3.0, 1.0, 1.0, 2.0))):
+        for L in (0.6, 1.2, 1.8):
+            rows.append({"pitch_deg": p, "length_m": L, "speed_mm_s": 50.0, "meas_err_axis_rms_m": mx * L,
+                         "meas_err_across_rms_m": my * L, "pred_err_axis_rms_m": px * L,
+                         "pred_err_across_rms_m": py * L})
+    out = _split_findings(pd.DataFrame(rows))
+    assert len(out) == 1 and out[0].startswith("at pitch 90° the measured error lies more along task x (x/y RMS ×3.00)")
+    assert "the model's more along task y (×0.50)" in out[0]

@@ -110,6 +110,10 @@ _builtin("blossoming", "Slack between spool and boom (Duhem hysteresis dσ = β�
          {"beta": ("1", 0.5, 0.0, 0.95, 0.2, 0.7, "blossom_beta"),
           "slack_m": ("m", 0.11, 0.005, 0.5, 0.05, 0.2, "blossom_slack_m"),
           "lag_s": ("s", 0.1, 1e-4, 2.0, 0.01, 1.0, "blossom_tau_s")}, off={"beta": 0.0})
+_builtin("blossoming_length", "The share of the spool's motion that goes into slack changes with the deployed "
+         "length: β·(L/0.9 m)^n (0.9 m: the blossoming logs' boom; the guide's friction the spool pushes against "
+         "grows with the boom's root load).",
+         {"exponent": ("1", 0.0, -2.0, 3.0, -1.0, 2.0, "blossom_length_exp")}, off={"exponent": 0.0})
 _builtin("camera_latency", "Time from the camera's exposure to the pose reaching the controller.",
          {"latency_s": ("s", 0.07, 0.0, 0.25, 0.02, 0.2, "camera_latency_s")}, off={"latency_s": 0.0})
 _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (the motor drives' current "

@@ -43,7 +43,7 @@ BLOCK_S = 10.0  # noise is drawn per trial in blocks of this much plant time
 @_jit
 def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                w2_L0, w2_dL, w2_tab, zeta_L, zeta_v, particip, destab_k, destab_z, g,
-               play, preload, comp, zeta_s, rho, mass, zexp,
+               play, preload, comp, zeta_s, rho, mass, zexp, bexp,
                vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, sample_slot, out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
@@ -77,11 +77,17 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                     po[b] = gap if o > gap else (-gap if o < -gap else o)
                 qm[b, j] += step
                 vm[b, j] = v_new
-            # blossoming: part of the spool's motion goes into (or out of) slack
+            # blossoming: part of the spool's motion goes into (or out of) slack; its share
+            # scales with the deployed length as (L/0.9 m)^bexp (0.9 m: the logs' boom)
+            be = beta
+            if bexp != 0.0:
+                be = beta * ((r[b] if r[b] > 0.05 else 0.05) / 0.9) ** bexp
+                if be > 0.95:
+                    be = 0.95
             if ds > 0.0:
-                dsig = beta * ds * (1.0 - sig[b] / slack)
+                dsig = be * ds * (1.0 - sig[b] / slack)
             else:
-                dsig = beta * ds * (1.0 + sig[b] / slack)
+                dsig = be * ds * (1.0 + sig[b] / slack)
             sig[b] += dsig
             u[b] += ds - dsig
             r[b] += (1.0 - math.exp(-h / tau_b)) * (u[b] - r[b])
@@ -349,6 +355,7 @@ class Plant:
                    self._zeta[0], self._zeta[1], p.participation, p.destab_stiffness, p.destab_damping,
                    self.truth.static.g, p.pitch_play_rad, p.play_preload, p.shoulder_compliance_rad_Nm,
                    p.shoulder_zeta, self.truth.static.rho, self.truth.static.end_mass, p.zeta_length_exp,
+                   p.blossom_length_exp,
                    self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
                    self.r, self.z, self.zd, self.po, self.eps, self.epsd, slots, out)
         self.step_count += self.nsub

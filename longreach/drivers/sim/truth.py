@@ -41,6 +41,7 @@ class PlantParams:
     blossom_slack_m: float = 0.11
     blossom_tau_s: float = 0.1
     blossom_slack0: float = 1.0
+    blossom_length_exp: float = 0.0
     wheel_resolution_m: float = 1e-4
     wheel_velocity_tau_s: float = 0.03
     camera_rate_hz: float = 30.0

@@ -16,7 +16,8 @@ from longreach.errors import ConfigError
 
 def test_every_builtin_effect_is_documented_with_units_bounds_and_plausibility():
     assert {"base_disturbance", "vertical_destabilisation", "blossoming", "camera_latency", "servo_lag",
-            "shoulder_spring", "shoulder_backlash", "damping_length", "tracking_excitation"} <= set(dynamics.BUILTIN)
+            "shoulder_spring", "shoulder_backlash", "damping_length", "tracking_excitation",
+            "blossoming_length"} <= set(dynamics.BUILTIN)
     plant = PlantParams()
     for name in dynamics.BUILTIN:
         eff = dynamics.get(name)
@@ -95,6 +96,8 @@ def test_lockstep_batch_is_bit_identical_with_every_effect_on(tmp_path):
         exponent = 0.7
         [plant.effects.tracking_excitation]
         speed_gain_s_m = 20.0
+        [plant.effects.blossoming_length]
+        exponent = 1.5
         [plant.effects.motor_ripple]
         a_m_s2 = 0.3
     """))
