@@ -247,6 +247,44 @@ def adequacy(cells: pd.DataFrame) -> dict:
     return {"adequate": adequate, "log_ratio_rms": rms, "noise_log_rms": noise_rms, "statement": text}
 
 
+def _coarse_scan(fun, x0, params, scan, scan_passes, scan_keys):
+    """One coordinate pass per ``scan_passes`` over ``scan`` points of each (named) parameter
+    on [0, 1]: a simulated lap responds to a mode's frequency with interference between
+    corners, so the objective has local minima; this picks the basin."""
+    x0 = x0.copy()
+    for _ in range(max(0, int(scan_passes))):
+        for i in range(len(x0)):
+            if scan_keys is not None and params[i] not in scan_keys:
+                continue  # only the named parameters get the coarse pass (the rest start near their fit)
+            best = (float(fun(x0) @ fun(x0)), x0[i])
+            for g in np.linspace(0.0, 1.0, int(scan)):
+                xi = x0.copy()
+                xi[i] = g
+                c = float(fun(xi) @ fun(xi))
+                if c < best[0]:
+                    best = (c, g)
+            x0[i] = best[1]
+    return x0
+
+
+def _intervals(J, rss, n, params, vals, lo, hi):
+    """95 % intervals from the local sensitivity, cov = s²·(JᵀJ)⁻¹ (J: d residual / d value),
+    clipped to the bounds; a parameter whose interval spans its bounds is named."""
+    k = len(params)
+    warnings, ci = [], {}
+    try:
+        cov = np.linalg.pinv(J.T @ J) * rss / max(n - k, 1)
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        sd = np.full(k, np.inf)
+    for i, key in enumerate(params):
+        a, b = vals[key] - 1.96 * sd[i], vals[key] + 1.96 * sd[i]
+        ci[key] = (max(a, lo[i]), min(b, hi[i]))
+        if not np.isfinite(sd[i]) or (a <= lo[i] and b >= hi[i]):
+            warnings.append(f"{key}: not constrained by these data (its 95 % interval spans its bounds)")
+    return ci, warnings
+
+
 def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0, spec=None,
               max_evals: int = 60, feature_weight: float = FEATURE_WEIGHT, fixed: dict | None = None,
               scan: int = 5, scan_passes: int = 1, scan_keys=None) -> PlantFit:
@@ -295,21 +333,7 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
             J[:, i] = (fun(xi) - f0) / h
         return J
 
-    # a simulated lap responds to a mode's frequency with interference between corners: the
-    # objective has local minima, so one coordinate pass over a coarse grid picks the basin
-    x0 = x0.copy()
-    for _ in range(max(0, int(scan_passes))):
-        for i in range(len(x0)):
-            if scan_keys is not None and params[i] not in scan_keys:
-                continue  # only the named parameters get the coarse pass (the rest start near their fit)
-            best = (float(fun(x0) @ fun(x0)), x0[i])
-            for g in np.linspace(0.0, 1.0, int(scan)):
-                xi = x0.copy()
-                xi[i] = g
-                c = float(fun(xi) @ fun(xi))
-                if c < best[0]:
-                    best = (c, g)
-            x0[i] = best[1]
+    x0 = _coarse_scan(fun, x0, params, scan, scan_passes, scan_keys)
     res = least_squares(fun, x0, jac=jac, bounds=(0.0, 1.0), method="dogbox", max_nfev=max_evals, x_scale=1.0,
                         xtol=1e-3, ftol=1e-3)
     x = res.x
@@ -317,20 +341,8 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     r, m = cache[tuple(np.round(x, 12))]
     n, k = len(r), len(params)
     rss = float(r @ r)
-    J = res.jac * (hi - lo)[None, :] ** -1  # d r / d value
-    warnings = []
-    ci = {}
-    try:
-        cov = np.linalg.pinv(J.T @ J) * rss / max(n - k, 1)
-        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-    except np.linalg.LinAlgError:
-        sd = np.full(k, np.inf)
     vals = values_of(x)
-    for i, key in enumerate(params):
-        a, b = vals[key] - 1.96 * sd[i], vals[key] + 1.96 * sd[i]
-        ci[key] = (max(a, lo[i]), min(b, hi[i]))
-        if not np.isfinite(sd[i]) or (a <= lo[i] and b >= hi[i]):
-            warnings.append(f"{key}: not constrained by these data (its 95 % interval spans its bounds)")
+    ci, warnings = _intervals(res.jac * (hi - lo)[None, :] ** -1, rss, n, params, vals, lo, hi)
     warnings += plausibility_warnings(vals)
     fitted = with_values(truth, vals)
     cells = _cells(m)

@@ -41,6 +41,60 @@ BLOCK_S = 10.0  # noise is drawn per trial in blocks of this much plant time
 
 
 @_jit
+def _slack_step(ds, sig, r, beta, bexp, slack):
+    """Blossoming: the part of the spool's increment ds that goes into (or out of) slack; its
+    share scales with the deployed length as (L/0.9 m)^bexp (0.9 m: the logs' boom)."""
+    be = beta
+    if bexp != 0.0:
+        be = beta * ((r if r > 0.05 else 0.05) / 0.9) ** bexp
+        if be > 0.95:
+            be = 0.95
+    if ds > 0.0:
+        return be * ds * (1.0 - sig / slack)
+    return be * ds * (1.0 + sig / slack)
+
+
+@_jit
+def _shoulder_step(eps, epsd, r, acc_p, s_p, comp, zeta_s, rho, mass, g, h):
+    """Compliant shoulder: the boom (inertia about the pitch axis) on a torsional spring, driven
+    by the motor's acceleration; toward vertical gravity's torque about the pitch axis turns
+    against the spring (an inverted pendulum: g·(ρL²/2 + ML)·sinθ2 per radian). Semi-implicit
+    Euler while ω h ≪ 1, the quasi-static deflection when the spring is too stiff to ring."""
+    Ls = r if r > 0.05 else 0.05
+    inertia = rho * Ls * Ls * Ls / 3.0 + mass * Ls * Ls
+    kg = g * (0.5 * rho * Ls * Ls + mass * Ls) * s_p
+    ws2 = (1.0 / comp - kg) / inertia
+    if ws2 < 1e-6:
+        ws2 = 1e-6  # past the buckling point the spring barely holds: the slowest mode kept
+    if ws2 * h * h > 0.04:
+        return -acc_p / ws2, 0.0
+    epsd = epsd + h * (-ws2 * eps - 2.0 * zeta_s * math.sqrt(ws2) * epsd - acc_p)
+    return eps + h * epsd, epsd
+
+
+@_jit
+def _mode_step(z, zd, delta_s, w2e, sig_d, f, h):
+    """One step h of the bending mode e'' + 2σe' + ω_e²e = f about the static deflection:
+    exact while under-damped (stiff or soft, no numerical damping), else semi-implicit Euler
+    (over-damped or unstable past vertical)."""
+    wd2 = w2e - sig_d * sig_d
+    if wd2 > 1e-9:
+        wd = math.sqrt(wd2)
+        ep = f / w2e
+        e0 = z - delta_s - ep
+        v0 = zd
+        ex = math.exp(-sig_d * h)
+        c, sn = math.cos(wd * h), math.sin(wd * h)
+        bcoef = (v0 + sig_d * e0) / wd
+        e1 = ex * (e0 * c + bcoef * sn)
+        zd_new = ex * ((-sig_d) * (e0 * c + bcoef * sn) + (-e0 * wd * sn + bcoef * wd * c))
+        return delta_s + ep + e1, zd_new
+    zdd = -2.0 * sig_d * zd - w2e * (z - delta_s) + f
+    zd_new = zd + h * zdd
+    return z + h * zd_new, zd_new
+
+
+@_jit
 def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                w2_L0, w2_dL, w2_tab, zeta_L, zeta_v, particip, destab_k, destab_z, g,
                play, preload, comp, zeta_s, rho, mass, zexp, bexp,
@@ -77,17 +131,7 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                     po[b] = gap if o > gap else (-gap if o < -gap else o)
                 qm[b, j] += step
                 vm[b, j] = v_new
-            # blossoming: part of the spool's motion goes into (or out of) slack; its share
-            # scales with the deployed length as (L/0.9 m)^bexp (0.9 m: the logs' boom)
-            be = beta
-            if bexp != 0.0:
-                be = beta * ((r[b] if r[b] > 0.05 else 0.05) / 0.9) ** bexp
-                if be > 0.95:
-                    be = 0.95
-            if ds > 0.0:
-                dsig = be * ds * (1.0 - sig[b] / slack)
-            else:
-                dsig = be * ds * (1.0 + sig[b] / slack)
+            dsig = _slack_step(ds, sig[b], r[b], beta, bexp, slack)
             sig[b] += dsig
             u[b] += ds - dsig
             r[b] += (1.0 - math.exp(-h / tau_b)) * (u[b] - r[b])
@@ -107,47 +151,14 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
             if zexp != 0.0:
                 zeta *= (L if L > 0.05 else 0.05) ** (-zexp)
             if comp > 0.0:
-                # compliant shoulder: the boom (inertia about the pitch axis) on a torsional
-                # spring, driven by the motor's acceleration; semi-implicit Euler while ω h ≪ 1,
-                # the quasi-static deflection when the spring is too stiff to ring at this step
-                Ls = r[b] if r[b] > 0.05 else 0.05
-                inertia = rho * Ls * Ls * Ls / 3.0 + mass * Ls * Ls
-                # toward vertical gravity's torque about the pitch axis turns against the spring
-                # (an inverted pendulum: g·(ρL²/2 + ML)·sinθ2 per radian), softening the mode
-                kg = g * (0.5 * rho * Ls * Ls + mass * Ls) * s_p
-                ws2 = (1.0 / comp - kg) / inertia
-                if ws2 < 1e-6:
-                    ws2 = 1e-6  # past the buckling point the spring barely holds: the slowest mode kept
-                if ws2 * h * h > 0.04:
-                    eps[b] = -acc_p / ws2
-                    epsd[b] = 0.0
-                else:
-                    epsd[b] += h * (-ws2 * eps[b] - 2.0 * zeta_s * math.sqrt(ws2) * epsd[b] - acc_p)
-                    eps[b] += h * epsd[b]
+                eps[b], epsd[b] = _shoulder_step(eps[b], epsd[b], r[b], acc_p, s_p, comp, zeta_s, rho, mass, g, h)
             sp = s_p if s_p > 0.0 else 0.0
             arm = r[b] if r[b] > 0.05 else 0.05
             w2e = w2 - destab_k * g * s_p / arm
             ze = zeta * (1.0 - destab_z * sp)
             sig_d = ze * math.sqrt(w2)
             f = particip * r[b] * acc_p + dist[b]
-            wd2 = w2e - sig_d * sig_d
-            if wd2 > 1e-9:
-                # exact step of e'' + 2σe' + ω_e²e = f over h (stiff or soft, no numerical damping)
-                wd = math.sqrt(wd2)
-                ep = f / w2e
-                e0 = z[b] - delta_s[b] - ep
-                v0 = zd[b]
-                ex = math.exp(-sig_d * h)
-                c, sn = math.cos(wd * h), math.sin(wd * h)
-                bcoef = (v0 + sig_d * e0) / wd
-                e1 = ex * (e0 * c + bcoef * sn)
-                zd[b] = ex * ((-sig_d) * (e0 * c + bcoef * sn) + (-e0 * wd * sn + bcoef * wd * c))
-                z[b] = delta_s[b] + ep + e1
-            else:
-                # over-damped or unstable (past vertical): semi-implicit Euler
-                zdd = -2.0 * sig_d * zd[b] - w2e * (z[b] - delta_s[b]) + f
-                zd[b] += h * zdd
-                z[b] += h * zd[b]
+            z[b], zd[b] = _mode_step(z[b], zd[b], delta_s[b], w2e, sig_d, f, h)
             slot = sample_slot[k]
             if slot >= 0:
                 for j in range(n):
