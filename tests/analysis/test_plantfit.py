@@ -40,6 +40,7 @@ def test_fit_plant_recovers_a_hidden_shoulder_spring(hidden_target):
     assert lo < c < hi and hi - lo < HIDDEN_C   # a finite interval: the data constrain it
     # the twin's task error falls to within the run-to-run spread of the measurement
     assert fit.summary()["log_ratio_rms"] < 0.15
+    assert fit.summary()["adequacy"]["adequate"], fit.summary()["adequacy"]   # the right model: no alarm
     before = predict(hidden_target, load_truth(None), repetitions=2, seed=0)   # the twin without the spring
     assert np.sqrt(np.mean(before["log_ratio"] ** 2)) > 1.5 * fit.summary()["log_ratio_rms"]
     assert before.loc[before["length_m"] == 1.8, "ratio"].max() < 0.8   # it under-predicts the long boom

@@ -1,44 +1,17 @@
-"""Hidden dynamic effects at the level of the task-error grid (reduced grid, few seeds).
+"""Hidden dynamic effects at the level of the task-error grid (reduced grid, one seed).
 
-A truth with a planted effect generates the "measured" trials (its own noise seed); fit-plant's
-stepwise selection must name the planted effect and recover its parameter inside its 95 %
-interval, with a verdict of "adequate". A planted mechanism that is NOT in the registry (a
-rattling wrist bracket at a fixed frequency) must not end in a confident answer: the fit says
-the model is still inadequate."""
+A planted mechanism that is NOT in the registry (a rattling wrist bracket at a fixed
+frequency) must not end in a confident answer: the fit says the model is still inadequate.
+(The recovery of a planted registry effect inside its interval is test_plantfit.py's.)"""
 
 import textwrap
 
 import pandas as pd
-import pytest
 
 from longreach.analysis.gridcompare import simulate_conditions
-from longreach.analysis.plantfit import Target, fit_plant, select_effects, with_values
+from longreach.analysis.plantfit import Target, fit_plant
 from longreach.drivers.sim import dynamics
 from longreach.drivers.sim.truth import load_truth
-
-# short and long booms: the spring acts only on the long one, the disturbance level on both,
-# so the two are not confounded (with long booms alone the level absorbs the spring)
-COND = pd.DataFrame([(0.0, 0.6, 80.0), (0.0, 1.2, 80.0), (0.0, 1.8, 50.0), (0.0, 1.8, 80.0)],
-                    columns=["pitch_deg", "length_m", "speed_mm_s"])
-CANDIDATES = {"shoulder_spring": ("shoulder_spring.compliance_rad_Nm",),
-              "camera_latency": ("camera_latency.latency_s",)}
-
-
-@pytest.mark.parametrize("seed", [7])
-def test_selection_names_a_planted_shoulder_spring_and_recovers_it(seed):
-    planted = 0.01
-    hidden = with_values(load_truth(None), {"shoulder_spring.compliance_rad_Nm": planted})
-    target = Target.from_data(simulate_conditions(hidden, COND, repetitions=2, seed=seed))
-    fit = select_effects(target, None, ["base_disturbance.level_m_s2"], CANDIDATES, repetitions=2, seed=0,
-                         max_evals=2, max_steps=1, scan=4)
-    step = fit.steps[1]
-    assert step["added"] == "shoulder_spring", step
-    assert step["candidates"]["shoulder_spring"] < step["candidates"]["camera_latency"] - 2
-    lo, hi = fit.ci95["shoulder_spring.compliance_rad_Nm"]
-    assert lo <= planted <= hi and hi - lo < 2 * planted
-    verdict = fit.summary()["adequacy"]
-    assert verdict["adequate"], verdict["statement"]
-
 
 RATTLE = textwrap.dedent('''
     import numpy as np
