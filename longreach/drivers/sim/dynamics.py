@@ -96,6 +96,10 @@ _builtin("base_disturbance", "Torque ripple of the base joints: white tip accele
          "growing toward vertical by (1 + vertical_gain·sinθ2).",
          {"level_m_s2": ("m/s^2", 0.35, 0.0, 1.5, 0.01, 1.0, "disturbance_m_s2"),
           "vertical_gain": ("1", 1.0, 0.0, 4.0, 0.0, 3.0, "disturbance_vertical_gain")}, off={"level_m_s2": 0.0})
+_builtin("tracking_excitation", "Ripple of the moving drives: the base disturbance grows with the tip speed the "
+         "pitch and spool motors make, ×(1 + gain·v_tip) (excitation by tracking, not white noise alone).",
+         {"speed_gain_s_m": ("s/m", 0.0, 0.0, 100.0, 0.0, 60.0, "disturbance_speed_gain")},
+         off={"speed_gain_s_m": 0.0})
 _builtin("vertical_destabilisation", "Toward vertical gravity stops restoring the mode (inverted pendulum "
          "k·g·sinθ2/d3 off ω²) and the unloaded gear trains lose damping (ζ·(1 − c·sinθ2)).",
          {"stiffness_k": ("1", 3.0, 0.0, 12.0, 0.5, 6.0, "destab_stiffness"),
@@ -106,6 +110,10 @@ _builtin("blossoming", "Slack between spool and boom (Duhem hysteresis dσ = β�
          {"beta": ("1", 0.5, 0.0, 0.95, 0.2, 0.7, "blossom_beta"),
           "slack_m": ("m", 0.11, 0.005, 0.5, 0.05, 0.2, "blossom_slack_m"),
           "lag_s": ("s", 0.1, 1e-4, 2.0, 0.01, 1.0, "blossom_tau_s")}, off={"beta": 0.0})
+_builtin("blossoming_length", "The share of the spool's motion that goes into slack changes with the deployed "
+         "length: β·(L/0.9 m)^n (0.9 m: the blossoming logs' boom; the guide's friction the spool pushes against "
+         "grows with the boom's root load).",
+         {"exponent": ("1", 0.0, -2.0, 3.0, -1.0, 2.0, "blossom_length_exp")}, off={"exponent": 0.0})
 _builtin("camera_latency", "Time from the camera's exposure to the pose reaching the controller.",
          {"latency_s": ("s", 0.07, 0.0, 0.25, 0.02, 0.2, "camera_latency_s")}, off={"latency_s": 0.0})
 _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (the motor drives' current "
@@ -114,7 +122,8 @@ _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (t
           "boom_s": ("s", 0.04, 0.0, 0.5, 0.005, 0.2, "servo_tau_s[2]")})
 # Mechanisms the paper's discussion and the data point to (absent by default).
 _builtin("shoulder_spring", "Compliant shoulder: the boom rotates on a torsional spring about the pitch axis, "
-         "a mode of ω² = 1/(C·(ρL³/3 + ML²)) the motor's acceleration excites; the tip moves L·ε.",
+         "a mode of ω² = (1/C − g(ρL²/2 + ML)sinθ2)/(ρL³/3 + ML²) (gravity softens it toward vertical) "
+         "the motor's acceleration excites; the tip moves L·ε.",
          {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.03, 0.0, 0.02, "shoulder_compliance_rad_Nm"),
           "zeta": ("1", 0.1, 0.005, 1.0, 0.01, 0.5, "shoulder_zeta")}, off={"compliance_rad_Nm": 0.0})
 _builtin("shoulder_backlash", "Play in the pitch gear train: the boom stays put while the motor crosses the "
