@@ -11,10 +11,9 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
 import pandas as pd
 
-from ..errors import DataError, FitError
+from ..errors import FitError
 from .residuals import residual_table
 
 CONDITIONS = ["length_m", "load_n", "pitch_deg"]
@@ -45,13 +44,7 @@ def calibration_summary(result, data, noise_m: float | None = None) -> dict:
 
 def frequency_adequacy_of(meas, diag) -> dict:
     """Frequency data: does the selected f(L) model explain them to their noise? ({} for other kinds)"""
-    from ..calibration.vibration import frequency_adequacy
-
-    if meas.kind != "vibration":
-        return {}
-    fr = meas.frame
-    ci = [fr[c].to_numpy(float) if c in fr else None for c in ("f_ci95_lo_hz", "f_ci95_hi_hz")]
-    return frequency_adequacy(meas.length_m, meas.measured, diag.final.predicted, diag.final.k, *ci)
+    return diag.frequency_adequacy()
 
 
 def fit_vibration_records(records: Sequence[str | os.PathLike], model, *, length_m: float | None = None,
@@ -94,44 +87,10 @@ def fit_vibration_records(records: Sequence[str | os.PathLike], model, *, length
 
 def stored_references(run: Path, trials: pd.DataFrame, samples: pd.DataFrame) -> tuple[pd.DataFrame, dict]:
     """The reference path of every trial of a RUN: the stored ones (references/), else the runner's
-    commanded positions in the samples (``cli.evaluate._run_references`` without --reference/--square-m)."""
-    from ..experiments import trials as trials_io
+    commanded positions in the samples (``experiments.paths.run_references`` with no goal file)."""
+    from ..experiments.paths import run_references
 
-    trials = trials.copy()
-    refs = {}
-    stored = set(trials_io.list_references(run))
-    missing = trials["reference_id"].astype(str) == ""
-    for rid in trials.loc[~missing, "reference_id"].unique():
-        if rid not in stored:
-            raise DataError(f"{run}: trials name reference '{rid}' but {run}/references/{rid}.parquet is missing")
-        refs[rid] = trials_io.read_reference(run, rid)
-    if missing.any():
-        cols = list(trials_io.REFERENCE_COLUMNS)
-        if not all(c in samples.columns for c in cols):
-            raise DataError(f"{run}: {int(missing.sum())} trial(s) have no reference path (no reference_id, no "
-                            "x_ref_m/y_ref_m/z_ref_m columns); give reference= (a goal file)")
-        keys = trials.loc[missing, ["pitch_deg", "length_m", "speed_mm_s"]].drop_duplicates()
-        for k in keys.itertuples(index=False):
-            rows = missing & (trials["pitch_deg"] == k.pitch_deg) & (trials["length_m"] == k.length_m) & \
-                (trials["speed_mm_s"] == k.speed_mm_s)
-            first = trials.loc[rows, "trial_id"].iloc[0]
-            pts = samples.loc[samples["trial_id"] == first, cols].to_numpy(float)
-            rid = f"samples_ref_{first}"
-            refs[rid] = _resample_path(pts[np.isfinite(pts).all(axis=1)])
-            trials.loc[rows, "reference_id"] = rid
-    return trials, refs
-
-
-def _resample_path(pts: np.ndarray, n: int = 200) -> np.ndarray:
-    """Goal points from a runner's commanded positions: n points evenly along the path."""
-    if len(pts) < 3:
-        raise DataError("a trial's reference columns hold fewer than 3 finite points")
-    pts = pts[np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]]
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
-    if s[-1] <= 0:
-        raise DataError("a trial's reference columns do not move (a single point is not a path)")
-    q = np.linspace(0, s[-1], n, endpoint=False)
-    return np.stack([np.interp(q, s, pts[:, i]) for i in range(3)], axis=1)
+    return run_references(run, trials, samples)
 
 
 def tube_summary(run, report, metric: str, align: str, out=None) -> dict:

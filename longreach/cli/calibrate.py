@@ -7,7 +7,6 @@ from typing import List, Optional
 
 import typer
 
-from ..errors import ConfigError
 from . import checks
 from .app import command, console, emit_json
 from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt, static_model
@@ -17,25 +16,9 @@ CONDITIONS = ["length_m", "load_n", "pitch_deg"]
 
 def fit_summary(result, data, noise_m: float | None = None) -> dict:
     """The JSON body shared by calibrate-ei and friends (SPEC §5 keys), with the fit's adequacy."""
-    from ..analysis.adequacy import assess_deflection_fit
-    from ..analysis.residuals import residual_table
+    from ..analysis.summaries import calibration_summary
 
-    base = result.param("gravity_bending.EI")
-    table = residual_table(data.frame, result.residuals[: len(data)], CONDITIONS)
-    adequacy = assess_deflection_fit(data, result, noise_m).to_dict()
-    return {
-        "adequate": adequacy["adequate"], "noise_m": adequacy["noise_m"], "noise_source": adequacy["noise_source"],
-        "lack_of_fit": adequacy["lack_of_fit"], "adequacy": adequacy,
-        "EI_Nm2": base.value,
-        "EI_ci95_Nm2": list(base.ci95),
-        "rms_m": result.rms,
-        "n": result.n,
-        "bic": result.bic,
-        "effects": result.model.describe(),
-        "params": {p.key: p.as_dict() for p in result.params},
-        "by_condition": table.to_dict(orient="records"),
-        "warnings": result.warnings,
-    }
+    return calibration_summary(result, data, noise_m)
 
 
 def print_fit(summary: dict, title: str) -> None:

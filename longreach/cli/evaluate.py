@@ -335,25 +335,9 @@ def _suspect_text(emap: ErrorMap, verb: str) -> str:
 
 
 def _pick_warnings(emap: ErrorMap, picks: list) -> list[str]:
-    from ..experiments.error_map import OutOfGrid
+    from ..analysis.summaries import speed_warnings
 
-    warnings = [_suspect_text(emap, "built on")] if emap.suspect else []
-    outside = []
-    for p in picks:
-        try:
-            emap.check_in_grid(p.pitch_deg, p.length_m, emap.speed_mm_s.min())
-        except OutOfGrid:
-            outside.append(p)
-    if outside:
-        p = outside[0]
-        warnings.append(f"{len(outside)} configuration(s) lie outside the measured grid (e.g. pitch {p.pitch_deg:g}°, "
-                        f"length {p.length_m:g} m): their e and s* are extrapolated, not measured")
-    fast = [p for p in picks if p.limited_by == "grid"]
-    if fast:
-        warnings.append(f"s* = {emap.speed_mm_s.max():g} mm/s is the fastest measured speed at "
-                        f"{len(fast)} configuration(s): e stays below ē there, but the map does not say whether a "
-                        "faster speed is safe (it is not extrapolated in speed)")
-    return warnings
+    return speed_warnings(emap, picks)
 
 
 @command("pick-speed")
