@@ -82,6 +82,7 @@ def start_emulators(drv) -> None:
         drv.emulators["mocap"] = fake
         drv.mocap_client_factory = lambda _cfg: fake
 
+
 def stop_emulators(drv) -> None:
     """Stop every emulator of driver ``drv`` (whatever of them started)."""
     for name, emu in list(drv.emulators.items()):
