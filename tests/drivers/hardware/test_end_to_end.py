@@ -148,7 +148,9 @@ def test_run_grid_backend_hardware_runs_the_trials_with_live_mocap(robot, tmp_pa
         # and the reference at each sample's t_s is where the tip was (a clock off by 0.25 s is 20 mm)
         track = np.linalg.norm(s[["x_m", "y_m", "z_m"]].to_numpy() - s[["x_ref_m", "y_ref_m", "z_ref_m"]].to_numpy(),
                                axis=1)
-        assert np.percentile(track, 95) < 10e-3, (tid, np.percentile(track, 95))
+        # (the message says whether the stream or the loop stalled: the longest gap between samples)
+        assert np.percentile(track, 95) < 10e-3, (tid, np.percentile(track, 95), "longest sample gap s",
+                                                  float(np.diff(t).max()), "worst at t_s", float(t[np.argmax(track)]))
 
 
 def test_unknown_options_are_refused_before_anything_runs(tmp_path):
