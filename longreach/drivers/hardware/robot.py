@@ -27,11 +27,9 @@ NatNet stream that see the emulated robot through its kinematics), handed in as
 ``devices=`` — this module never imports them: ``driver.emulators`` holds them for fault
 injection. ``prepare_trial(task_frame=…)`` places the emulated tag board where the
 trial expects it (a real robot's board is where the operator put it).
-``emulate_camera = "project"`` (default) hands the detector the tag corners projected
-through the pinhole model (the same pose chain: IPPE, board fusion, filter, at a
-fraction of the CPU); ``"render"`` draws the tags and runs the real detector on the
-images (~70 ms a frame on one core: on a loaded 2-core machine it starves the 100 Hz
-loop and the NatNet thread).
+``emulate_camera = "project"`` (default) hands the detector the projected tag corners (the
+same pose chain at a fraction of the CPU); ``"render"`` draws the tags and runs the real
+detector (~70 ms a frame: on a loaded 2-core machine it starves the 100 Hz loop).
 
 Options (``open_robot("hardware", robot, **options)``, ``run-grid --option``):
 ``HardwareRobot.option_names()``; any other is a ``ConfigError``. ``mocap_frame =
@@ -42,8 +40,8 @@ robot's loop runs above its neighbours, and the emulators stand in for devices w
 CPUs of their own).
 
 By job: this module enables, commands and stops the devices; ``readings.py`` reads them
-(``DeviceReadings``, the reading half of the driver); ``emulated.py`` starts and stops the
-emulators and the emulated world.
+(``DeviceReadings``, the reading half of the driver); ``drivers/emulated.py`` starts and
+stops the emulators and the emulated world.
 """
 
 from __future__ import annotations
