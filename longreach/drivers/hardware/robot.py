@@ -32,9 +32,8 @@ same pose chain at a fraction of the CPU); ``"render"`` draws the tags and runs 
 detector (~70 ms a frame: on a loaded 2-core machine it starves the 100 Hz loop).
 
 Options (``open_robot("hardware", robot, **options)``, ``run-grid --option``):
-``HardwareRobot.option_names()``; any other is a ``ConfigError``. ``mocap_frame =
-"base"`` reports the gripper in the robot base frame (``measure-poses``) instead of
-the task frame. ``priority = "rr"`` (default; ``"nice"``, ``"normal"``): while enabled,
+``HardwareRobot.option_names()``, any other a ``ConfigError``. ``mocap_frame = "base"``:
+the gripper in the robot base frame (``measure-poses``), not the task frame. ``priority = "rr"`` (default; ``"nice"``, ``"normal"``): while enabled,
 the enabling thread and every device thread run in ``SCHED_RR`` (``priority.py``: a real
 robot's loop runs above its neighbours, and the emulators stand in for devices with
 CPUs of their own).
