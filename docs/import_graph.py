@@ -25,7 +25,7 @@ LAYERS = ["kinematics", "physics", "calibration", "drivers", "control", "experim
 # importable from every layer: errors, files and tables, the robot description, figure style, lazy exports
 FOUNDATION = ["errors", "io", "robot", "robot_defaults", "resources", "plotting", "_lazy", "__init__"]
 # above every layer: the demo script and `python -m longreach`
-TOP = ["demo", "__main__", "api", "results", "results_runs", "reports", "modelbuild"]  # the Python API beside the CLI
+TOP = ["demo", "__main__", "api", "results", "results_runs"]  # the Python API beside the CLI
 
 
 def module_name(path: Path) -> str:
@@ -62,9 +62,15 @@ def _exists(mod: str) -> bool:
     return p.with_suffix(".py").exists() or (p / "__init__.py").exists()
 
 
+# top-level modules that belong to a layer: the plain-text reports and the model builder
+# are analysis (the CLI prints through them; the Python API returns them)
+ALIASES = {"reports": "analysis", "modelbuild": "analysis"}
+
+
 def layer_of(mod: str) -> str:
     parts = mod.split(".")
-    return parts[1] if len(parts) > 1 else "__init__"
+    layer = parts[1] if len(parts) > 1 else "__init__"
+    return ALIASES.get(layer, layer)
 
 
 def module_edges() -> set[tuple[str, str]]:

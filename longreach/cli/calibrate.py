@@ -22,29 +22,9 @@ def fit_summary(result, data, noise_m: float | None = None) -> dict:
 
 
 def print_fit(summary: dict, title: str) -> None:
-    from rich.table import Table
+    from ..reports.fits import calibration_text
 
-    t = Table(title=title)
-    for col in ("parameter", "value", "95% CI", "unit"):
-        t.add_column(col)
-    for key, p in summary["params"].items():
-        t.add_row(key, f"{p['value']:.6g}", f"[{p['ci95'][0]:.4g}, {p['ci95'][1]:.4g}]", p["unit"])
-    console.print(t)
-    console.print(f"RMS residual {summary['rms_m'] * 1e3:.3f} mm over {summary['n']} measurements")
-    rows = summary["by_condition"]
-    if rows:
-        t = Table(title="where the model fails (RMS by condition, worst first)")
-        for col in ("variable", "level", "n", "mean [mm]", "RMS [mm]"):
-            t.add_column(col)
-        for r in rows[:12]:
-            t.add_row(r["variable"], f"{r['level']:.4g}", str(r["n"]), f"{r['mean'] * 1e3:+.2f}", f"{r['rms'] * 1e3:.2f}")
-        console.print(t)
-    for w in summary["warnings"]:
-        console.print(f"[yellow]warning:[/yellow] {w}")
-    if "adequacy" in summary:
-        colour = "green" if summary["adequate"] else "red"
-        console.print(f"[{colour}]adequacy:[/{colour}] ", end="")
-        console.print(summary["adequacy"]["summary"], markup=False, highlight=False)
+    console.print(calibration_text(summary, title), markup=False, highlight=False, soft_wrap=True)
 
 
 @command("calibrate-ei")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, List, Optional
+from typing import TYPE_CHECKING, List, Optional
 
 import typer
 
@@ -154,19 +154,6 @@ def compare_cmd(
 
 # ---- diagnose --------------------------------------------------------------------------
 
-def _params_text(params: dict, skip_base: bool = True) -> str:
-    from ..physics.model import BASES
-
-    parts = []
-    for eff, ps in params.items():
-        if skip_base and eff in BASES.values():
-            continue
-        for name, p in ps.items():
-            lo, hi = p["ci95"]
-            parts.append(f"{name} {p['value']:.3g} [{lo:.3g}, {hi:.3g}] {p['unit']}")
-    return "; ".join(parts)
-
-
 @command("diagnose")
 def diagnose_cmd(
     data: List[Path] = typer.Argument(..., help="deflection, frequency or pose measurements (SPEC §4, docs/loop.md); "
@@ -196,7 +183,6 @@ def diagnose_cmd(
     """Which physical effect is the model missing? Rank candidates by BIC, add while ΔBIC ≥ 10, with CV and CIs;
     then: does the result explain the data to the noise, and if not, what form has the missing term?"""
     from ..analysis.diagnose import diagnose, plot_diagnosis, save_calibration
-    from ..calibration.vibration import adequacy_summary
     from ..robot import Robot
 
     use_effects(effects_file, trust_effects)
@@ -228,9 +214,10 @@ def diagnose_cmd(
     if json_out:
         emit_json(payload)
         return
-    _print_diagnosis(diag, data)
-    if adequacy:
-        console.print(adequacy_summary(adequacy), highlight=False, markup=False)
+    from ..reports.diagnosis import diagnosis_text
+
+    console.print(diagnosis_text(diag, str(data), diag.to_dict(), adequacy), markup=False, highlight=False,
+                  soft_wrap=True)
     if plot:
         console.print(f"wrote {len(payload['plots'])} figure(s) in {plot}")
     if save:
@@ -265,74 +252,6 @@ def _write_effect(diag, path: Path) -> str:
             "no term of the library explains the residual"
         raise ConfigError(f"--write-effect {path}: nothing written: {why}")
     return str(write_effect_file(diag.form, path))
-
-
-def _print_diagnosis(diag, data: Path) -> None:
-    from rich.table import Table
-
-    unit = diag.data.unit
-    if diag.data.kind == "poses":
-        console.print(f"diagnose {data}: {len(diag.data)} poses ({diag.final.n} tip coordinates; RMS = per "
-                      f"coordinate, tip error RMS = √3 × RMS); start: {', '.join(diag.start.model.effects) or 'base only'} "
-                      f"(RMS {_mm(diag.rms_before, unit)}, tip error RMS {_mm(diag.rms_before * math.sqrt(3), unit)})")
-    else:
-        console.print(f"diagnose {data}: {diag.final.n} measurements; start: "
-                      f"{', '.join(diag.start.model.effects) or 'base only'} (RMS {_mm(diag.rms_before, unit)})")
-    t = Table(title="candidates on the start model (ΔBIC = BIC before − after; ≥ "
-                    f"{diag.threshold:g} to be added)")
-    for col in ("effect", "ΔBIC", "RMS", "CV RMS", "parameters (95% CI)"):
-        t.add_column(col)
-    notes = []
-    for c in diag.ranking:
-        d = c.to_dict(unit)
-        flag = "" if c.status == "fitted" else f" ({c.status})"
-        t.add_row(c.effect + flag, "–" if d["delta_bic"] is None else f"{d['delta_bic']:+.1f}", _mm(c.rms, unit),
-                  _mm(c.cv_rms, unit), _params_text(d["params"]))
-        if c.note:
-            notes.append(f"  {c.effect}: {c.note}")
-    console.print(t)
-    for n in notes:
-        console.print(n, markup=False, highlight=False)
-    for s in diag.steps:
-        if s.index > 0 and s.candidates:
-            row = "; ".join(f"{c.effect} {c.delta_bic:+.1f}" + (f" ({c.status})" if c.status != "fitted" else "")
-                            for c in s.candidates if math.isfinite(c.delta_bic))
-            console.print(f"  on {' + '.join(s.effects)}: ΔBIC {row}", highlight=False)
-        if s.added:
-            nxt = diag.steps[s.index + 1] if s.index + 1 < len(diag.steps) else None
-            what = s.added + (f" + {s.together_with}" if s.together_with else "")
-            gain = s.result.bic - nxt.result.bic if nxt else math.nan
-            console.print(f"step {s.index + 1}: + {what} (ΔBIC {gain:+.1f}): RMS {_mm(s.result.rms, unit)} → "
-                          f"{_mm(nxt.result.rms, unit) if nxt else '–'}, CV {_mm(s.cv_rms, unit)} → "
-                          f"{_mm(nxt.cv_rms, unit) if nxt else '–'}")
-    chosen = ', '.join(diag.selected) or 'nothing (the start model is enough)'
-    t = Table(title=f"selected: {chosen}" if diag.verdict == "explained" else
-              f"best in the library, NOT the answer ({diag.verdict}): {chosen}")
-    for col in ("parameter", "value", "95% CI", "unit"):
-        t.add_column(col)
-    for key, p in diag.to_dict()["params"].items():
-        if p.get("pinned"):
-            t.add_row(key, f"{p['value']:.6g}", "pinned at its physical bound", p["unit"])
-        else:
-            t.add_row(key, f"{p['value']:.6g}", f"[{p['ci95'][0]:.4g}, {p['ci95'][1]:.4g}]", p["unit"])
-    console.print(t)
-    console.print(f"RMS {_mm(diag.rms_before, unit)} → {_mm(diag.rms_after, unit)}"
-                  f" (cross-validated, lengths held out: {_mm(diag.steps[0].cv_rms, unit)} → "
-                  f"{_mm(diag.final_cv_rms, unit)})")
-    for w in diag.warnings:
-        console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
-    colour = {"explained": "green", "inadequate": "red", "implausible": "red"}[diag.verdict]
-    console.print(f"[{colour}]verdict:[/{colour}] ", end="")
-    console.print(diag.verdict_text(), markup=False, highlight=False)
-    if diag.form is not None and diag.form.found:
-        for s in diag.form.ranking[:4]:
-            console.print(f"  residual ∝ {s.term.scaling}: ΔBIC {s.delta_bic:+.1f}, held-out RMS "
-                          f"{_mm(s.cv_rms, unit)}, coefficient {s.coef:.3g} {s.term.coef_unit()}",
-                          markup=False, highlight=False)
-        for n in diag.form.notes:
-            console.print(f"  note: {n}", markup=False, highlight=False)
-        if diag.form.adequacy_after is not None:
-            console.print(f"  with that term: {diag.form.adequacy_after.summary()}", markup=False, highlight=False)
 
 
 # ---- history ---------------------------------------------------------------------------

@@ -31,61 +31,9 @@ def _fmt_ci(ci) -> str:
 
 
 def _print_summary(payload: dict) -> None:
-    from rich.markup import escape
-    from rich.table import Table
+    from ..reports.fits import vibration_text
 
-    from ..calibration.vibration import adequacy_summary
-
-    t = Table(title="fit-vibration: damped-sinusoid fit per record (95% CIs)")
-    t.add_column("record", overflow="fold")
-    for col in ("L (m)", "f_n (Hz)", "ζ", "window (s)", "R²"):
-        t.add_column(col, no_wrap=True)
-    for r in sorted(payload["records"], key=lambda r: r["length_m"]):
-        fh = (r["f_ci95_hz"][1] - r["f_ci95_hz"][0]) / 2
-        zh = (r["zeta_ci95"][1] - r["zeta_ci95"][0]) / 2
-        t.add_row(Path(r["file"]).stem, f"{r['length_m']:.4g}", f"{r['f_hz']:.4f} ±{fh:.1g}",
-                  f"{r['zeta']:.3f} ±{zh:.1g}", f"{r['t0_s']:.2f}–{r['t1_s']:.2f}", f"{r['r2']:.2f}")
-    console.print(t)
-    for r in payload["records"]:
-        console.print(f"{escape(r['file'])}: L from {r['length_source']}, signal {r['axis']}; window {escape(r['window_reason'])}",
-                      highlight=False)
-        for n in r["notes"]:
-            console.print(f"  [yellow]note:[/yellow] {escape(n)}", highlight=False)
-    if payload["model"] is None:
-        console.print(f"no f(L) model: {payload.get('model_note', '')}", highlight=False)
-        return
-    t = Table(title=f"f_n(L) models, tip mass {payload['tip_mass_kg']:g} kg ({escape(payload['tip_mass_source'])})")
-    for col in ("model", "rms rel.", "max rel.", "BIC"):
-        t.add_column(col)
-    for m in payload["comparison"]:
-        t.add_row(" + ".join([m["base"], *m["effects"]]), f"{100 * m['rms_rel']:.1f}%", f"{100 * m['max_rel']:.1f}%",
-                  f"{m['bic']:.1f}")
-    console.print(t)
-    for m in payload["comparison"]:
-        for e, ps in m["params"].items():
-            for p, v in ps.items():
-                value = (f"∞ {v['unit']} (pinned at its bound)" if v.get("pinned")
-                         else f"{v['value']:.4g} {v['unit']} 95% CI {_fmt_ci(v['ci95'])}")
-                console.print(f"  {' + '.join([m['base'], *m['effects']])}: {e}.{p} = {value}", highlight=False,
-                              markup=False)
-    if payload.get("improvement") is not None:
-        console.print(f"the chosen effects cut the cantilever's relative RMS error {payload['improvement']:.1f}×")
-    if payload["model"].get("noise_source") is not None:
-        console.print(f"{' + '.join([payload['model']['base'], *payload['model']['effects']])}: "
-                      f"{escape(adequacy_summary(payload['model']))}", highlight=False)
-    for m in payload["comparison"]:
-        for w in m["warnings"]:
-            console.print(f"[yellow]warning[/yellow] ({' + '.join([m['base'], *m['effects']])}): {escape(w)}",
-                          highlight=False)
-    for n in payload["notes"]:
-        console.print(f"[yellow]note:[/yellow] {escape(n)}", highlight=False)
-    outs = payload["outputs"]
-    for key in ("out", "save"):
-        if outs[key]:
-            console.print(f"wrote {outs[key]}", highlight=False, markup=False)
-    if outs["plots"]:
-        console.print(f"wrote {len(outs['plots'])} figure(s) in {Path(outs['plots'][0]).parent}", highlight=False,
-                      markup=False)
+    console.print(vibration_text(payload), markup=False, highlight=False, soft_wrap=True)
 
 
 @command("fit-vibration")

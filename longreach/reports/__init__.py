@@ -34,11 +34,12 @@ class Printer:
 
 def table(title: str | None, columns: Sequence[str]):
     """A rich Table with these columns (the CLI's look)."""
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=title)
+    t = Table(title=None if title is None else escape(title))
     for col in columns:
-        t.add_column(col)
+        t.add_column(escape(col))  # "mean [mm]" is a unit, not a rich style
     return t
 
 

@@ -9,9 +9,11 @@ from . import Printer, mm, table
 
 def params_text(params: dict, skip_base: bool = True) -> str:
     """``name value [lo, hi] unit; …`` of a candidate's effect parameters (the base left out)."""
+    from ..physics.model import BASES
+
     parts = []
     for eff, ps in params.items():
-        if skip_base and eff in ("gravity_bending", "cantilever"):
+        if skip_base and eff in BASES.values():
             continue
         for name, p in ps.items():
             lo, hi = p["ci95"]
