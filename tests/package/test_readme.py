@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass, field
@@ -100,8 +101,8 @@ def test_the_parser_reads_commands_continuations_and_skips():
 def checkout_like(tmp_path_factory, giraf):
     work = tmp_path_factory.mktemp("readme") / "longreach"
     work.mkdir()
-    for name in ("experiments", "calibrations", "examples"):
-        (work / name).symlink_to(ROOT / name)
+    for name in ("experiments", "calibrations", "examples"):  # copies: a README command may write there
+        shutil.copytree(ROOT / name, work / name, ignore=shutil.ignore_patterns("__pycache__"))
     (work.parent / "shared").symlink_to(giraf.parents[1])
     return work
 
