@@ -71,7 +71,8 @@ def convention_problems(path: Path, text: str) -> list[str]:
     """What in a module (outside kinematics/rotation.py) makes or orders quaternions itself."""
     out = []
     for node in ast.walk(ast.parse(text)):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and re.search(r"quat|slerp", node.name, re.I):
+        # a name that starts a word with "quat" (not "adequate"), or slerp
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and re.search(r"(?<![a-z])quat|slerp", node.name, re.I):
             out.append(f"{path}:{node.lineno}: defines {node.name}() (quaternions live in kinematics/rotation.py)")
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             mods = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
@@ -114,7 +115,11 @@ def test_importing_the_cli_imports_no_heavy_library():
 def test_help_and_completion_import_no_heavy_library():
     import os
 
-    assert _heavy_after("sys.argv = ['longreach', '--help']; import longreach.cli; longreach.cli.main()") == []
+    # --help is drawn by rich (panels, examples): rich, and nothing heavier
+    assert _heavy_after("sys.argv = ['longreach', '--help']; import longreach.cli; longreach.cli.main()") == ["rich"]
+    # its effect list (the plant registry, with its schema) is filled in only now
+    assert _heavy_after("sys.argv = ['longreach', 'fit-plant', '--help']; import longreach.cli; "
+                        "longreach.cli.main()") == ["pydantic", "rich"]
     env = {**os.environ, "_LONGREACH_COMPLETE": "complete_bash", "COMP_WORDS": "longreach run-grid --sp",
            "COMP_CWORD": "2"}
     heavy = _heavy_after("sys.argv = ['longreach']; import longreach.cli; longreach.cli.main()", env)

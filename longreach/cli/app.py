@@ -51,6 +51,9 @@ class Command(TyperCommand):
     """A command whose --help is drawn by rich (see :func:`_rich_help`)."""
 
     def format_help(self, ctx, formatter) -> None:
+        from .help import fill_lazy
+
+        fill_lazy(self)
         _rich_help(self, ctx)
 
 

@@ -23,7 +23,8 @@ def _effects_help() -> str:
     return "; ".join(f"{n}: {', '.join(f'{p.name} [{p.unit}]' for p in e.params)}" for n, e in REGISTRY.items())
 
 
-EFFECTS_HELP = _effects_help()
+# filled in when a --help is drawn (cli.help.LAZY): the registry is not imported to parse a command line
+EFFECTS_HELP = "{plant_effects}"
 
 
 def _warn(cmd: str, warnings: list[str]) -> None:

@@ -17,7 +17,7 @@ PANELS = {
     "Explain": ("simulate", "compare", "diagnose", "history", "loop", "design"),
     "Evaluate": ("import-trials", "tube-report", "build-map", "pick-speed", "compare-maps"),
     "Run": ("run-grid", "boom-test", "route"),
-    "Dynamic model": ("compare-grid", "fit-plant"),
+    "Dynamic model": ("compare-grid", "fit-plant", "fit-blossoming"),
     "Hardware": ("doctor", "measure-poses"),
 }
 
@@ -51,7 +51,30 @@ EXAMPLES = {
     "measure-poses": "longreach measure-poses --out poses.csv",
     "compare-grid": "longreach compare-grid RUN --truth experiments/giraf_twin.toml",
     "fit-plant": "longreach fit-plant RUN --out twin.toml",
+    "fit-blossoming": f"longreach fit-blossoming {DATA}/deployer_blossoming/*.csv --out blossoming.toml",
 }
+
+
+def _plant_effects() -> str:
+    from .dynamic import _effects_help
+
+    return _effects_help()
+
+
+# placeholders in help texts that are costly to fill (they import a registry): filled when a
+# --help is drawn, so parsing a command line never pays for them
+LAZY = {"{plant_effects}": _plant_effects}
+
+
+def fill_lazy(command) -> None:
+    """Replace the LAZY placeholders in ``command``'s option help texts (once)."""
+    for param in getattr(command, "params", []):
+        text = getattr(param, "help", None)
+        if text:
+            for key, fill in LAZY.items():
+                if key in text:
+                    text = text.replace(key, escape(fill()))
+            param.help = text
 
 
 def panel(name: str) -> str | None:
