@@ -56,21 +56,8 @@ def start_model(kind: str = "static", robot: PathLike | Robot | None = None, eff
                                 end_mass_kg=tip_mass_kg, rho_kg_m=rho_kg_m)
 
 
-def model_from_file(path: PathLike, kind: str = "static", effects: str | Iterable[str] = (),
-                    effects_files: Sequence[PathLike] = (), tip_mass_kg: float | None = None,
-                    rho_kg_m: float | None = None) -> BoomModel:
-    """The ``[static]`` or ``[vibration]`` model of a calibration/truth TOML, with the named effects
-    added (those it lacks) and the tip mass / density replaced where given."""
-    kind = model_kind(kind)
-    files = [str(f) for f in effects_files or ()]
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such file (the calibration)")
-    model = load_model_file(path, make_registry(files))[kind]
-    if model is None:
-        raise ConfigError(f"{path}: has no [{kind}] model table, which {'deflection' if kind == 'static' else 'frequency'} "
-                          "data need")
-    model.effects_files = list(dict.fromkeys(model.effects_files + files))
+def _adjusted(model: BoomModel, effects, tip_mass_kg: float | None, rho_kg_m: float | None) -> BoomModel:
+    """``model`` with the tip mass / density replaced where given and the named effects it lacks added."""
     if tip_mass_kg is not None:
         model.end_mass = float(tip_mass_kg)
     if rho_kg_m is not None:
@@ -81,20 +68,31 @@ def model_from_file(path: PathLike, kind: str = "static", effects: str | Iterabl
     return model
 
 
+def model_from_file(path: PathLike, kind: str = "static", effects: str | Iterable[str] = (),
+                    effects_files: Sequence[PathLike] = (), tip_mass_kg: float | None = None,
+                    rho_kg_m: float | None = None, what: str | None = None) -> BoomModel:
+    """The ``[static]`` or ``[vibration]`` model of a calibration/truth TOML, with the named effects
+    added (those it lacks) and the tip mass / density replaced where given (``what``: the data's
+    kind, for the message when the file lacks the table)."""
+    kind = model_kind(kind)
+    files = [str(f) for f in effects_files or ()]
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such file (the calibration)")
+    model = load_model_file(path, make_registry(files))[kind]
+    if model is None:
+        what = what or ("deflection" if kind == "static" else "frequency")
+        raise ConfigError(f"{path}: has no [{kind}] model table, which {what} data need")
+    model.effects_files = list(dict.fromkeys(model.effects_files + files))
+    return _adjusted(model, effects, tip_mass_kg, rho_kg_m)
+
+
 def as_model(model: BoomModel | PathLike | None, kind: str, robot: PathLike | Robot | None = None,
              effects: str | Iterable[str] = (), effects_files: Sequence[PathLike] = (),
              tip_mass_kg: float | None = None, rho_kg_m: float | None = None) -> BoomModel:
     """A ``BoomModel`` as given, one read from a calibration file, or (None) the robot's start model."""
     if isinstance(model, BoomModel):
-        model = model.copy()
-        if tip_mass_kg is not None:
-            model.end_mass = float(tip_mass_kg)
-        if rho_kg_m is not None:
-            model.rho = float(rho_kg_m)
-        for name in effect_names(effects):
-            if name not in model.params:
-                model = model.with_effect(name)
-        return model
+        return _adjusted(model.copy(), effects, tip_mass_kg, rho_kg_m)
     if model is not None:
         return model_from_file(model, kind, effects, effects_files, tip_mass_kg, rho_kg_m)
     return start_model(kind, robot, effects, effects_files, tip_mass_kg, rho_kg_m)

@@ -41,23 +41,11 @@ def _floats(text: str, n: int, what: str) -> list[float]:
     return vals
 
 
-def _grid_table(rows: pd.DataFrame, pitch: float, value: str, title: str, scale: float = 1000.0, fmt: str = "{:.2f}") -> Table:
-    import numpy as np
-    from rich.table import Table
+def _grid_table(rows: pd.DataFrame, pitch: float, value: str, title: str, scale: float = 1000.0,
+                fmt: str = "{:.2f}") -> Table:
+    from ..reports.runs import condition_grid
 
-    sub = rows[np.isclose(rows["pitch_deg"], pitch)]
-    t = Table(title=title)
-    t.add_column("length (m) \\ speed (mm/s)")
-    speeds = sorted(sub["speed_mm_s"].unique())
-    for s in speeds:
-        t.add_column(f"{s:g}", justify="right")
-    for L in sorted(sub["length_m"].unique()):
-        cells = []
-        for s in speeds:
-            v = sub[np.isclose(sub["length_m"], L) & np.isclose(sub["speed_mm_s"], s)][value]
-            cells.append(fmt.format(float(v.iloc[0]) * scale) if len(v) and np.isfinite(v.iloc[0]) else "—")
-        t.add_row(f"{L:g}", *cells)
-    return t
+    return condition_grid(rows, pitch, value, title, scale, fmt)
 
 
 # --------------------------------------------------------------------------- import-trials

@@ -32,22 +32,11 @@ def _base_model(kind: str, robot_file, effects, effects_files, tip_mass_kg, rho_
 
 def _model_from_file(path: Path, data: Measurements, effects_files, tip_mass_kg, rho_kg_m,
                      effects: Optional[str] = None) -> BoomModel:
-    from ..physics.model import load_model_file, make_registry
+    """``--model CAL.toml``: the model the data's kind needs (``modelbuild.model_from_file``)."""
+    from ..modelbuild import model_from_file
 
-    files = [str(f) for f in effects_files or []]
-    model = load_model_file(path, make_registry(files))[data.model_kind]
-    if model is None:
-        table = f"[{data.model_kind}]"
-        raise ConfigError(f"{path}: has no {table} model table, which {data.what} data need")
-    model.effects_files = list(dict.fromkeys(model.effects_files + files))
-    if tip_mass_kg is not None:
-        model.end_mass = float(tip_mass_kg)
-    if rho_kg_m is not None:
-        model.rho = float(rho_kg_m)
-    for name in split_names(effects):
-        if name not in model.params:
-            model = model.with_effect(name)
-    return model
+    return model_from_file(path, data.model_kind, split_names(effects), effects_files, tip_mass_kg, rho_kg_m,
+                           what=data.what)
 
 
 def _check_save(save: Optional[Path]) -> None:

@@ -23,6 +23,8 @@ def condition_grid(rows: pd.DataFrame, pitch: float, value: str, title: str, sca
     sub = rows[np.isclose(rows["pitch_deg"], pitch)]
     speeds = sorted(sub["speed_mm_s"].unique())
     t = table(title, ["length (m) \\ speed (mm/s)"] + [f"{s:g}" for s in speeds])
+    for col in t.columns[1:]:
+        col.justify = "right"
     for L in sorted(sub["length_m"].unique()):
         cells = []
         for s in speeds:
