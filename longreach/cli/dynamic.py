@@ -311,6 +311,8 @@ def fit_blossoming_cmd(
     json_out: bool = JsonOpt,
 ):
     """Fit the spool's blossoming (slack β, σ_h and lag τ_b) to the real boom of the logs: swing ratio and lag."""
+    from rich.table import Table
+
     from rich.console import Console
 
     from ..calibration.blossoming import PARAMS, fit_blossoming, read_boom_log, save_blossoming_truth
