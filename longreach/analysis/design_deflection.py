@@ -12,7 +12,7 @@ import pandas as pd
 
 from ..errors import ConfigError, FitError
 from ..physics.model import BoomModel
-from .design_rivals import Rival, noise_estimate, rival_models
+from .design_rivals import Rival, noise_estimate, planning_start
 from .design_search import TARGET_DELTA_BIC, plan_from_rivals
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
@@ -212,12 +212,8 @@ def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits
                     refit: bool = True, threshold: float = DELTA_BIC, max_extra_length_m: float | None = None,
                     rivals: list[Rival] | None = None, selected: list[str] | None = None) -> Plan:
     """The next ``n`` deflection readings within ``limits`` that best separate the rivals (module docstring)."""
-    if n is None or int(n) != n or n <= 0:
-        raise ConfigError(f"--n must be a whole number ≥ 1, not {n}")
-    n = int(n)
-    limits.check()
-    if rivals is None:
-        rivals, selected = rival_models(data, start, between, threshold, max_extra_length_m)
+    n, rivals, found = planning_start(n, limits, data, start, between, threshold, max_extra_length_m, rivals)
+    selected = found if found is not None else selected
     sigma, source = noise_estimate(data, rivals[0].fit)
     if not sigma > 0:
         raise FitError("the data fit the best model exactly: no noise to plan against")

@@ -30,7 +30,7 @@ from ..errors import ConfigError, DataError, FitError
 from ..physics.arm import Arm
 from ..physics.model import BoomModel
 from .design_deflection import Limits, candidate_grid, robot_limits
-from .design_rivals import Rival, noise_estimate, rival_models
+from .design_rivals import Rival, noise_estimate, planning_start
 from .design_search import TARGET_DELTA_BIC, plan_from_rivals
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
@@ -140,11 +140,8 @@ def plan_poses(data: Measurements, start: BoomModel, n: int, limits: Limits, bet
     """The next ``n`` poses within ``limits`` that best separate the rivals fitted to pose ``data``."""
     if data.kind != "poses" or data.poses is None:
         raise ConfigError(f"{data.source}: a pose plan needs pose measurements; these are {data.what} data")
-    if n is None or int(n) != n or n <= 0:
-        raise ConfigError(f"--n must be a whole number ≥ 1, not {n}")
-    n, robot = int(n), data.poses.robot
-    limits.check()
-    rivals, _ = rival_models(data, start, between, threshold, robot.boom_length_offset_m)
+    robot = data.poses.robot
+    n, rivals, _ = planning_start(n, limits, data, start, between, threshold, robot.boom_length_offset_m)
     sigma, source = noise_estimate(data, rivals[0].fit)
     if not sigma > 0:
         raise FitError("the data fit the best model exactly: no noise to plan against")

@@ -103,6 +103,19 @@ def rival_models(data: Measurements, start: BoomModel, between: list[str] | None
 
 # ---- noise -----------------------------------------------------------------------------------
 
+def planning_start(n, limits, data: Measurements, start: BoomModel, between, threshold: float,
+                   max_extra_length_m: float, rivals=None):
+    """Every planner's first step: ``n`` a whole number ≥ 1, the limits checked, the rivals fitted
+    (unless given) → ``(n, rivals, selected)`` (``selected`` None when the rivals were given)."""
+    if n is None or int(n) != n or n <= 0:
+        raise ConfigError(f"--n must be a whole number ≥ 1, not {n}")
+    limits.check()
+    selected = None
+    if rivals is None:
+        rivals, selected = rival_models(data, start, between, threshold, max_extra_length_m)
+    return int(n), rivals, selected
+
+
 def reading_resolution(values) -> float:
     """The step readings were taken in (1, 2 or 5 × 10ⁿ m, down to 10 µm; e.g. whole mm), 0 if none fits."""
     v = np.asarray(values, dtype=float)

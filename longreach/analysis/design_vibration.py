@@ -27,7 +27,7 @@ import pandas as pd
 from ..errors import ConfigError, DataError, FitError
 from ..physics.model import BoomModel
 from .design_deflection import GRID_LENGTHS, robot_limits
-from .design_rivals import Rival, rival_models
+from .design_rivals import Rival, planning_start
 from .design_search import TARGET_DELTA_BIC, plan_from_rivals
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
@@ -114,12 +114,7 @@ def plan_vibration(data: Measurements, start: BoomModel, n: int, limits: Vibrati
     """The next ``n`` frequency records (length, tip mass) that best separate the rivals on ``data``."""
     if data.kind != "vibration":
         raise ConfigError(f"{data.source}: a vibration plan needs frequency measurements; these are {data.what} data")
-    if n is None or int(n) != n or n <= 0:
-        raise ConfigError(f"--n must be a whole number ≥ 1, not {n}")
-    n = int(n)
-    limits.check()
-    if rivals is None:
-        rivals, _ = rival_models(data, start, between, threshold, max_extra_length_m)
+    n, rivals, _ = planning_start(n, limits, data, start, between, threshold, max_extra_length_m, rivals)
     best = rivals[0].fit
     sigma = math.sqrt(best.rss / max(best.n - best.k, 1))  # relative: the fit weighs by 1/f
     if not sigma > 0:
