@@ -194,7 +194,7 @@ def test_cli_boom_test(tmp_path):
     assert {"ratio", "lag_s", "boom_rms_error_m", "cmd_swing_m", "real_swing_m"} <= set(payload)
     assert Path(payload["files"][0]).is_file()
     r = runner.invoke(app, ["boom-test", "--pi", "maybe"])
-    assert r.exit_code == 2 and "--pi must be" in r.stderr
+    assert r.exit_code == 2 and "'--pi'" in r.stderr and "'on', 'off'" in r.stderr  # the option and its choices
 
 
 def test_a_backend_without_lockstep_batches_runs_the_same_trials(tmp_path, monkeypatch):
