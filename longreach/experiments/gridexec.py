@@ -5,7 +5,8 @@ order they finish, closed early when the run stops (Ctrl-C, ``--on-fault stop``,
 error): the serial one shuts the open driver down there and then, the others cancel what
 is queued. ``on_motion(trial_id, seconds)`` hears the lap motion of running trials between
 finished ones — from the chunk in this process, or from the workers through a queue
-(a ``multiprocessing`` manager queue, a ``distributed.Queue``) read by a thread here.
+(a ``multiprocessing`` manager queue read by a thread here; Dask's worker events, a topic
+the client subscribes to).
 """
 
 from __future__ import annotations
@@ -141,9 +142,22 @@ def _end_pool(pool, futs, seen) -> None:
         proc.terminate()
 
 
+class _TopicSink:
+    """A Dask worker's progress events: ``log_event`` on a topic the client subscribes to
+    (fire and forget: a worker never waits on the client's progress bar)."""
+
+    def __init__(self, topic: str):
+        self.topic = topic
+
+    def put(self, msg) -> None:
+        from distributed import get_worker
+
+        get_worker().log_event(self.topic, list(msg))
+
+
 def _dask(ctx, chunks, address, on_motion=None):
     try:
-        from distributed import Client, Queue, as_completed
+        from distributed import Client, as_completed
     except ImportError:
         raise ConfigError("--scheduler needs dask.distributed: pip install 'longreach[cluster]'") from None
     try:
@@ -151,19 +165,25 @@ def _dask(ctx, chunks, address, on_motion=None):
     except (OSError, TimeoutError) as exc:
         raise ConfigError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     tag = f"{os.getpid()}-{time.time_ns()}"
+    topic = f"longreach-progress-{tag}"
     try:
-        events = Queue(f"longreach-progress-{tag}", client=client) if on_motion is not None else None
+        events = None
+        if on_motion is not None:
+            client.subscribe_topic(topic, lambda event: on_motion(*event[1]))
+            events = _TopicSink(topic)
         futs = [client.submit(run_chunk, ctx, ch, events, pure=False, key=f"longreach-chunk-{i}-{tag}")
                 for i, ch in enumerate(chunks)]
         index = {f.key: i for i, f in enumerate(futs)}
-        with _listening(lambda t: events.get(timeout=t), on_motion):
-            try:
-                for f in as_completed(futs):
-                    yield index[f.key], f.result()
-            except BaseException:
-                client.cancel(futs)
-                raise
+        try:
+            for f in as_completed(futs):
+                yield index[f.key], f.result()
+        except BaseException:
+            client.cancel(futs)
+            raise
     finally:
+        if on_motion is not None:
+            with contextlib.suppress(Exception):
+                client.unsubscribe_topic(topic)
         client.close()
 
 
