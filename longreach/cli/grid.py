@@ -78,6 +78,9 @@ def run_grid_cmd(
 
     check_grid_speeds(gs, robot_file, model)  # a speed the joints cannot reach would record a standstill
     opts = _parse_options(option)
+    from ..drivers.registry import route_options
+
+    route_options(backend, {**opts, **({"truth": str(truth)} if truth is not None else {})})  # before the bar
     t0 = time.perf_counter()
     try:
         res = _run_with_bar(gs, out, json_out, seed=seed, backend=backend, robot_file=robot_file, model_file=model,
