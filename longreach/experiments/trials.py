@@ -45,6 +45,7 @@ marker ``.longreach-run`` (``io.files``): only such a RUN is ever replaced.
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -304,7 +305,9 @@ def _read_index(run_dir: Path) -> pd.DataFrame | None:
     if not path.is_file():
         return None
     try:
-        return pd.read_parquet(path)
+        # one read of one file: a run being written replaces the index by a rename, and a reader
+        # that opened the path twice (footer, then pages) could mix the old file with the new
+        return pd.read_parquet(io.BytesIO(path.read_bytes()))
     except (pa.ArrowInvalid, OSError) as exc:
         raise DataError(f"{path}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
 

@@ -8,6 +8,7 @@ Sized for a loaded 2-core machine: 8 trials in lockstep chunks of 2, four interr
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -82,6 +83,12 @@ def _dataset(run: Path):
             samples.sort_values(["trial_id", "t_s"]).reset_index(drop=True))
 
 
+def _n_indexed(out: Path) -> int:
+    """Rows of the index of a run being written: one read of one file (the writer renames a new
+    index into place; reading the path twice could mix the old file with the new)."""
+    return len(pd.read_parquet(io.BytesIO((out / trials_io.TRIALS_FILE).read_bytes())))
+
+
 def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, caplog):
     spec_file = tmp_path / "tiny.toml"
     save_toml(spec_file, TINY)
@@ -103,7 +110,7 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
     proc = subprocess.Popen([sys.executable, "-m", "longreach", *args, "--resume"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=ENV)
     t_end = time.time() + 120
-    while proc.poll() is None and time.time() < t_end and len(pd.read_parquet(out / trials_io.TRIALS_FILE)) < 4:
+    while proc.poll() is None and time.time() < t_end and _n_indexed(out) < 4:
         time.sleep(0.01)
     time.sleep(rng.uniform(0.0, 0.2))
     if proc.poll() is None:
