@@ -253,12 +253,13 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
     controller believing the truth's own model (``oracle_verdict``: is the target reachable?).
     """
     from ..drivers.sim.truth import load_truth
+    from ..resources import resolve
 
     out = Path(out)
     gs = spec if isinstance(spec, GridSpec) else GridSpec.load(spec)
     robot = Robot.load(robot_file)
     believed = load_static_model(start_model) if start_model else controller_model(robot, None)
-    truth = Path(truth)
+    truth = resolve(Path(truth), "experiments")  # a bare name may be a shipped truth
     true_robot = load_truth(truth)  # the sim's reading: missing tables are the default robot's
     design = load_pose_design(pose_design, robot)  # every input checked before anything is written
     claim_loop_folder(out, resume)

@@ -44,14 +44,16 @@ def _parse_gains(items: list[str]) -> dict:
     return out
 
 
-def _check_truth(backend: str, truth: Optional[Path]) -> None:
-    """--truth must exist for a backend that reads it (the sim); another backend ignores it."""
+def _check_truth(backend: str, truth: Optional[Path]) -> Optional[Path]:
+    """--truth must exist for a backend that reads it (the sim); another backend ignores it.
+    Returns the file (a shipped truth named bare resolved to its path, so run.toml records it)."""
     from ..drivers.registry import option_names
     from . import checks
 
     known = option_names(backend)
     if truth is not None and (known is None or "truth" in known):
-        checks.input_file("--truth", truth, "truth file")
+        return checks.input_file("--truth", truth, "truth file")
+    return truth
 
 
 @command("run-grid")
@@ -90,7 +92,7 @@ def run_grid_cmd(
 
     checks.input_file("--spec", spec, "grid spec")
     checks.input_file("--model", model, "calibration file")
-    _check_truth(backend, truth)
+    truth = _check_truth(backend, truth)
     checks.input_file("--robot", robot_file, "robot description")
     checks.output_dir("--out", out)
     check_runner_options(workers, limit)  # before the progress bar is drawn
@@ -190,7 +192,7 @@ def boom_test_cmd(
     checks.positive("--length-m", length_m, "m")
     checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
     checks.number("--laps", laps, ge=1)
-    _check_truth(backend, truth)
+    truth = _check_truth(backend, truth)
     checks.input_file("--model", model, "calibration file")
     checks.input_file("--robot", robot_file, "robot description")
     checks.output_file("--out", out, overwrite, suffixes=(".parquet", ".pq"))

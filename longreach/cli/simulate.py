@@ -42,7 +42,9 @@ def _truth_path(arg: Optional[Path], opt: Optional[Path]) -> Path:
     path = arg or opt
     if path is None:
         raise ConfigError("no truth file: give TRUTH.toml (or --truth TRUTH.toml)")
-    return path
+    from ..resources import resolve
+
+    return resolve(path, "experiments")  # a bare name may be a shipped truth (hidden_shoulder)
 
 
 def _truth(path: Path, kind: str) -> "BoomModel":

@@ -61,3 +61,12 @@ def test_shell_completion_is_offered():
     r = subprocess.run([sys.executable, "-m", "longreach", "--show-completion", "bash"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "complete -o default -F" in r.stdout and "COMPREPLY" in r.stdout  # a bash completion script
+
+
+def test_a_shipped_truth_named_bare_is_found_by_simulate(tmp_path):
+    out = tmp_path / "d.csv"
+    r = CliRunner().invoke(app, ["simulate", "deflection", "hidden_shoulder", "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    assert out.is_file()
+    r = CliRunner().invoke(app, ["simulate", "deflection", "no_such_truth", "--out", str(tmp_path / "e.csv")])
+    assert r.exit_code == 2 and "no_such_truth" in r.output  # a bare name that is not shipped: one line
