@@ -34,12 +34,35 @@ def axes_of(ax=None, size=(5.5, 4.0)):
     return fig, fig.add_subplot()
 
 
+def finish_axes(fig, ax, xlabel: str | None, ylabel: str, title: str | None = None, legend: float | None = 8,
+                ylim0: bool = False):
+    """The figure, its axes labelled (``xlabel`` None: left as set), from 0 up with ``ylim0``, a
+    legend of this font size (None: none) and the title (None: none)."""
+    if xlabel is not None:
+        ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if ylim0:
+        ax.set_ylim(bottom=0)
+    if legend is not None:
+        ax.legend(fontsize=legend)
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
 class _Result:
     summary: dict
     title: str = ""
 
     def report(self) -> str:  # pragma: no cover - every result overrides it
         raise NotImplementedError
+
+    def _brief(self) -> str:  # pragma: no cover - every result overrides it
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        """The class name and the result in a line (no table dumps): ``GridResult(4 run (4 ok …)``."""
+        return f"{type(self).__name__}({self._brief()})"
 
     def to_dict(self) -> dict:
         """The command's ``--json`` body (SI, keys with units)."""
@@ -97,6 +120,10 @@ class CalibrationResult(_Result):
 
         return calibration_text(self.summary, self.title)
 
+    def _brief(self) -> str:
+        return (f"EI={self.EI_Nm2:.5g} N·m², rms={self.rms_m * 1e3:.3f} mm, n={self.summary['n']}, "
+                f"effects={list(self.model.effects)}, adequate={self.adequate}")
+
     def _html_body(self) -> str:
         s = self.summary
         params = [{"parameter": k, "value": p["value"], "ci": p["ci95"], "unit": p["unit"]}
@@ -118,16 +145,9 @@ class CalibrationResult(_Result):
         sc = ax.scatter(Q, self.data.deflection_m * 1e3, c=self.data.length_m, cmap="viridis", s=18, label="measured")
         order = np.argsort(Q)
         ax.plot(Q[order], self.fit.predicted[: len(self.data)][order] * 1e3, "k.-", lw=0.8, ms=3, label="model")
-        ax.set_xlabel("generalised load Q = cos θ2 (F L³/3 + ρ g L⁴/8)  [N·m³]")
-        ax.set_ylabel("tip deflection δ [mm]")
         fig.colorbar(sc, ax=ax, label="cantilever length L [m]")
-        ax.legend(fontsize=8)
-        ax.set_title(f"EI = {self.EI_Nm2:.2f} N·m², RMS {self.rms_m * 1e3:.2f} mm")
-        return fig
-
-    def __repr__(self) -> str:
-        return (f"CalibrationResult(EI={self.EI_Nm2:.5g} N·m², rms={self.rms_m * 1e3:.3f} mm, n={self.summary['n']}, "
-                f"effects={list(self.model.effects)}, adequate={self.adequate})")
+        return finish_axes(fig, ax, "generalised load Q = cos θ2 (F L³/3 + ρ g L⁴/8)  [N·m³]", "tip deflection δ [mm]",
+                           f"EI = {self.EI_Nm2:.2f} N·m², RMS {self.rms_m * 1e3:.2f} mm")
 
 
 # ---------------------------------------------------------------------------- diagnose
@@ -163,6 +183,11 @@ class DiagnosisResult(_Result):
 
         return diagnosis_text(self.diagnosis, self.source, self.summary, self.frequency_adequacy)
 
+    def _brief(self) -> str:
+        d = self.diagnosis
+        return (f"selected={self.selected}, verdict={self.verdict!r}, rms "
+                f"{mm(d.rms_before, d.data.unit)} → {mm(d.rms_after, d.data.unit)}, n={d.final.n}")
+
     def _html_body(self) -> str:
         from .reports.diagnosis import params_text
 
@@ -193,16 +218,8 @@ class DiagnosisResult(_Result):
         if np.isfinite(cv).any():
             ax.plot(x, cv, "s--", label="CV RMS (lengths held out)")
         ax.set_xticks(x, labels[: len(x)], rotation=20, ha="right", fontsize=8)
-        ax.set_ylabel(f"RMS residual [{unit}]")
-        ax.set_ylim(bottom=0)
-        ax.legend(fontsize=8)
-        ax.set_title(f"the error falling: {d.rms_before * scale:.3g} → {d.rms_after * scale:.3g} {unit}")
-        return fig
-
-    def __repr__(self) -> str:
-        d = self.diagnosis
-        return (f"DiagnosisResult(selected={self.selected}, verdict={self.verdict!r}, rms "
-                f"{mm(d.rms_before, d.data.unit)} → {mm(d.rms_after, d.data.unit)}, n={d.final.n})")
+        return finish_axes(fig, ax, None, f"RMS residual [{unit}]", f"the error falling: {d.rms_before * scale:.3g} → "
+                           f"{d.rms_after * scale:.3g} {unit}", ylim0=True)
 
 
 # ---------------------------------------------------------------------------- fit-vibration
@@ -233,6 +250,12 @@ class VibrationResult(_Result):
 
         return vibration_text(self.summary)
 
+    def _brief(self) -> str:
+        m = self.summary["model"]
+        tail = "no f(L) model" if m is None else f"model {' + '.join([m['base'], *m['effects']])}, rms " \
+            f"{100 * m['rms_rel']:.1f}%"
+        return f"{len(self.records)} record(s), {tail}"
+
     def _html_body(self) -> str:
         recs = [{**r, "file": r["file"], "window": f"{r['t0_s']:.2f}–{r['t1_s']:.2f}"} for r in self.summary["records"]]
         models = [{"model": " + ".join([m["base"], *m["effects"]]), "rms": f"{100 * m['rms_rel']:.1f}%",
@@ -255,21 +278,11 @@ class VibrationResult(_Result):
             grid = np.linspace(L.min() * 0.9, L.max() * 1.05, 100)
             for m in self.models:
                 ax.plot(grid, m.predict(grid), label=" + ".join([m.model.base, *m.effects]))
-        ax.set_xlabel("free length L [m]")
-        ax.set_ylabel("first-mode frequency f_n [Hz]")
-        ax.legend(fontsize=8)
-        ax.set_title("f_n(L)")
-        return fig
-
-    def __repr__(self) -> str:
-        m = self.summary["model"]
-        tail = "no f(L) model" if m is None else f"model {' + '.join([m['base'], *m['effects']])}, rms " \
-            f"{100 * m['rms_rel']:.1f}%"
-        return f"VibrationResult({len(self.records)} record(s), {tail})"
+        return finish_axes(fig, ax, "free length L [m]", "first-mode frequency f_n [Hz]", "f_n(L)")
 
 
 from .results_runs import GridResult, SpeedResult, TubeResult  # noqa: E402  (re-exported: one module of results)
 
 __all__ = ["CalibrationResult", "DiagnosisResult", "VibrationResult", "GridResult", "TubeResult", "SpeedResult",
-           "axes_of"]
+           "axes_of", "finish_axes"]
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from .reports import html_lines, html_table
-from .results import _Result, axes_of
+from .results import _Result, axes_of, finish_axes
 
 
 @dataclass(repr=False)
@@ -36,6 +36,11 @@ class GridResult(_Result):
 
         return grid_text(self.summary)
 
+    def _brief(self) -> str:
+        s = self.summary
+        return (f"{s['n_run']} run ({s['n_ok']} ok, {s['n_failed']} failed) of {s['n_trials']}, "
+                f"{s['motion_s']:.0f} s of motion → {s['run_dir']}")
+
     def _html_body(self) -> str:
         s = self.summary
         keys = ("n_trials", "n_run", "n_ok", "n_failed", "motion_s", "wall_s", "real_time_factor")
@@ -50,18 +55,9 @@ class GridResult(_Result):
             label = tid if row.empty else (f"{row['pitch_deg'].iloc[0]:g}°, {row['length_m'].iloc[0]:g} m, "
                                            f"{row['speed_mm_s'].iloc[0]:g} mm/s")
             ax.plot(g["x_m"] * 1e3, g["y_m"] * 1e3, lw=0.8, label=label)
-        ax.set_xlabel("x [mm]")
-        ax.set_ylabel("y [mm]")
         ax.set_aspect("equal", adjustable="datalim")
-        if samples["trial_id"].nunique() <= 10:
-            ax.legend(fontsize=7)
-        ax.set_title(f"tip paths of {samples['trial_id'].nunique()} trial(s)")
-        return fig
-
-    def __repr__(self) -> str:
-        s = self.summary
-        return (f"GridResult({s['n_run']} run ({s['n_ok']} ok, {s['n_failed']} failed) of {s['n_trials']}, "
-                f"{s['motion_s']:.0f} s of motion → {s['run_dir']})")
+        n = samples["trial_id"].nunique()
+        return finish_axes(fig, ax, "x [mm]", "y [mm]", f"tip paths of {n} trial(s)", legend=7 if n <= 10 else None)
 
 
 @dataclass(repr=False)
@@ -88,6 +84,13 @@ class TubeResult(_Result):
 
         return tube_text(self.summary, self.tubes.conditions, len(self.tubes.trials))
 
+    def _brief(self) -> str:
+        c = self.tubes.conditions
+        e = c["e_m"].to_numpy(float)
+        span = f"e {np.nanmin(e) * 1e3:.2f}–{np.nanmax(e) * 1e3:.2f} mm" if np.isfinite(e).any() else "no e"
+        return (f"{len(self.tubes.trials)} trial(s), {len(c)} condition(s), metric "
+                f"{self.tubes.metric!r}, {span}")
+
     def _html_body(self) -> str:
         rows = [{**r, "e_mm": r["e_m"] * 1e3} for r in self.summary["conditions"]]
         return (html_lines([f"task error e = {self.summary['metric']}: {self.summary['metric_description']}"])
@@ -103,19 +106,8 @@ class TubeResult(_Result):
         for (p, L), g in c.groupby(["pitch_deg", "length_m"]):
             g = g.sort_values("speed_mm_s")
             ax.plot(g["speed_mm_s"], g["e_m"] * 1e3, "o-", ms=4, label=f"{p:g}°, {L:g} m")
-        ax.set_xlabel("speed s [mm/s]")
-        ax.set_ylabel(f"task error e ({self.tubes.metric}) [mm]")
-        ax.set_ylim(bottom=0)
-        ax.legend(fontsize=7)
-        ax.set_title("task error per condition")
-        return fig
-
-    def __repr__(self) -> str:
-        c = self.tubes.conditions
-        e = c["e_m"].to_numpy(float)
-        span = f"e {np.nanmin(e) * 1e3:.2f}–{np.nanmax(e) * 1e3:.2f} mm" if np.isfinite(e).any() else "no e"
-        return (f"TubeResult({len(self.tubes.trials)} trial(s), {len(c)} condition(s), metric "
-                f"{self.tubes.metric!r}, {span})")
+        return finish_axes(fig, ax, "speed s [mm/s]", f"task error e ({self.tubes.metric}) [mm]",
+                           "task error per condition", legend=7, ylim0=True)
 
 
 @dataclass(repr=False)
@@ -141,6 +133,12 @@ class SpeedResult(_Result):
 
         return speed_text(self.summary, self.error_map.metric)
 
+    def _brief(self) -> str:
+        if self.pick is None:
+            return f"{len(self.table)} hook(s), {int(self.table['safe'].sum())} safe"
+        s = "unsafe" if not self.pick.safe else f"s*={self.pick.speed_mm_s:.1f} mm/s"
+        return f"{s} at {self.pick.pitch_deg:g}°, {self.pick.length_m:g} m, ē={self.pick.max_error_m * 1e3:g} mm"
+
     def _html_body(self) -> str:
         if self.table is None:
             return html_lines([self.report()])
@@ -156,9 +154,7 @@ class SpeedResult(_Result):
         if self.table is not None:
             s = self.table["speed_mm_s"].astype(float).fillna(0.0)
             ax.bar(self.table["hook"].astype(str), s, color=np.where(self.table["safe"], "C0", "C3"))
-            ax.set_ylabel("s* [mm/s]")
-            ax.set_title(f"fastest safe speed per hook, ē = {e_bar:g} mm")
-            return fig
+            return finish_axes(fig, ax, None, "s* [mm/s]", f"fastest safe speed per hook, ē = {e_bar:g} mm", legend=None)
         m, p = self.error_map, self.pick
         speeds = np.linspace(m.speed_mm_s.min(), m.speed_mm_s.max(), 100)
         e = m(np.full(speeds.size, p.pitch_deg), np.full(speeds.size, p.length_m), speeds, extrapolate=True)
@@ -166,13 +162,4 @@ class SpeedResult(_Result):
         ax.axhline(e_bar, color="k", ls="--", lw=0.8, label=f"ē = {e_bar:g} mm")
         if p.safe:
             ax.axvline(p.speed_mm_s, color="C2", lw=1, label=f"s* = {p.speed_mm_s:.1f} mm/s")
-        ax.set_xlabel("speed s [mm/s]")
-        ax.set_ylabel("task error e [mm]")
-        ax.legend(fontsize=8)
-        return fig
-
-    def __repr__(self) -> str:
-        if self.pick is None:
-            return f"SpeedResult({len(self.table)} hook(s), {int(self.table['safe'].sum())} safe)"
-        s = "unsafe" if not self.pick.safe else f"s*={self.pick.speed_mm_s:.1f} mm/s"
-        return f"SpeedResult({s} at {self.pick.pitch_deg:g}°, {self.pick.length_m:g} m, ē={self.pick.max_error_m * 1e3:g} mm)"
+        return finish_axes(fig, ax, "speed s [mm/s]", "task error e [mm]")
