@@ -64,6 +64,39 @@ def _check_out(out: Path, overwrite: bool = False) -> None:
 
 
 OverwriteOpt = typer.Option(False, "--overwrite", help="replace an existing --out file")
+SeedOpt = typer.Option(0, "--seed", help="random seed: the same seed gives the same file")
+
+
+def _inputs(truth: Optional[Path], truth_opt: Optional[Path], at: Optional[Path], design: Optional[Path], out: Path,
+            overwrite: bool, effects_file: Optional[List[Path]], trust_effects: bool, plan: str = "plan") -> Path:
+    """What every simulation checks first (the effects files, the truth file, --at or --design,
+    --out): the truth file's path."""
+    use_effects(effects_file, trust_effects)
+    truth = _truth_path(truth, truth_opt)
+    checks.input_file("TRUTH", truth, "truth file")
+    checks.input_file("--at", at, plan)
+    _check_out(out, overwrite)
+    if at is not None and design is not None:
+        raise ConfigError("--at and --design both given; give one")
+    return truth
+
+
+def _sources(truth: Path, *more: Optional[Path]) -> list:
+    return [truth] + [p for p in more if p]
+
+
+def _report(out: Path, df, seed: int, noise: dict, truth: Path, model: "BoomModel", json_out: bool, line: str,
+            **more) -> None:
+    """The summary every simulation prints (``--json``: as one object; else ``line``)."""
+    from ..io import file_sha256
+
+    summary = {"out": str(out), "n": len(df), "seed": seed, **noise, "truth": str(truth),
+               "truth_sha256": file_sha256(truth), "effects": model.describe(),
+               "lengths_m": sorted(set(df["length_m"].round(6))), **more}
+    if json_out:
+        emit_json(summary)
+    else:
+        console.print(line)
 
 
 @simulate_command("deflection")
@@ -75,7 +108,7 @@ def simulate_deflection_cmd(
                                           "conditions (length_m, load_n, pitch_deg); default: 8 lengths × 4 loads "
                                           "× 4 pitches"),
     noise_mm: float = typer.Option(0.5, "--noise-mm", help="Gaussian noise on each deflection reading"),
-    seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
+    seed: int = SeedOpt,
     resolution_mm: float = typer.Option(0.0, "--resolution-mm", help="round readings to this step (0 = off)"),
     rotation_noise_mrad: Optional[float] = typer.Option(None, "--rotation-noise-mrad",
                                                         help="also measure tip rotation, with this noise"),
@@ -88,19 +121,13 @@ def simulate_deflection_cmd(
 ):
     """Static deflection measurements of the truth model ([static] table) over a design, with noise."""
     from ..analysis.simulate import load_design, simulate_deflection, write_measurements
-    from ..io import file_sha256, provenance
+    from ..io import provenance
     from ..robot import Robot
 
-    use_effects(effects_file, trust_effects)
-    truth = _truth_path(truth, truth_opt)
     checks.nonnegative("--noise-mm", noise_mm, "mm")
     checks.nonnegative("--resolution-mm", resolution_mm, "mm")
     checks.nonnegative("--rotation-noise-mrad", rotation_noise_mrad, "mrad")
-    checks.input_file("TRUTH", truth, "truth file")
-    checks.input_file("--at", at, "plan")
-    _check_out(out, overwrite)
-    if at is not None and design is not None:
-        raise ConfigError("--at and --design both given; give one")
+    truth = _inputs(truth, truth_opt, at, design, out, overwrite, effects_file, trust_effects)
     model = _truth(truth, "static")
     if at is not None:
         from ..analysis.design import plan_limits, read_plan
@@ -113,17 +140,13 @@ def simulate_deflection_cmd(
     df = simulate_deflection(model, d, noise_m=noise_mm * 1e-3, seed=seed,
                              rotation_noise_rad=None if rotation_noise_mrad is None else rotation_noise_mrad * 1e-3,
                              resolution_m=resolution_mm * 1e-3, source=str(truth))
-    write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_mm=noise_mm,
+    write_measurements(df, out, provenance(_sources(truth, design), seed=seed, noise_mm=noise_mm,
                                            resolution_mm=resolution_mm))
-    summary = {"out": str(out), "n": len(df), "seed": seed, "noise_m": noise_mm * 1e-3,
-               "truth": str(truth), "truth_sha256": file_sha256(truth), "effects": model.describe(),
-               "lengths_m": sorted(set(df["length_m"].round(6))), "pitches_deg": sorted(set(df["pitch_deg"].round(6))),
-               "max_load_n": float(df["load_n"].max()), "max_deflection_m": float(df["deflection_m"].max())}
-    if json_out:
-        emit_json(summary)
-    else:
-        console.print(f"wrote {out}: {len(df)} deflection measurements of {truth} "
-                      f"({', '.join(model.effects) or 'base only'}), noise {noise_mm:g} mm, seed {seed}")
+    _report(out, df, seed, {"noise_m": noise_mm * 1e-3}, truth, model, json_out,
+            f"wrote {out}: {len(df)} deflection measurements of {truth} "
+            f"({', '.join(model.effects) or 'base only'}), noise {noise_mm:g} mm, seed {seed}",
+            pitches_deg=sorted(set(df["pitch_deg"].round(6))), max_load_n=float(df["load_n"].max()),
+            max_deflection_m=float(df["deflection_m"].max()))
 
 
 @simulate_command("vibration")
@@ -138,7 +161,7 @@ def simulate_vibration_cmd(
     zeta: Optional[float] = typer.Option(None, "--zeta", help="damping ratio to write in the zeta column"),
     at: Optional[Path] = typer.Option(None, "--at", help="a vibration plan (longreach design --out on frequency "
                                       "data): one record per row, checked against the robot's lengths"),
-    seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
+    seed: int = SeedOpt,
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
     overwrite: bool = OverwriteOpt,
@@ -146,19 +169,13 @@ def simulate_vibration_cmd(
 ):
     """First-mode frequency measurements (SPEC §4 frequency columns) of the truth model ([vibration] table)."""
     from ..analysis.simulate import load_design, simulate_vibration, write_measurements
-    from ..io import file_sha256, provenance
+    from ..io import provenance
     from ..robot import Robot
 
-    use_effects(effects_file, trust_effects)
-    truth = _truth_path(truth, truth_opt)
     checks.nonnegative("--noise-rel", noise_rel)
     checks.nonnegative("--noise-hz", noise_hz, "Hz")
     checks.number("--zeta", zeta, ge=0, lt=1, why="an underdamped boom rings: 0 ≤ ζ < 1")
-    checks.input_file("TRUTH", truth, "truth file")
-    checks.input_file("--at", at, "plan")
-    _check_out(out, overwrite)
-    if at is not None and design is not None:
-        raise ConfigError("--at and --design both given; give one")
+    truth = _inputs(truth, truth_opt, at, design, out, overwrite, effects_file, trust_effects)
     model = _truth(truth, "vibration")
     if at is not None:
         from ..analysis.design_deflection import plan_limits
@@ -170,17 +187,12 @@ def simulate_vibration_cmd(
     else:
         d = load_design(design, "vibration")
     df = simulate_vibration(model, d, noise_rel=noise_rel, noise_hz=noise_hz, seed=seed, zeta=zeta, source=str(truth))
-    write_measurements(df, out, provenance([truth] + ([design] if design else []), seed=seed, noise_rel=noise_rel,
+    write_measurements(df, out, provenance(_sources(truth, design), seed=seed, noise_rel=noise_rel,
                                            noise_hz=noise_hz))
-    summary = {"out": str(out), "n": len(df), "seed": seed, "noise_rel": noise_rel, "noise_hz": noise_hz,
-               "truth": str(truth), "truth_sha256": file_sha256(truth), "effects": model.describe(),
-               "lengths_m": sorted(set(df["length_m"].round(6))),
-               "f_hz_range": [float(df["f_hz"].min()), float(df["f_hz"].max())]}
-    if json_out:
-        emit_json(summary)
-    else:
-        console.print(f"wrote {out}: {len(df)} frequency measurements of {truth} "
-                      f"({', '.join(model.effects) or 'cantilever only'}), noise {noise_rel:g} rel., seed {seed}")
+    _report(out, df, seed, {"noise_rel": noise_rel, "noise_hz": noise_hz}, truth, model, json_out,
+            f"wrote {out}: {len(df)} frequency measurements of {truth} "
+            f"({', '.join(model.effects) or 'cantilever only'}), noise {noise_rel:g} rel., seed {seed}",
+            f_hz_range=[float(df["f_hz"].min()), float(df["f_hz"].max())])
 
 
 @simulate_command("poses")
@@ -192,7 +204,7 @@ def simulate_poses_cmd(
                                           "loads_n, wrists, yaw_deg, seed) or a table of joint values (+ load_n); "
                                           "default: 7 pitches × 6 lengths × 2 loads × 3 wrist poses"),
     noise_mm: float = typer.Option(0.5, "--noise-mm", help="Gaussian mocap noise per coordinate"),
-    seed: int = typer.Option(0, "--seed", help="random seed: the same seed gives the same file"),
+    seed: int = SeedOpt,
     at: Optional[Path] = typer.Option(None, "--at", help="a pose plan (longreach design --out on pose data): "
                                       "measure exactly its poses, checked against the robot's limits"),
     robot: Optional[Path] = RobotOpt,
@@ -207,20 +219,14 @@ def simulate_poses_cmd(
     simulator's default robot, giraf_truth.toml); the tip is the deflection-corrected FK.
     """
     from ..analysis.simulate import check_physical
-    from ..io import file_sha256, provenance
+    from ..io import provenance
     from ..robot import Robot
 
     from ..drivers.sim.truth import load_truth
     from ..experiments.poses import load_design as load_pose_design, simulate_poses, write_poses
 
-    use_effects(effects_file, trust_effects)
-    truth = _truth_path(truth, truth_opt)
     checks.nonnegative("--noise-mm", noise_mm, "mm")
-    checks.input_file("TRUTH", truth, "truth file")
-    checks.input_file("--at", at, "pose plan")
-    _check_out(out, overwrite)
-    if at is not None and design is not None:
-        raise ConfigError("--at and --design both given; give one")
+    truth = _inputs(truth, truth_opt, at, design, out, overwrite, effects_file, trust_effects, "pose plan")
     rob = Robot.load(robot)
     model = load_truth(truth).static
     check_physical(model, str(truth))
@@ -231,15 +237,9 @@ def simulate_poses_cmd(
     else:
         d = load_pose_design(design, rob)
     df = simulate_poses(rob, model, d, noise_mm=noise_mm, seed=seed)
-    write_poses(df, out, rob, provenance([truth] + ([design] if design else []) + ([robot] if robot else []),
-                                         seed=seed, noise_mm=noise_mm))
-    summary = {"out": str(out), "n": len(df), "seed": seed, "noise_m": noise_mm * 1e-3,
-               "truth": str(truth), "truth_sha256": file_sha256(truth), "effects": model.describe(),
-               "lengths_m": sorted(set(df["length_m"].round(6))), "pitches_deg": sorted(set(df["pitch_deg"].round(6))),
-               "loads_n": sorted(set(df["load_n"].round(6)))}
-    if json_out:
-        emit_json(summary)
-    else:
-        console.print(f"wrote {out}: {len(df)} poses of {truth} ({', '.join(model.effects) or 'base only'}): "
-                      f"{len(summary['pitches_deg'])} pitches × {len(summary['lengths_m'])} lengths × "
-                      f"{len(summary['loads_n'])} loads, mocap noise {noise_mm:g} mm, seed {seed}")
+    write_poses(df, out, rob, provenance(_sources(truth, design, robot), seed=seed, noise_mm=noise_mm))
+    pitches, lengths, loads = (sorted(set(df[c].round(6))) for c in ("pitch_deg", "length_m", "load_n"))
+    _report(out, df, seed, {"noise_m": noise_mm * 1e-3}, truth, model, json_out,
+            f"wrote {out}: {len(df)} poses of {truth} ({', '.join(model.effects) or 'base only'}): "
+            f"{len(pitches)} pitches × {len(lengths)} lengths × {len(loads)} loads, mocap noise {noise_mm:g} mm, "
+            f"seed {seed}", pitches_deg=pitches, loads_n=loads)
