@@ -56,27 +56,13 @@ def _truth(path: Optional[Path], effects_file):
 
 
 def _cells_table(cells, pitch: float, title: str) -> Table:
-    import numpy as np
-    from rich.table import Table
+    from .tables import speed_length_table
 
-    sub = cells[np.isclose(cells["pitch_deg"], pitch)]
-    t = Table(title=title)
-    t.add_column("L (m) \\ s (mm/s)", no_wrap=True)
-    speeds = sorted(sub["speed_mm_s"].unique())
-    for s in speeds:
-        t.add_column(f"{s:g}", justify="right", no_wrap=True)
-    for L in sorted(sub["length_m"].unique()):
-        row = []
-        for s in speeds:
-            r = sub[np.isclose(sub["length_m"], L) & np.isclose(sub["speed_mm_s"], s)]
-            if r.empty:
-                row.append("")
-                continue
-            r = r.iloc[0]
-            mark = " *" if abs(r["ratio"] - 1) > 0.25 else ""
-            row.append(f"{r['pred_point95_m'] * 1000:.1f} / {r['meas_point95_m'] * 1000:.1f}{mark}")
-        t.add_row(f"{L:g}", *row)
-    return t
+    def cell(r) -> str:
+        mark = " *" if abs(r["ratio"] - 1) > 0.25 else ""
+        return f"{r['pred_point95_m'] * 1000:.1f} / {r['meas_point95_m'] * 1000:.1f}{mark}"
+
+    return speed_length_table(cells, pitch, title, cell)
 
 
 @command("compare-grid")

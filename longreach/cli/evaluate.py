@@ -410,11 +410,10 @@ def compare_maps_cmd(
     json_out: bool = JsonOpt,
 ):
     """Two error maps side by side per condition (BEFORE's grid) with the ratio after/before."""
-    import numpy as np
     from rich.console import Console
-    from rich.table import Table
 
     from ..experiments.error_map import ErrorMap, compare_maps, comparison_summary
+    from .tables import speed_length_table
 
     checks.output_dir("--plot", plot)
     mb, ma = ErrorMap.load(before), ErrorMap.load(after)
@@ -443,21 +442,14 @@ def compare_maps_cmd(
     if json_out:
         emit_json(summary)
         return
+
+    def cell(r) -> str:
+        mark = " !" if r["worse_than_spread"] else ""
+        return f"{r['e_before_m'] * 1000:.2f}→{r['e_after_m'] * 1000:.2f} ×{r['ratio']:.2f}{mark}"
+
     for p in sorted(cmp["pitch_deg"].unique()):
-        sub = cmp[np.isclose(cmp["pitch_deg"], p)]
-        t = Table(title=f"e (mm) before → after, and after/before, at pitch {p:g}°")
-        t.add_column("L (m) \\ s (mm/s)", no_wrap=True)
-        speeds = sorted(sub["speed_mm_s"].unique())
-        for s in speeds:
-            t.add_column(f"{s:g}", justify="right", no_wrap=True)
-        for L in sorted(sub["length_m"].unique()):
-            cells = []
-            for s in speeds:
-                r = sub[np.isclose(sub["length_m"], L) & np.isclose(sub["speed_mm_s"], s)].iloc[0]
-                mark = " !" if r["worse_than_spread"] else ""
-                cells.append(f"{r['e_before_m'] * 1000:.2f}→{r['e_after_m'] * 1000:.2f} ×{r['ratio']:.2f}{mark}")
-            t.add_row(f"{L:g}", *cells)
-        Console(width=max(console.width, 130)).print(t)
+        Console(width=max(console.width, 130)).print(speed_length_table(
+            cmp, p, f"e (mm) before → after, and after/before, at pitch {p:g}°", cell))
     console.print(f"median e {med_b * 1000:.2f} → {med_a * 1000:.2f} mm (median ratio {summary['median_ratio']:.2f}); "
                   f"{summary['n_worse_than_spread']} condition(s) worse by more than the run-to-run spread (marked !)")
     for p in plots:
