@@ -316,23 +316,14 @@ def frame_kind(df: pd.DataFrame, source: str = "<table>") -> str:
 
 def _static_frame(df: pd.DataFrame, source: str) -> pd.DataFrame:
     """The deflection reader's checks (``calibration.deflection.read_deflection``) on a table."""
-    from ..calibration.deflection import check_magnitudes
-    from ..io import require_columns
+    from ..calibration.deflection import check_deflection_table
 
     if "pitch_deg" not in df and "pitch_rad" in df:
         df["pitch_deg"] = np.degrees(pd.to_numeric(df["pitch_rad"], errors="coerce").to_numpy(float))
     for col, default in (("load_n", 0.0), ("pitch_deg", 0.0)):
         if col not in df:
             df[col] = default
-    need = {"length_m": "cantilever length", "deflection_m": "tip deflection, downward",
-            "load_n": "added tip load", "pitch_deg": "pitch angle"}
-    if "rotation_rad" in df:
-        need["rotation_rad"] = "tip rotation"
-    require_columns(df, source, need)
-    if (df["length_m"] <= 0).any():
-        row = int(np.flatnonzero(df["length_m"].to_numpy() <= 0)[0])
-        raise DataError(f"{source}: column 'length_m', row {row}: length must be positive")
-    check_magnitudes(df, source)
+    check_deflection_table(df, source)
     return df
 
 

@@ -85,16 +85,22 @@ def read_deflection(path: str | os.PathLike) -> DeflectionData:
         df["pitch_deg"] = np.degrees(pd.to_numeric(df["pitch_rad"], errors="coerce"))
     df["pitch_deg"] = df["pitch_deg"] if "pitch_deg" in df else 0.0
     df["load_n"] = df["load_n"] if "load_n" in df else 0.0
+    check_deflection_table(df, path, first_row=2)
+    return DeflectionData(df.reset_index(drop=True), str(path))
+
+
+def check_deflection_table(df: pd.DataFrame, source, first_row: int = 0) -> None:
+    """The columns a deflection table needs, positive lengths and plausible magnitudes; a bad
+    row is named counting from ``first_row`` (2: a CSV's line under its header; 0: a frame's row)."""
     need = {"length_m": "cantilever length", "deflection_m": "tip deflection, downward",
             "load_n": "added tip load", "pitch_deg": "pitch angle"}
     if "rotation_rad" in df:
         need["rotation_rad"] = "tip rotation"
-    require_columns(df, path, need)
+    require_columns(df, source, need)
     if (df["length_m"] <= 0).any():
         row = int(np.flatnonzero(df["length_m"].to_numpy() <= 0)[0])
-        raise DataError(f"{path}: column 'length_m', row {row + 2}: length must be positive")
-    check_magnitudes(df, path)
-    return DeflectionData(df.reset_index(drop=True), str(path))
+        raise DataError(f"{source}: column 'length_m', row {row + first_row}: length must be positive")
+    check_magnitudes(df, source)
 
 
 MAX_BOOM_M = 20.0  # no deployable boom of this kind is longer: a larger 'length_m' is in mm
