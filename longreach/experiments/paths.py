@@ -53,13 +53,11 @@ def path_size(reference: np.ndarray) -> float:
 
 def load_reference(path) -> np.ndarray:
     """Read a goal file: CSV of x,y,z (m), with or without a header, or parquet."""
-    from pathlib import Path
+    from ..io.tables import PARQUET_SUFFIXES, data_file
 
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: reference file not found")
+    path = data_file(path, "reference file not found")
     try:
-        if path.suffix.lower() in (".parquet", ".pq"):
+        if path.suffix.lower() in PARQUET_SUFFIXES:
             df = pd.read_parquet(path)
             cols = [c for c in ("x_m", "y_m", "z_m") if c in df.columns]
             arr = df[cols].to_numpy(float) if len(cols) == 3 else df.to_numpy(float)

@@ -81,13 +81,22 @@ def canonical_column(header: str, source: str = "") -> tuple[str, float]:
     return snake, 1.0
 
 
-def read_table(path: str | os.PathLike, header: bool = True) -> pd.DataFrame:
-    """Read a CSV or parquet table and bring its columns to canonical names and SI."""
+PARQUET_SUFFIXES = (".parquet", ".pq")  # a table file with one of these is parquet, any other CSV
+
+
+def data_file(path: str | os.PathLike, missing: str = "no such file") -> Path:
+    """``path`` as a ``Path`` naming an existing file; else ``DataError("{path}: {missing}")``."""
     path = Path(path)
     if not path.is_file():
-        raise DataError(f"{path}: no such file")
+        raise DataError(f"{path}: {missing}")
+    return path
+
+
+def read_table(path: str | os.PathLike, header: bool = True) -> pd.DataFrame:
+    """Read a CSV or parquet table and bring its columns to canonical names and SI."""
+    path = data_file(path)
     try:
-        if path.suffix.lower() in (".parquet", ".pq"):
+        if path.suffix.lower() in PARQUET_SUFFIXES:
             df = pd.read_parquet(path)
         else:
             df = pd.read_csv(path, header=0 if header else None, skipinitialspace=True)
@@ -160,7 +169,7 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike, provenance: dict | No
 
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix in (".parquet", ".pq"):
+    if suffix in PARQUET_SUFFIXES:
         write_parquet(df, path, provenance=provenance, units={c: u for c, u in (units or {}).items() if c in df})
     elif suffix == ".csv":
         with atomic_path(path) as tmp:
