@@ -11,7 +11,7 @@ import typer
 
 from ..errors import ConfigError, DataError
 from .app import command, console, emit_json, err_console, split_names
-from .options import JsonOpt
+from .options import JsonOpt, OverwriteOpt
 
 if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
     from rich.table import Table
@@ -77,7 +77,7 @@ def compare_grid_cmd(
     effects_file: Optional[Path] = typer.Option(None, "--effects-file", help="Python file of user plant effects"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write measured/predicted/ratio maps per pitch here"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the comparison (JSON, SI units) here"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """A simulated grid against a measured one: task error and trajectory features per condition."""
@@ -293,7 +293,7 @@ def fit_blossoming_cmd(
                                        "blossom_beta, blossom_slack_m, blossom_tau_s (run-grid --truth, fit-plant "
                                        "--truth take it)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="base truth file whose other tables --out keeps"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """Fit the spool's blossoming (slack β, σ_h and lag τ_b) to the real boom of the logs: swing ratio and lag."""

@@ -12,7 +12,7 @@ from ..errors import DataError
 from ..experiments.defaults import DEFAULT_MIN_POINTS, FORMATS
 from . import checks
 from .app import command, console, emit_json, err_console
-from .options import JsonOpt
+from .options import JsonOpt, OverwriteOpt
 
 if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
     import numpy as np
@@ -181,7 +181,7 @@ def tube_report(
     plot_condition: Optional[str] = typer.Option(None, "--plot-condition", help="pitch,length,speed of the Fig. 5A condition"),
     plot_pitch_deg: Optional[float] = typer.Option(None, "--plot-pitch-deg", help="pitch of the Fig. 5B grid (default: each)"),
     min_points: int = typer.Option(DEFAULT_MIN_POINTS, "--min-points", help="fewest points for a per-trial metric"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """Task tubes per condition (union of its repetitions) and per trial, and the task error e."""
@@ -251,7 +251,7 @@ def build_map(
     hooks: Optional[Path] = typer.Option(None, "--hooks", help="hooks (CSV/TOML with pitch_deg, length_m) to mark on Fig. 5D"),
     at: Optional[List[str]] = typer.Option(None, "--at", help="also print e at pitch,length,speed (repeatable)"),
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow --at queries outside the measured grid"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """The trilinear error map e(θ2, d3, s) of paper eq. 11, saved with its grid and provenance."""

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Literal, Optional
 import typer
 
 from .app import app, command, console, emit_json  # noqa: F401
-from .options import JsonOpt, RobotOpt
+from .options import JsonOpt, OverwriteOpt, RobotOpt
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -113,7 +113,7 @@ def measure_poses_cmd(
     settle_timeout_s: float = typer.Option(30.0, "--settle-timeout-s", help="give a pose up if the boom has not "
                                            "settled by then"),
     on_fault: Literal["continue", "stop"] = typer.Option("continue", "--on-fault", help="after a pose that failed: continue or stop"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ) -> None:
     """Park the robot at static poses and record the joints and the mocap tip (robot base frame)."""

@@ -19,6 +19,7 @@ EffectsFileOpt = typer.Option(None, "--effects-file", help="Python file defining
 TipMassOpt = typer.Option(None, "--tip-mass-kg", help="mass at the boom tip (default: the robot's end_mass_kg)")
 RhoOpt = typer.Option(None, "--rho-kg-m", help="boom linear density (default: the robot's rho_kg_m)")
 JsonOpt = typer.Option(False, "--json", help="print one JSON object instead of the summary")
+OverwriteOpt = typer.Option(False, "--overwrite", help="replace an existing --out file")
 
 
 TrustEffectsOpt = typer.Option(False, "--trust-effects", help="run the effects files (.py) that the model/truth "

@@ -15,7 +15,7 @@ import typer
 from ..errors import ConfigError
 from . import checks
 from .app import Group, app, command, console, emit_json
-from .options import EffectsFileOpt, JsonOpt, RobotOpt, TrustEffectsOpt, use_effects
+from .options import EffectsFileOpt, JsonOpt, OverwriteOpt, RobotOpt, TrustEffectsOpt, use_effects
 
 if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
     from ..physics.model import BoomModel
@@ -63,7 +63,6 @@ def _check_out(out: Path, overwrite: bool = False) -> None:
     checks.output_file("--out", out, overwrite)
 
 
-OverwriteOpt = typer.Option(False, "--overwrite", help="replace an existing --out file")
 SeedOpt = typer.Option(0, "--seed", help="random seed: the same seed gives the same file")
 
 

@@ -10,7 +10,7 @@ import typer
 from ..errors import ConfigError, DataError, FitError
 from . import checks
 from .app import command, console, emit_json
-from .options import EffectsFileOpt, JsonOpt, RhoOpt, RobotOpt, start_model
+from .options import EffectsFileOpt, JsonOpt, OverwriteOpt, RhoOpt, RobotOpt, start_model
 
 OUT_SUFFIXES = (".parquet", ".pq", ".csv")
 
@@ -51,7 +51,7 @@ def fit_vibration(
     out: Optional[Path] = typer.Option(None, "--out", help="write the frequency measurements here (.parquet or .csv; SPEC §4)"),
     save: Optional[Path] = typer.Option(None, "--save", help="write the fitted f(L) model into this calibration TOML ([vibration] table)"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write each record's fit and f(L) with the models into this folder"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
     """Fit a damped sinusoid to each record (f_n, ζ with 95% CIs, chosen window, R²) and the f_n(L) model."""
