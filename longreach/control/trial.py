@@ -166,7 +166,8 @@ class _TrialLoop:
         self.hist: deque = deque(maxlen=64)  # the last ticks' (t, q, wheel): the joints at a sample's instant
         self.t_phase = np.full(B, self.t)
         self.last_seen = np.full(B, self.t)
-        self.end_time = self.t + timing.reset_timeout_s + timing.hold_s + float(self.path.duration.max()) + 5.0
+        # each trial's own deadline (a batch may mix speeds: each path has its duration)
+        self.end_time = self.t + timing.reset_timeout_s + timing.hold_s + self.path.duration + 5.0
 
     def one(self, x):
         return x[0] if self.single else x
@@ -197,8 +198,9 @@ class _TrialLoop:
         seen = n_seen > 0
         self.filt.update(p_m, quat_m, seen, se.tag_t_s)
         self.last_seen = np.where(seen, t, self.last_seen)
-        self.frames += 1
-        self.tag_count += n_seen
+        live = (self.phase != DONE) & (self.phase != FAILED)  # a trial that ended counts no more frames
+        self.frames += live
+        self.tag_count += np.where(live, n_seen, 0)
         # task-frame orientation from the camera and the model's FK (before the run)
         est = seen & (self.phase <= HOLD)
         if est.any():
@@ -345,13 +347,12 @@ class _TrialLoop:
         return bool(np.all((self.phase == DONE) | (self.phase == FAILED)))
 
     def finished(self) -> bool:
-        """Past the time every trial had: those still going fail."""
-        if self.t <= self.end_time:
-            return False
-        for b in np.flatnonzero((self.phase != DONE) & (self.phase != FAILED)):
-            self.reason[b] = f"trial did not finish within {self.end_time - self.t0:.1f} s"
+        """Past the time a trial had: it fails if still going; True when every trial has ended."""
+        going = (self.phase != DONE) & (self.phase != FAILED)
+        for b in np.flatnonzero(going & (self.t > self.end_time)):
+            self.reason[b] = f"trial did not finish within {self.end_time[b] - self.t0:.1f} s"
             self.phase[b] = FAILED
-        return True
+        return bool(np.all((self.phase == DONE) | (self.phase == FAILED)))
 
 
 def _at_instants(tm: np.ndarray, hist: deque, t: float, q: np.ndarray, wheel: np.ndarray):

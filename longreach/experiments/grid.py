@@ -9,10 +9,11 @@ a chunk is ``gridchunk``; where chunks run (serially, local processes, Dask) is
 per batch), skips trials already there on ``resume`` (and first writes back into the
 index the rows a kill between a samples file and the index left only in the samples
 files), and executes chunks of trials serially, on local processes (``workers``) or on
-a Dask cluster (``scheduler``). A chunk is trials of one speed and design: the
-simulator steps a chunk in lockstep (one batched plant; its trials start together and
-run paths of one duration, so they finish on the same tick and are written then, as
-one batch), a backend without lockstep batches (the real robot) runs its trials one by
+a Dask cluster (``scheduler``). A chunk is trials of one design (``GridSpec.chunks``:
+sorted by duration, at most ``[run] batch``, at least one per worker): the simulator
+steps a chunk in lockstep (one batched plant; its trials start together, a trial that
+finished its lap waits masked, and the chunk is written as one batch when its slowest
+trial ends), a backend without lockstep batches (the real robot) runs its trials one by
 one on one open driver, and each is written as soon as it is finished. The runner and
 the trial loop ask the backend's capabilities (``RobotDriver.supports_batch``,
 ``supports_design``, ``design_model``, ``file_options``), never its name; the backend is
@@ -62,7 +63,7 @@ from ..io.files import LOCK, MARKER, RunLock, dir_marker, is_own, mark_dir
 from ..io.schema import validate
 from . import trials as trials_io
 from .gridchunk import RunContext, controller_model, iter_chunk, plans_for, run_chunk  # noqa: F401
-from .gridexec import executor
+from .gridexec import executor, parallelism
 from .gridspec import (DESIGN_AXES, MAX_TRIALS, REFERENCE_ID, GridSpec, Trial,  # noqa: F401
                        check_runner_options, trial_seed)
 
@@ -323,7 +324,7 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
     n_skipped = len(all_trials) - len(todo)
     if limit is not None:
         todo = todo[: int(limit)]
-    chunks = spec.chunks(todo)
+    chunks = spec.chunks(todo, parallel=parallelism(workers, scheduler))
     _start_files(spec, out, cfg)
     t0 = time.perf_counter()
     counts = _Progress(progress, len(todo), spec.motion_time_s(todo))

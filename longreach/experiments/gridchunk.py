@@ -1,7 +1,8 @@
 """What a worker does: run one chunk of a grid's trials on one open driver.
 
-A chunk is trials of one speed and design (``GridSpec.chunks``). A backend with lockstep
-batches (``supports_batch``: the simulator) steps the whole chunk at once; one without
+A chunk is trials of one design (``GridSpec.chunks``; speeds may mix). A backend with
+lockstep batches (``supports_batch``: the simulator) steps the whole chunk at once (a
+trial that has finished its lap waits, masked, for the slowest); one without
 (the real robot) runs its trials one by one on one open driver, each handed back as soon
 as it is finished. The worker asks the backend's capabilities (``supports_batch``,
 ``supports_design``, ``design_model``), never its name. ``RunContext`` is plain data
@@ -113,7 +114,7 @@ def _chunk_setup(ctx: RunContext, trials: list[Trial]):
 
 def iter_chunk(ctx: RunContext, trials: list[Trial], on_motion=None):
     """Run one chunk, yielding lists of finished (trial row, samples) as they finish: the
-    whole chunk at once on a lockstep backend (its trials finish on the same tick), one
+    whole chunk at once on a lockstep backend (written when its slowest trial ends), one
     trial at a time on a one-robot backend (so a crash or Ctrl-C there loses at most the
     trial that was running). ``on_motion(trial_id, seconds)``, if given, hears once per
     second of controller time how much lap motion the trials running with ``trial_id``
@@ -169,9 +170,9 @@ def _no_samples():
 
 def _motion_ticker(on_motion, trials: list[Trial], spec: GridSpec):
     """run_trials' once-a-second ``progress(t_s)`` → lap motion done by ``trials`` (running
-    together: one speed), counted from the end of the hold on the start corner."""
+    together, each at its own speed), counted from the end of the hold on the start corner."""
     if on_motion is None:
         return None
-    lap_s = 4 * spec.path["size_m"] * spec.path["laps"] / (trials[0].speed_mm_s / 1000)
-    key, n, hold = trials[0].trial_id, len(trials), spec.timing.hold_s
-    return lambda t_s: on_motion(key, n * min(max(t_s - hold, 0.0), lap_s))
+    laps = np.array([spec.trial_duration_s(t) for t in trials])
+    key, hold = trials[0].trial_id, spec.timing.hold_s
+    return lambda t_s: on_motion(key, float(np.minimum(max(t_s - hold, 0.0), laps).sum()))

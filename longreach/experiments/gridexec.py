@@ -187,6 +187,20 @@ def _dask(ctx, chunks, address, on_motion=None):
         client.close()
 
 
+def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
+    """How many chunks can run at once: the local workers, or the Dask cluster's worker
+    threads (1 if the scheduler cannot be asked now: the executor reports that itself)."""
+    if not scheduler:
+        return max(1, int(workers))
+    try:
+        from distributed import Client
+
+        with Client(scheduler, timeout=10) as client:
+            return max(1, sum(client.nthreads().values()))
+    except Exception:  # no dask, no scheduler: the executor says so with its own message
+        return 1
+
+
 def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None):
     """The generator of finished chunks for this run (see the module)."""
     if scheduler:

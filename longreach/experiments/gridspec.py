@@ -153,24 +153,43 @@ class GridSpec:
             raise ConfigError(f"{self.source}: grid values collide in trial ids (repeated values on an axis?)")
         return out
 
-    def chunks(self, trials: list[Trial]) -> list[list[Trial]]:
-        """Trials of one (design, speed) together, at most ``batch`` per chunk, in a fixed order."""
+    def chunks(self, trials: list[Trial], parallel: int = 1) -> list[list[Trial]]:
+        """The lockstep chunks: trials of one design, at most ``batch`` per chunk, at least
+        ``parallel`` chunks when there are trials enough (one per worker), in a fixed order.
+
+        A lockstep chunk costs about its longest trial's ticks (a fixed cost per tick)
+        plus a small cost per trial and tick, so within a design the trials are sorted by
+        duration (slowest speed first) and cut into contiguous pieces of ``batch``
+        (trials of one speed stay together); a piece split further for ``parallel``
+        deals its trials round-robin, so every part has the same mix of durations (the
+        same ticks: balanced workers). Which chunk a trial lands in never changes its
+        numbers (``gridchunk``; the plant's noise streams are per trial)."""
         groups: dict = {}
         for t in trials:
-            groups.setdefault((t.design, t.speed_mm_s), []).append(t)
+            groups.setdefault(t.design, []).append(t)
+        pieces = []
+        for grp in groups.values():
+            grp = sorted(grp, key=lambda t: -self.trial_duration_s(t))  # stable: the grid's order within a speed
+            k = math.ceil(len(grp) / self.batch)
+            size = math.ceil(len(grp) / k)
+            pieces += [grp[i:i + size] for i in range(0, len(grp), size)]
+        split = max(1, math.ceil(int(parallel) / max(1, len(pieces))))
         out = []
-        for _, grp in groups.items():
-            for i in range(0, len(grp), self.batch):
-                out.append(grp[i:i + self.batch])
+        for piece in pieces:
+            m = min(split, len(piece))
+            out += [piece[i::m] for i in range(m)]
         return out
+
+    def trial_duration_s(self, trial: Trial) -> float:
+        """The lap's duration (s) at the trial's speed."""
+        return 4 * self.path["size_m"] * self.path["laps"] / (trial.speed_mm_s / 1000)
 
     def reference_points(self) -> np.ndarray:
         return densify(square_points(self.path["size_m"], (0.0, 0.0, -self.path["standoff_m"])), 200)
 
     def motion_time_s(self, trials: list[Trial] | None = None) -> float:
         trials = self.trials(0) if trials is None else trials
-        per = 4 * self.path["size_m"] * self.path["laps"]
-        return float(sum(per / (t.speed_mm_s / 1000) for t in trials))
+        return float(sum(self.trial_duration_s(t) for t in trials))
 
 
 def _count(value) -> int:

@@ -66,10 +66,18 @@ def test_the_papers_grid_spec():
     assert sorted({t.pitch_deg for t in trials}) == [0, 45, 90]
     assert sorted({t.speed_mm_s for t in trials}) == [17, 33, 50, 67, 80]
     assert spec.motion_time_s(trials) == pytest.approx(68.3 * 60, rel=0.01)  # "about 68 minutes"
-    # chunks never mix speeds and cover every trial once
-    chunks = spec.chunks(trials)
-    assert sum(len(c) for c in chunks) == 375
-    assert all(len({t.speed_mm_s for t in c}) == 1 for c in chunks)
+    # one lockstep chunk (batch = 375) on one worker; on two, two chunks of the same mix of
+    # speeds (the same ticks: balanced); every trial once
+    assert [len(c) for c in spec.chunks(trials)] == [375]
+    two = spec.chunks(trials, parallel=2)
+    assert sorted(t.trial_id for c in two for t in c) == sorted(t.trial_id for t in trials)
+    assert [len(c) for c in two] == [188, 187]
+    for speed in (17, 33, 50, 67, 80):
+        n = [sum(t.speed_mm_s == speed for t in c) for c in two]
+        assert abs(n[0] - n[1]) <= 1
+    # a batch cap cuts the duration-sorted trials: chunks of 75 are the five speeds
+    capped = GridSpec.from_dict(spec.raw | {"run": {"batch": 75}}).chunks(trials)
+    assert [{t.speed_mm_s for t in c} for c in capped] == [{17}, {33}, {50}, {67}, {80}]
 
 
 def test_seeds_depend_on_run_seed_and_trial_id_only():
@@ -127,6 +135,22 @@ def test_serial_processes_and_dask_give_identical_datasets(tmp_path):
     assert {"x_m", "y_m", "z_m", "t_s", "x_ref_m", "y_ref_m", "z_ref_m", "d3_m", "boom_wheel_m"} <= set(samples)
     assert set(trials["reference_id"]) == {"square"}
     assert trials_io.read_reference(tmp_path / "serial", "square").shape == (200, 3)
+
+
+def test_a_lockstep_chunk_of_mixed_speeds_gives_each_trial_its_own_numbers(tmp_path):
+    # all 8 trials (two speeds: one finishes its lap early and waits, masked) in one chunk
+    # against one trial per chunk: the same samples and trial rows, to the last bit
+    mixed = GridSpec.load(tiny(tmp_path, batch=8))
+    assert [len({t.speed_mm_s for t in c}) for c in mixed.chunks(mixed.trials(3))] == [2]
+    run_grid(mixed, tmp_path / "mixed", seed=3)
+    run_grid(GridSpec.load(tiny(tmp_path, batch=1)), tmp_path / "single", seed=3)
+    assert_same(tmp_path / "mixed", tmp_path / "single")
+    trials, _ = dataset(tmp_path / "mixed")
+    # the early finisher counted camera frames (30 Hz) only while it ran (hold 0.5 s + its
+    # 2 s lap), not while it waited for the slower trials (0.67 s more: 20 frames)
+    for speed, trial_s in ((80, 2.5), (60, 0.5 + 0.16 / 0.06)):
+        frames = trials.loc[trials["speed_mm_s"] == speed, "camera_frames"]
+        assert ((frames > 30 * (trial_s - 0.3)) & (frames < 30 * (trial_s + 0.3))).all(), frames
 
 
 def _cli(*args) -> list[str]:
