@@ -149,10 +149,17 @@ def task_twist(p_ee, R_ee, p_ref, v_ref, R_ref, gains: ControlGains):
     return v, w
 
 
-def resolved_rates(arm, q, v_base, w_base, gains: ControlGains, J=None) -> np.ndarray:
+def resolved_rates(arm, q, v_base, w_base, gains: ControlGains, J=None, rows=None) -> np.ndarray:
     """q̇ = J†(q) [v; ω] for B configurations (base-frame twist); ``J`` = the arm's Jacobian at q
-    when the caller has it already."""
+    when the caller has it already. ``rows`` (B,) bool: solve only those (the others get 0;
+    a lockstep batch skips its finished trials) — each row's numbers are the same either way."""
     q = np.ascontiguousarray(q, float)
+    if rows is not None and not np.all(rows):
+        idx = np.flatnonzero(rows)
+        out = np.zeros(q.shape)
+        if len(idx):
+            out[idx] = resolved_rates(arm, q[idx], v_base[idx], w_base[idx], gains, None if J is None else J[idx])
+        return out
     if J is None:
         _, J = arm.fk_and_jacobian(q)
     tw = np.ascontiguousarray(np.concatenate([v_base, w_base], axis=1))

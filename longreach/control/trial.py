@@ -303,8 +303,7 @@ class _TrialLoop:
             v_t = v_t + gains.vibration_damping * fusion.dynamic
         v_b = (self.R_bt @ v_t[..., None])[..., 0]
         w_b = (self.R_bt @ w_t[..., None])[..., 0]
-        qd_ref = resolved_rates(arm, q_kin, v_b, w_b, gains, J=J_now)
-        qd_ref = np.where(servo[:, None], qd_ref, 0.0)
+        qd_ref = resolved_rates(arm, q_kin, v_b, w_b, gains, J=J_now, rows=servo)  # 0 off the servo
         v = self.joint.step(qd_ref, q, self.dt)
         v[:, boom] = self.pi.step(qd_ref[:, boom], None if se.boom_wheel_m_s is None else
                                   np.asarray(se.boom_wheel_m_s, float).reshape(self.B), self.dt)

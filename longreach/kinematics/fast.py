@@ -61,12 +61,12 @@ def fk_jac_batch(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, ddq, dpq, T
     D = np.zeros((4, 4))
     P = np.empty((n, 3))
     Z = np.empty((n, 3))
+    R3 = np.empty((3, 3))  # allocated once: nothing per configuration
+    p3p = np.empty(3)
     for c in range(N):
         for i in range(4):
             for j in range(4):
                 T[i, j] = 1.0 if i == j else 0.0
-        R3 = np.empty((3, 3))
-        p3p = np.empty(3)
         for i in range(n):
             v = q[c, i] + offs[i]
             if pris[i]:

@@ -46,9 +46,13 @@ class FastArm:
         dp[:, p], dp[:, b] = out[:, 1, 1], out[:, 1, 2]
         return out[:, 0, 0].copy(), out[:, 1, 0].copy(), dd, dp
 
-    def fk_and_jacobian(self, q):
-        """Batched T (N,4,4), J (N,6,n) for q (N,n)."""
+    def fk_and_jacobian(self, q, out=None):
+        """Batched T (N,4,4), J (N,6,n) for q (N,n). ``out=(T, J)``: written into those
+        (C-contiguous float64) arrays block by block, so the peak memory is the outputs and
+        a few MB (the deflection terms of one block), not 1.4× the outputs."""
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+        if out is not None:
+            return self._fk_and_jacobian_into(q, *out)
         delta, phi, dd, dp = self.deflection_terms(q)
         T = np.empty((q.shape[0], 4, 4))
         J = np.empty((q.shape[0], 6, q.shape[1]))
@@ -56,6 +60,21 @@ class FastArm:
             fk_jac_batch_parallel(*self._arr, q, delta, phi, dd, dp, T, J, 2048)
         else:
             fk_jac_batch(*self._arr, q, delta, phi, dd, dp, T, J)
+        return T, J
+
+    def _fk_and_jacobian_into(self, q, T, J, block: int = 16384):
+        N, n = q.shape
+        for arr, shape in ((T, (N, 4, 4)), (J, (N, 6, n))):
+            if not (isinstance(arr, np.ndarray) and arr.shape == shape and arr.dtype == np.float64
+                    and arr.flags.c_contiguous and arr.flags.writeable):
+                raise ValueError(f"out: arrays of shape {(N, 4, 4)} and {(N, 6, n)}, C-contiguous float64")
+        for lo in range(0, N, block):
+            hi = min(N, lo + block)
+            delta, phi, dd, dp = self.deflection_terms(q[lo:hi])
+            if hi - lo >= 4096:
+                fk_jac_batch_parallel(*self._arr, q[lo:hi], delta, phi, dd, dp, T[lo:hi], J[lo:hi], 2048)
+            else:
+                fk_jac_batch(*self._arr, q[lo:hi], delta, phi, dd, dp, T[lo:hi], J[lo:hi])
         return T, J
 
     def tick(self, q, v_task, damping: float = 1e-3, threshold: float = 1e-2):

@@ -32,3 +32,31 @@ def test_tick_equals_numpy_resolved_rate():
     np.testing.assert_allclose(p, T[:3, 3], atol=1e-9)
     np.testing.assert_allclose(qd, resolved_rate(J[:3], v), rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(J[:3] @ qd, v, atol=1e-9)
+
+
+def test_fk_jacobian_into_out_gives_the_same_numbers_in_little_more_than_the_outputs():
+    import tracemalloc
+
+    import pytest
+
+    robot = Robot.load()
+    fast = FastArm(Arm(robot, BoomModel(end_mass=0.5)))
+    rng = np.random.default_rng(6)
+    N = 100_000  # several blocks, the last one partial
+    q = rng.uniform([-1, -0.4, 0.6, -1, -1, -1], [1, 1.5, 2.9, 1, 1, 1], (N, 6))
+    T0, J0 = fast.fk_and_jacobian(q)
+    T, J = np.empty((N, 4, 4)), np.empty((N, 6, 6))
+    fast.fk_and_jacobian(q[:10], out=(T[:10], J[:10]))  # compiled before the measurement
+    tracemalloc.start()
+    got = fast.fk_and_jacobian(q, out=(T, J))
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert got[0] is T and got[1] is J
+    assert np.array_equal(T, T0) and np.array_equal(J, J0)  # the same kernel, row by row
+    # the allocating path holds the outputs and 0.4× them in deflection terms at once;
+    # into out= only one block's terms (16384 configurations, ~270 B each) are ever alive:
+    # a bound that does not grow with N (at 1e6 it is 1 % of the 416 MB of outputs)
+    assert peak < 300 * 16384, peak
+    assert peak < 0.15 * (T.nbytes + J.nbytes), peak
+    with pytest.raises(ValueError, match="out"):
+        fast.fk_and_jacobian(q, out=(T[:, :3], J))
