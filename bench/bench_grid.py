@@ -1,16 +1,23 @@
-"""run-grid speed: the whole 375-trial sim grid against real time; the control tick's cost.
+"""run-grid speed: the whole 375-trial sim grid against real time; a design sweep on Dask;
+the control tick's cost.
 
 Rows:
-* the whole grid (experiments/grid_375.toml, sim backend, serial and on 2 local
-  processes): wall time and real-time factor = robot motion time / wall time (issue 5
-  targets: ≤ 60 s, i.e. ≥ 70×; aim ≥ 1000×);
 * one controller tick for B trials in lockstep (fusion/filter, eq. 13, J† through the
   deflection-corrected Jacobian, eq. 2 and 3), per trial, against the kinematics
-  baseline measured in the same run: FK + J with deflection for the same batch.
+  baseline measured in the same run: FK + J with deflection for the same batch;
+* the whole grid (experiments/grid_375.toml, sim backend, 1 and 2 local processes):
+  real-time factor = robot motion time / wall time (issue 14: ≥ 1000× with
+  ``--workers 2``), against the same grid in the chunks of before (one speed per
+  chunk, ``[run] batch = 75``) run serially in the same run;
+* a design sweep (g_m_s2 = [9.81, 1.62] × end_mass_kg = 4 values × the 375 grid =
+  3,000 trials; ``LONGREACH_BENCH_SWEEP_REPS`` repetitions instead of 5 for a shorter
+  one) on a Dask LocalCluster of 1 and of 2 worker processes: the speed-up from 1 to 2
+  (target ≥ 1.7×).
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 import timeit
@@ -64,6 +71,36 @@ def _controller_tick(robot, arm, B):
     return t_tick, t_kin
 
 
+def _grid_rtf(spec, **kw) -> tuple[float, float]:
+    """(real-time factor, wall s) of one run of ``spec``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = run_grid(spec, Path(tmp) / "run", seed=0, **kw)
+        wall = time.perf_counter() - t0
+    assert res.n_run == len(spec.trials(0))
+    return res.motion_s / wall, wall
+
+
+def _sweep_rows() -> list[dict]:
+    try:
+        from distributed import LocalCluster
+    except ImportError as exc:
+        print(f"  (skipped the Dask sweep: {exc}; pip install 'longreach[cluster]')")
+        return []
+    raw = GridSpec.load(ROOT / "experiments" / "grid_375.toml").raw
+    reps = int(os.environ.get("LONGREACH_BENCH_SWEEP_REPS", "5"))
+    grid = dict(raw["grid"], repetitions=reps, g_m_s2=[9.81, 1.62], end_mass_kg=[0.25, 0.5, 0.75, 1.0])
+    spec = GridSpec.from_dict(dict(raw, grid=grid), "design sweep")
+    n = len(spec.trials(0))
+    walls = {}
+    for workers in (1, 2):
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+            walls[workers] = _grid_rtf(spec, scheduler=cl.scheduler_address)[1]
+    return [{"name": f"design sweep {n} trials on Dask: 1 → 2 workers speed-up", "value": walls[1] / walls[2],
+             "unit": "x", "baseline": walls[1], "ratio": walls[1] / walls[2],
+             "target": ">= 1.7x (baseline: 1 worker's wall time, s)"}]
+
+
 def run() -> list[dict]:
     robot = Robot.load()
     arm = FastArm(Arm(robot, BoomModel(params={"gravity_bending": {"EI": robot.EI_Nm2}}, end_mass=robot.end_mass_kg)))
@@ -74,15 +111,13 @@ def run() -> list[dict]:
                      "unit": "us", "baseline": t_kin / B * 1e6, "ratio": t_tick / t_kin,
                      "target": "baseline: FK + J with deflection, same batch"})
     spec = GridSpec.load(ROOT / "experiments" / "grid_375.toml")
-    motion = spec.motion_time_s()
+    old = GridSpec.from_dict(dict(spec.raw, run={"batch": 75}), spec.source)  # one speed per chunk, as before
+    base, _ = _grid_rtf(old)
     for workers in (1, 2):
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            res = run_grid(spec, Path(tmp) / "run", seed=0, workers=workers)
-            wall = time.perf_counter() - t0
+        rtf, wall = _grid_rtf(spec, workers=workers)
+        rows.append({"name": f"run-grid 375 trials, sim, workers={workers}: real-time factor", "value": rtf,
+                     "unit": "x", "baseline": base, "ratio": rtf / base,
+                     "target": ">= 1000x with 2 workers (baseline: per-speed chunks, serial)"})
         rows.append({"name": f"run-grid 375 trials, sim, workers={workers}: wall time", "value": wall, "unit": "s",
-                     "baseline": motion, "ratio": wall / motion, "target": "<= 60 s"})
-        rows.append({"name": f"run-grid 375 trials, sim, workers={workers}: real-time factor", "value": motion / wall,
-                     "unit": "x", "baseline": 1.0, "ratio": motion / wall, "target": ">= 70x (aim >= 1000x)"})
-        assert res.n_run == 375
-    return rows
+                     "baseline": None, "ratio": None, "target": "<= 60 s"})
+    return rows + _sweep_rows()

@@ -12,7 +12,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..kinematics import fk_frames
-from ..kinematics.fast import damped_solve
+from ..kinematics.fast import _jit, damped_solve
+from ..kinematics.fast import njit as _has_numba
 from ..kinematics.rotation import board_frame, rot_log  # noqa: F401  board_frame: control's name for it
 
 
@@ -71,6 +72,11 @@ class BatchPath:
         t = np.asarray(t, float)
         squeeze = t.ndim == 1
         t2 = t[:, None] if squeeze else t
+        if _path_at is not None and t2.shape[0] == len(self.speed):  # compiled: the same arithmetic
+            p = np.empty(t2.shape + (3,))
+            v = np.empty(t2.shape + (3,))
+            _path_at(self.points, self.cum, self.dirs, self.speed, self.duration, np.ascontiguousarray(t2), p, v)
+            return (p[:, 0], v[:, 0]) if squeeze else (p, v)
         s = np.clip(t2, 0.0, self.duration[:, None]) * self.speed[:, None]  # (B, k)
         nseg = self.dirs.shape[1]
         idx = (self.cum[:, None, 1:-1] <= s[..., None]).sum(-1)  # segment index (B, k)
@@ -85,6 +91,29 @@ class BatchPath:
         if squeeze:
             return p[:, 0], v[:, 0]
         return p, v
+
+
+def _path_at_loops(points, cum, dirs, speed, duration, t, p, v):
+    """``BatchPath.at`` as loops (per element the numpy path's operations, in its order)."""
+    B, k = t.shape
+    nseg = dirs.shape[1]
+    for b in range(B):
+        for j in range(k):
+            tt = t[b, j]
+            s = min(max(tt, 0.0), duration[b]) * speed[b]
+            idx = 0
+            for m in range(1, cum.shape[1] - 1):
+                if cum[b, m] <= s:
+                    idx += 1
+            idx = min(idx, nseg - 1)
+            ds = s - cum[b, idx]
+            moving = tt >= 0.0 and tt < duration[b]
+            for i in range(3):
+                p[b, j, i] = points[b, idx, i] + dirs[b, idx, i] * ds
+                v[b, j, i] = dirs[b, idx, i] * speed[b] if moving else 0.0
+
+
+_path_at = _jit(_path_at_loops) if _has_numba else None
 
 
 def solve_ik(arm, q0, T_target, iterations: int = 40, tol_m: float = 1e-7):

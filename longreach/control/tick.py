@@ -41,8 +41,8 @@ def _rot_log_rel(R_ref, R_ee, out):
 
 @_jit
 def servo_kernel(a, alpha, d0, th0, offs, pris, boom, pitch, loff, tab, has_table,
-                 q, p_ee, R_ee, p_ref, v_ref, R_ref, R_bt, ff, kp, kr, vmax, damping, threshold, out):
-    """out[b] = J†(q[b]) R_bt[b] (eq. 13 twist of the tip pose (p_ee, R_ee) toward the reference)."""
+                 q, T_ee, p_ref, v_ref, R_ref, R_bt, ff, kp, kr, vmax, damping, threshold, out):
+    """out[b] = J†(q[b]) R_bt[b] (eq. 13 twist of the tip pose T_ee[b] toward the reference)."""
     x0, hx, nx, y0, hy, ny, F, FX, FY, FXY = tab
     B, n = q.shape
     xs, ys = np.empty(1), np.empty(1)
@@ -60,37 +60,56 @@ def servo_kernel(a, alpha, d0, th0, offs, pris, boom, pitch, loff, tab, has_tabl
             dd[0, pitch], dd[0, boom] = tout[0, 0, 1], tout[0, 0, 2]
             dp[0, pitch], dp[0, boom] = tout[0, 1, 1], tout[0, 1, 2]
         fk_jac_batch(a, alpha, d0, th0, offs, pris, boom, q[b:b + 1], dl, ph, dd, dp, T1, J1)
-        vx = ff * v_ref[b, 0] + kp * (p_ref[b, 0] - p_ee[b, 0])
-        vy = ff * v_ref[b, 1] + kp * (p_ref[b, 1] - p_ee[b, 1])
-        vz = ff * v_ref[b, 2] + kp * (p_ref[b, 2] - p_ee[b, 2])
+        vx = ff * v_ref[b, 0] + kp * (p_ref[b, 0] - T_ee[b, 0, 3])
+        vy = ff * v_ref[b, 1] + kp * (p_ref[b, 1] - T_ee[b, 1, 3])
+        vz = ff * v_ref[b, 2] + kp * (p_ref[b, 2] - T_ee[b, 2, 3])
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed > vmax:
             g = vmax / max(speed, 1e-12)
             vx, vy, vz = vx * g, vy * g, vz * g
-        _rot_log_rel(R_ref[b], R_ee[b], w)
+        _rot_log_rel(R_ref[b], T_ee[b, :3, :3], w)
         for i in range(3):
             tw[0, i] = R_bt[b, i, 0] * vx + R_bt[b, i, 1] * vy + R_bt[b, i, 2] * vz
             tw[0, 3 + i] = kr * (R_bt[b, i, 0] * w[0] + R_bt[b, i, 1] * w[1] + R_bt[b, i, 2] * w[2])
         damped_solve_batch(J1, tw, damping, threshold, out[b:b + 1])
 
 
+class ServoTick:
+    """The compiled servo of one controller model and gains: ``tick(q, T_ee, p_ref, v_ref,
+    R_ref, R_bt, out=None)`` → joint rates (B, n); arrays with a leading batch axis B
+    (C-contiguous float64 pass without a copy), or a single configuration's (B = 1)."""
+
+    def __init__(self, fast_arm, gains: ControlGains | None = None):
+        g = gains or ControlGains()
+        tab = fast_arm.table
+        robot = fast_arm.robot
+        args = tab._args if tab is not None else (0.0, 1.0, 2, 0.0, 1.0, 2, *([np.zeros((2, 2, 2))] * 4))
+        self._pre = (*fast_arm._arr, int(fast_arm.arm.pitch), float(robot.boom_length_offset_m), args,
+                     tab is not None)
+        self._gains = (g.feedforward, g.kp_task, g.kr_task, g.max_task_speed_m_s, g.damping, g.threshold)
+        self.n = robot.n_joints
+
+    def __call__(self, q, T_ee, p_ref, v_ref, R_ref, R_bt, out=None) -> np.ndarray:
+        q = _c(q, (-1, self.n))
+        B = q.shape[0]
+        out = np.empty((B, self.n)) if out is None else out
+        servo_kernel(*self._pre, q, _c(T_ee, (B, 4, 4)), _c(p_ref, (B, 3)), _c(v_ref, (B, 3)), _c(R_ref, (B, 3, 3)),
+                     _c(R_bt, (B, 3, 3)), *self._gains, out)
+        return out
+
+
+def _c(x, shape):
+    return np.ascontiguousarray(np.reshape(x, shape), dtype=float)
+
+
 def servo_rates(fast_arm, q, T_ee, p_ref, v_ref, R_ref, R_bt, gains: ControlGains | None = None,
                 out=None) -> np.ndarray:
-    """Joint rates (B, n) of the visual servo for B configurations (see the module)."""
-    g = gains or ControlGains()
-    q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
-    B = q.shape[0]
+    """Joint rates (B, n) of the visual servo for B configurations (see the module); a
+    loop calling it often builds one ``ServoTick`` instead."""
+    B = np.atleast_2d(q).shape[0]
 
     def arr(x, shape):
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))
+        return np.broadcast_to(np.asarray(x, float), shape)
 
-    T_ee = arr(T_ee, (B, 4, 4))
-    out = np.empty(q.shape) if out is None else out
-    tab = fast_arm.table
-    robot = fast_arm.robot
-    args = tab._args if tab is not None else (0.0, 1.0, 2, 0.0, 1.0, 2, *([np.zeros((2, 2, 2))] * 4))
-    servo_kernel(*fast_arm._arr, int(fast_arm.arm.pitch), float(robot.boom_length_offset_m), args, tab is not None,
-                 q, np.ascontiguousarray(T_ee[:, :3, 3]), np.ascontiguousarray(T_ee[:, :3, :3]),
-                 arr(p_ref, (B, 3)), arr(v_ref, (B, 3)), arr(R_ref, (B, 3, 3)), arr(R_bt, (B, 3, 3)),
-                 g.feedforward, g.kp_task, g.kr_task, g.max_task_speed_m_s, g.damping, g.threshold, out)
-    return out
+    return ServoTick(fast_arm, gains)(q, arr(T_ee, (B, 4, 4)), arr(p_ref, (B, 3)), arr(v_ref, (B, 3)),
+                                      arr(R_ref, (B, 3, 3)), arr(R_bt, (B, 3, 3)), out)

@@ -49,7 +49,7 @@ class FastArm:
     def fk_and_jacobian(self, q, out=None):
         """Batched T (N,4,4), J (N,6,n) for q (N,n). ``out=(T, J)``: written into those
         (C-contiguous float64) arrays block by block, so the peak memory is the outputs and
-        a few MB (the deflection terms of one block), not 1.4× the outputs."""
+        a few MB (the deflection terms of one block), not 1.3× the outputs."""
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
         if out is not None:
             return self._fk_and_jacobian_into(q, *out)

@@ -33,3 +33,24 @@ def test_servo_rates_match_the_numpy_servo_to_rounding():
     # one configuration alone is the same row
     one = servo_rates(fast, q[7], T_ee[7], p_ref[7], v_ref[7], R_ref[7], R_bt[7], g)
     np.testing.assert_allclose(one[0], want[7], rtol=1e-9, atol=1e-12 * scale)
+
+
+def test_the_compiled_path_is_the_numpy_path_bit_for_bit():
+    from longreach.control import reference
+    from longreach.control.reference import BatchPath, square_points
+
+    pts = np.stack([square_points(0.1, (0.0, 0.0, -0.278)), square_points(0.04, (0.01, 0.0, -0.3), laps=1)])
+    path = BatchPath(pts, [0.017, 0.08])
+    rng = np.random.default_rng(3)
+    t = np.concatenate([rng.uniform(-2, 30, (2, 500)), np.full((2, 1), -np.inf),
+                        path.duration[:, None] * np.array([0.0, 0.25, 0.5, 1.0, 1.5])], axis=1)
+    got = path.at(t), path.at(t[:, 7])
+    compiled, reference._path_at = reference._path_at, None  # the numpy fallback
+    try:
+        want = path.at(t), path.at(t[:, 7])
+    finally:
+        reference._path_at = compiled
+    assert compiled is not None
+    for g, w in zip(got, want):
+        assert np.array_equal(g[0], w[0]) and np.array_equal(g[1], w[1])
+    assert np.abs(want[0][0]).max() > 0.01 and np.abs(want[0][1]).max() > 0.01  # real positions, speeds

@@ -60,3 +60,18 @@ def test_fk_jacobian_into_out_gives_the_same_numbers_in_little_more_than_the_out
     assert peak < 0.15 * (T.nbytes + J.nbytes), peak
     with pytest.raises(ValueError, match="out"):
         fast.fk_and_jacobian(q, out=(T[:, :3], J))
+
+
+def test_fk_batch_is_fk_jac_batchs_pose_bit_for_bit():
+    from longreach.kinematics.fast import fk_batch, fk_jac_batch, robot_arrays
+
+    robot = Robot.load()
+    rng = np.random.default_rng(7)
+    q = rng.uniform([-1, -0.4, 0.6, -1, -1, -1], [1, 1.5, 2.9, 1, 1, 1], (500, 6))
+    delta, phi = rng.normal(0, 0.02, 500), rng.normal(0, 0.02, 500)
+    T0, J0 = np.empty((500, 4, 4)), np.empty((500, 6, 6))
+    fk_jac_batch(*robot_arrays(robot), q, delta, phi, np.zeros((500, 6)), np.zeros((500, 6)), T0, J0)
+    T = np.empty((500, 4, 4))
+    fk_batch(*robot_arrays(robot), q, delta, phi, T)
+    assert np.array_equal(T, T0)
+    assert np.abs(T0[:, :3, 3]).max() > 0.5  # real poses

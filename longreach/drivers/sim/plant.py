@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...kinematics.fast import _jit, fk_jac_batch, robot_arrays
+from ...kinematics.fast import _jit, fk_batch, robot_arrays
 from ...kinematics.rotation import inv_pose as inv_h, rot_exp as _rot_exp  # one rotation module
 from ...physics.table import DeflectionTable
 from ...robot import Robot
@@ -367,10 +367,8 @@ class Plant:
         q = np.ascontiguousarray(states[..., : self.n].reshape(B * k, self.n))
         delta = np.ascontiguousarray(states[..., self.n].reshape(-1))
         phi = np.ascontiguousarray(states[..., self.n + 1].reshape(-1))
-        zeros = np.zeros((B * k, self.n))
         T = np.empty((B * k, 4, 4))
-        J = np.empty((B * k, 6, self.n))
-        fk_jac_batch(*self._arr, q, delta, phi, zeros, zeros, T, J)
+        fk_batch(*self._arr, q, delta, phi, T)  # the pose alone (no Jacobian): fk_jac_batch's T
         return self.T_tb[:, None] @ T.reshape(B, k, 4, 4)
 
     def _mocap(self, tc, T_task_ee):
