@@ -189,16 +189,18 @@ def _dask(ctx, chunks, address, on_motion=None):
 
 def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
     """How many chunks can run at once: the local workers, or the Dask cluster's worker
-    threads (1 if the scheduler cannot be asked now: the executor reports that itself)."""
+    threads (asked before anything is written; no dask or no scheduler: a ConfigError)."""
     if not scheduler:
         return max(1, int(workers))
     try:
         from distributed import Client
-
+    except ImportError:
+        raise ConfigError("--scheduler needs dask.distributed: pip install 'longreach[cluster]'") from None
+    try:
         with Client(scheduler, timeout=10) as client:
             return max(1, sum(client.nthreads().values()))
-    except Exception:  # no dask, no scheduler: the executor says so with its own message
-        return 1
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
 
 
 def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None):

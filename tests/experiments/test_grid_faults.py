@@ -58,7 +58,8 @@ def test_on_fault_stop_ends_the_run_at_the_first_failed_trial(tmp_path, one_robo
 
 def test_on_fault_stop_on_a_lockstep_backend_keeps_the_whole_chunk(tmp_path):
     blind = {"camera_occlusion_p": 1.0, "camera_recovery_p": 0.0}
-    s = GridSpec.from_dict({**TINY, "grid": {**TINY["grid"], "speed_mm_s": [60, 80]}}, "tiny")
+    # two chunks of 4 (batch = 4: the trials sorted by duration, one speed each)
+    s = GridSpec.from_dict({**TINY, "grid": {**TINY["grid"], "speed_mm_s": [60, 80]}, "run": {"batch": 4}}, "tiny")
     res = run_grid(s, tmp_path / "run", backend_options=blind, on_fault="stop")
     assert res.n_run == 4 and res.stopped is not None  # the first chunk (one speed), not the second
     with pytest.raises(ConfigError, match="on_fault"):
