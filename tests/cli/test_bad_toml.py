@@ -117,7 +117,7 @@ CASES = {
     "grid: negative hold": ("grid", edit(GRID, "hold_s = 1.5", "hold_s = -1.5"), ["[trial]", "hold_s", "≥ 0"]),
     "grid: controller typo": ("grid", edit(GRID, "[controller]", "[controller]\nkp_tsk = 0.5"),
                               ["[controller]", "kp_tsk", "did you mean kp_task?"]),
-    "grid: batch 0": ("grid", edit(GRID, "batch = 75", "batch = 0"), ["[run]", "batch", "≥ 1"]),
+    "grid: batch 0": ("grid", edit(GRID, "batch = 375", "batch = 0"), ["[run]", "batch", "≥ 1"]),
     "grid: negative EI_scale": ("grid", edit(GRID, "repetitions = 5", "repetitions = 5\nEI_scale = [-1.0]"),
                                 ["[grid]", "EI_scale", "> 0"]),
     # -- import-trials mappings ----------------------------------------------------------------------
