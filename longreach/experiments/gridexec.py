@@ -187,6 +187,22 @@ def _dask(ctx, chunks, address, on_motion=None):
         client.close()
 
 
+def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
+    """How many chunks can run at once: the local workers, or the Dask cluster's worker
+    threads (asked before anything is written; no dask or no scheduler: a ConfigError)."""
+    if not scheduler:
+        return max(1, int(workers))
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler needs dask.distributed: pip install 'longreach[cluster]'") from None
+    try:
+        with Client(scheduler, timeout=10) as client:
+            return max(1, sum(client.nthreads().values()))
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+
+
 def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None):
     """The generator of finished chunks for this run (see the module)."""
     if scheduler:

@@ -32,3 +32,46 @@ def test_tick_equals_numpy_resolved_rate():
     np.testing.assert_allclose(p, T[:3, 3], atol=1e-9)
     np.testing.assert_allclose(qd, resolved_rate(J[:3], v), rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(J[:3] @ qd, v, atol=1e-9)
+
+
+def test_fk_jacobian_into_out_gives_the_same_numbers_in_little_more_than_the_outputs():
+    import tracemalloc
+
+    import pytest
+
+    robot = Robot.load()
+    fast = FastArm(Arm(robot, BoomModel(end_mass=0.5)))
+    rng = np.random.default_rng(6)
+    N = 100_000  # several blocks, the last one partial
+    q = rng.uniform([-1, -0.4, 0.6, -1, -1, -1], [1, 1.5, 2.9, 1, 1, 1], (N, 6))
+    T0, J0 = fast.fk_and_jacobian(q)
+    T, J = np.empty((N, 4, 4)), np.empty((N, 6, 6))
+    fast.fk_and_jacobian(q[:10], out=(T[:10], J[:10]))  # compiled before the measurement
+    tracemalloc.start()
+    got = fast.fk_and_jacobian(q, out=(T, J))
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert got[0] is T and got[1] is J
+    assert np.array_equal(T, T0) and np.array_equal(J, J0)  # the same kernel, row by row
+    # the allocating path holds the outputs and 0.4× them in deflection terms at once;
+    # into out= only one block's terms (16384 configurations, ~270 B each) are ever alive:
+    # a bound that does not grow with N (at 1e6 it is 1 % of the 416 MB of outputs)
+    assert peak < 300 * 16384, peak
+    assert peak < 0.15 * (T.nbytes + J.nbytes), peak
+    with pytest.raises(ValueError, match="out"):
+        fast.fk_and_jacobian(q, out=(T[:, :3], J))
+
+
+def test_fk_batch_is_fk_jac_batchs_pose_bit_for_bit():
+    from longreach.kinematics.fast import fk_batch, fk_jac_batch, robot_arrays
+
+    robot = Robot.load()
+    rng = np.random.default_rng(7)
+    q = rng.uniform([-1, -0.4, 0.6, -1, -1, -1], [1, 1.5, 2.9, 1, 1, 1], (500, 6))
+    delta, phi = rng.normal(0, 0.02, 500), rng.normal(0, 0.02, 500)
+    T0, J0 = np.empty((500, 4, 4)), np.empty((500, 6, 6))
+    fk_jac_batch(*robot_arrays(robot), q, delta, phi, np.zeros((500, 6)), np.zeros((500, 6)), T0, J0)
+    T = np.empty((500, 4, 4))
+    fk_batch(*robot_arrays(robot), q, delta, phi, T)
+    assert np.array_equal(T, T0)
+    assert np.abs(T0[:, :3, 3]).max() > 0.5  # real poses
