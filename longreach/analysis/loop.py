@@ -44,7 +44,7 @@ from ..experiments import trials as trials_io
 from ..experiments.error_map import ErrorMap, compare_maps
 from ..experiments.grid import GridSpec, controller_model, run_grid
 from ..experiments.poses import load_design as load_pose_design, poses_from_frame, simulate_poses, write_poses
-from ..experiments.tube import METRIC_TEXT, TubeReport, evaluate_run
+from ..experiments.tube import METRIC_TEXT, TubeReport, evaluate_run, read_for_tubes
 from ..io import provenance, write_parquet
 from ..io.files import MARKER, dir_marker, mark_dir
 from ..physics.arm import Arm
@@ -161,7 +161,7 @@ def with_run_spread(comparison: pd.DataFrame, before: ErrorMap, repeat: ErrorMap
 def evaluate(run_dir: Path, metric: str = "point95") -> tuple[TubeReport, ErrorMap]:
     """tube-report + build-map of a run: the task tubes (written to RUN/tubes.parquet) and the map."""
     run_dir = Path(run_dir)
-    trials, samples = trials_io.read_run(run_dir)
+    trials, samples = read_for_tubes(run_dir, sample_references=False)
     refs = {rid: trials_io.read_reference(run_dir, rid) for rid in trials["reference_id"].unique() if rid}
     report = evaluate_run(trials, samples, refs, metric=metric)
     write_parquet(report.table(), run_dir / "tubes.parquet",

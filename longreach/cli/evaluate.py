@@ -120,7 +120,7 @@ def _tube_plots(plot: Path, report, samples: pd.DataFrame, plot_condition: Optio
 
     plot.mkdir(parents=True, exist_ok=True)
     conds, trials = report.conditions, report.trials
-    by_trial = {tid: g[["x_m", "y_m", "z_m"]].to_numpy(float) for tid, g in samples.groupby("trial_id", sort=False)}
+    by_trial = {tid: g[["x_m", "y_m", "z_m"]].to_numpy(float) for tid, g in samples.groupby("trial_id", sort=False, observed=True)}
     offs = {r.trial_id: np.array([r.offset_x_m, r.offset_y_m, r.offset_z_m]) for r in trials.itertuples()}
 
     def trajs(c):
@@ -186,7 +186,7 @@ def tube_report(
 ):
     """Task tubes per condition (union of its repetitions) and per trial, and the task error e."""
     from ..experiments import trials as trials_io
-    from ..experiments.tube import evaluate_run, METRIC_TEXT, METRICS
+    from ..experiments.tube import evaluate_run, read_for_tubes, METRIC_TEXT, METRICS
     from ..io import claim_output, provenance, write_parquet
 
     if metric not in METRICS:
@@ -206,7 +206,7 @@ def tube_report(
     checks.output_file("--out", out or (run / "tubes.parquet"), overwrite, suffixes=(".parquet", ".pq"),
                        default=out is None)
     checks.output_dir("--plot", plot)
-    trials, samples = trials_io.read_run(run)
+    trials, samples = read_for_tubes(run, sample_references=reference is None and square_m is None)
     trials, refs = _run_references(run, trials, samples, reference, square_m, plane, center_m)
     report = evaluate_run(trials, samples, refs, metric=metric, min_points=min_points, align=align)
     out = claim_output(out or (run / "tubes.parquet"), overwrite=True)  # replaces a tubes table, never a user's file

@@ -341,6 +341,8 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
             raise GridInterrupted(out, counts.done, n_skipped, kept=not undone) from None
         raise
     wall = time.perf_counter() - t0
+    if stopped is None and counts.done + n_skipped == len(all_trials):  # the grid is whole: one samples file
+        trials_io.compact_samples(out)
     return GridRunResult(out, len(all_trials), counts.done, n_skipped, counts.ok, counts.failed, counts.motion,
                          wall, stopped, ignored)
 

@@ -61,6 +61,7 @@ import pyarrow.parquet as pq
 from ..errors import DataError
 from ..io import atomic_path, write_parquet
 from ..io.files import LOCK, MARKER, is_own, make_temp_dir, mark_dir
+from . import samples_files
 
 log = logging.getLogger(__name__)
 
@@ -312,18 +313,20 @@ def _read_index(run_dir: Path) -> pd.DataFrame | None:
         raise DataError(f"{path}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
 
 
-def _unindexed_rows(trials: pd.DataFrame | None, files: dict) -> list[dict]:
-    """Rows of trials whose samples file exists but whose row never reached the index
-    (a crash between the two writes): each samples file carries its own row."""
+def _unindexed_rows(trials: pd.DataFrame | None, lay: samples_files.Layout) -> list[dict]:
+    """Rows of trials whose samples exist but whose row never reached the index (a crash
+    between the two writes): each one-trial file carries its own row, the compacted file all of its."""
     known = set(trials["trial_id"].astype(str)) if trials is not None else set()
     rows = []
-    for tid in sorted(set(files) - known):
+    for tid in sorted(set(lay.files) - known):
         try:
-            meta = pq.read_schema(files[tid]).metadata or {}
+            meta = pq.read_schema(lay.files[tid]).metadata or {}
         except (pa.ArrowInvalid, OSError) as exc:  # not written by the atomic writer: cut or foreign
-            raise DataError(f"{files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
+            raise DataError(f"{lay.files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
         if b"longreach_trial" in meta:
             rows.append(normalise_trial_row(json.loads(meta[b"longreach_trial"])))
+    rows += [normalise_trial_row(r) for r in lay.compacted_rows
+             if str(r["trial_id"]) not in known and str(r["trial_id"]) not in lay.files]
     return rows
 
 
@@ -331,10 +334,8 @@ def repair_index(run_dir: str | os.PathLike, provenance: dict | None = None) -> 
     """Write the rows of trials that have samples but no index row into ``trials.parquet``
     (after a kill between a samples file and the index); returns how many were added."""
     run_dir = Path(run_dir)
-    sdir = run_dir / SAMPLES_DIR
-    files = {p.stem: p for p in sdir.glob("*.parquet")} if sdir.is_dir() else {}
     trials = _read_index(run_dir)
-    rows = _unindexed_rows(trials, files)
+    rows = _unindexed_rows(trials, samples_files.layout(run_dir / SAMPLES_DIR))
     if not rows:
         return 0
     new = pd.DataFrame(rows)
@@ -344,20 +345,32 @@ def repair_index(run_dir: str | os.PathLike, provenance: dict | None = None) -> 
     return len(rows)
 
 
-def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Read a RUN → ``(trials_df, samples_df)``; samples in trial order, then time order.
+def compact_samples(run_dir: str | os.PathLike) -> int:
+    """Merge a RUN's one-trial samples files into ``samples/@compacted.parquet`` (in index
+    order) and remove them: a finished run read in one read of one file. Crash-safe at any
+    moment (``samples_files.compact``); returns the number of files merged (0: nothing to do)."""
+    run_dir = Path(run_dir)
+    trials = _read_index(run_dir)
+    ids = [] if trials is None else list(trials["trial_id"].astype(str))
 
-    ``columns`` limits the samples columns read (``trial_id`` is always included).
-    """
+    def write(table, path):
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp)
+
+    return samples_files.compact(run_dir, ids, write)
+
+
+def read_trials(run_dir: str | os.PathLike) -> tuple[pd.DataFrame, samples_files.Layout]:
+    """The index of a RUN (with the rows recovered from samples files it lacks), checked:
+    every trial that did not fail has samples. Also returns what ``samples/`` holds."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise DataError(f"{run_dir}: no such RUN directory (make one with import-trials or run-grid)")
     trials = _read_index(run_dir)
-    sdir = run_dir / SAMPLES_DIR
-    files = {p.stem: p for p in sdir.glob("*.parquet")} if sdir.is_dir() else {}
-    if trials is None and not files:
+    lay = samples_files.layout(run_dir / SAMPLES_DIR)
+    if trials is None and not lay.ids():
         raise DataError(f"{run_dir}: not a trials dataset (no {TRIALS_FILE} and no {SAMPLES_DIR}/)")
-    recovered = _unindexed_rows(trials, files)
+    recovered = _unindexed_rows(trials, lay)
     if recovered:
         log.warning("%s: %d trial(s) had samples but no row in %s; recovered from the samples files "
                     "(run-grid --resume writes them into the index)", run_dir, len(recovered), TRIALS_FILE)
@@ -367,24 +380,39 @@ def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tu
         if col not in trials.columns:
             trials[col] = default
     trials["trial_id"] = trials["trial_id"].astype(str)
-    missing = [t for t in trials["trial_id"] if t not in files and
-               trials.loc[trials["trial_id"] == t, "status"].iloc[0] != "failed"]
+    status = dict(zip(trials["trial_id"], trials["status"].astype(str)))
+    missing = [t for t in trials["trial_id"] if not lay.has(t) and status[t] != "failed"]
     if missing:
         raise DataError(f"{run_dir}: samples missing for {len(missing)} trial(s) listed in {TRIALS_FILE}, "
                         f"e.g. {missing[0]} (expected {SAMPLES_DIR}/{missing[0]}.parquet)")
-    want = None if columns is None else ["trial_id", *[c for c in columns if c != "trial_id"]]
-    tables = []
-    for tid in trials["trial_id"]:
-        if tid in files:
-            try:
-                t = pq.read_table(files[tid])
-            except (pa.ArrowInvalid, OSError) as exc:  # cut short or not parquet: not the atomic writer's
-                raise DataError(f"{files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
-            if want is not None:
-                t = t.select([c for c in want if c in t.column_names])
-            tables.append(t.replace_schema_metadata(None))
-    if tables:
-        samples = pa.concat_tables(tables, promote_options="default").to_pandas()
-    else:
-        samples = pd.DataFrame({c: pd.Series(dtype=float) for c in SAMPLE_COLUMNS})
-    return trials.reset_index(drop=True), samples
+    return trials.reset_index(drop=True), lay
+
+
+def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None,
+             ids: str = "str") -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Read a RUN → ``(trials_df, samples_df)``; samples in trial order, then time order.
+
+    ``columns`` limits the samples columns read (``trial_id`` is always included);
+    ``ids="category"`` gives ``trial_id`` (and ``source``) as pandas Categoricals: no
+    string per sample (what the tube metric reads its millions of points with); ``"str"``
+    (default) as strings.
+    """
+    trials, lay = read_trials(run_dir)
+    return trials, read_samples(trials, lay, columns, ids)
+
+
+def read_samples(trials: pd.DataFrame, lay: samples_files.Layout, columns: list[str] | None = None,
+                 ids: str = "str") -> pd.DataFrame:
+    """The samples of ``trials`` (from :func:`read_trials`), as :func:`read_run` gives them."""
+    want = None if columns is None else [c for c in columns if c != "trial_id"]
+    table, order, counts = samples_files.read_samples(lay, list(trials["trial_id"]), want,
+                                                      ("source",) if ids == "category" else ())
+    if not len(order):
+        return pd.DataFrame({c: pd.Series(dtype=float) for c in SAMPLE_COLUMNS})
+    tid = samples_files.trial_id_column(order, counts, ids)
+    if ids == "category":
+        samples = table.to_pandas() if table is not None else pd.DataFrame(index=range(int(counts.sum())))
+        samples.insert(0, "trial_id", tid)
+        return samples
+    table = table.add_column(0, "trial_id", tid) if table is not None else pa.table({"trial_id": tid})
+    return table.to_pandas()

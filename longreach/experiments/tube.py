@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from ..errors import DataError
@@ -147,6 +146,8 @@ def fit_offset(points: np.ndarray, reference: np.ndarray, metric: str = "point95
     Nelder–Mead from no offset, on an evenly strided subset of at most
     ``max_points`` points; the offset lies in the reference's own plane.
     """
+    from scipy.optimize import minimize  # only here: a second of start-up for every other use
+
     points = np.asarray(points, dtype=float)
     if len(points) > max_points:
         points = points[:: int(np.ceil(len(points) / max_points))]
@@ -209,9 +210,9 @@ def _not_ground_truth(trials: pd.DataFrame, samples: pd.DataFrame, tcode: np.nda
     if "source" not in samples.columns or "sample_source" not in trials.columns:
         return counts, np.ones(len(tcode), bool)
     truth = trials["sample_source"].fillna("").astype(str).to_numpy()
-    src = samples["source"].fillna("").astype(str).to_numpy()
-    declared = np.append(truth, "")[tcode]  # tcode −1 (no listed trial) → ''
-    foreign = keep & (declared != "") & (src != declared)
+    src, declared = _source_codes(samples["source"], truth)
+    declared = np.append(declared, -1)[tcode]  # tcode −1 (no listed trial) → none declared
+    foreign = keep & (declared >= 0) & (src != declared)
     counts = np.bincount(tcode[foreign], minlength=len(trials))
     if counts.sum():
         warnings.append(f"{int(counts.sum())} sample(s) not from their trial's ground truth dropped "
@@ -221,6 +222,40 @@ def _not_ground_truth(trials: pd.DataFrame, samples: pd.DataFrame, tcode: np.nda
         warnings.append(f"{int(camera.sum())} trial(s) are scored on the camera's pose (no motion capture): "
                         f"the controller's own feedback, not an independent ground truth")
     return counts, ~foreign
+
+
+def _source_codes(source: pd.Series, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples' ``source`` and the trials' declared ground truth as integer codes of one
+    table of names (a missing source is ''; a trial that declares '' gets −1, one that
+    declares a name no sample has gets a code no sample has): no string per sample when
+    ``source`` is a Categorical."""
+    if isinstance(source.dtype, pd.CategoricalDtype):
+        names = [str(c) for c in source.cat.categories] + [""]
+        codes = source.cat.codes.to_numpy().astype(np.int64)
+        codes[codes < 0] = len(names) - 1
+    else:
+        codes, uniq = pd.factorize(source.fillna("").astype(str).to_numpy())
+        names = [str(u) for u in uniq]
+    first: dict[str, int] = {}
+    for k, n in enumerate(names):
+        first.setdefault(n, k)
+    canon = np.array([first[n] for n in names], dtype=np.int64)
+    src = canon[codes] if len(codes) else codes
+    declared = np.array([-1 if t == "" else first.get(t, len(names)) for t in truth], dtype=np.int64)
+    return src, declared
+
+
+def read_for_tubes(run, sample_references: bool | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A RUN's trials and only the samples columns the tubes need (``trial_id``, ``x_m``,
+    ``y_m``, ``z_m``, ``source``; the reference columns too when a trial has no stored
+    reference and ``sample_references`` is not False), ``trial_id`` as a Categorical."""
+    from . import trials as trials_io
+
+    trials, lay = trials_io.read_trials(run)
+    cols = ["x_m", "y_m", "z_m", "source"]
+    if sample_references is not False and (trials["reference_id"].astype(str) == "").any():
+        cols += list(trials_io.REFERENCE_COLUMNS)
+    return trials, trials_io.read_samples(trials, lay, cols, ids="category")
 
 
 def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[str, np.ndarray],
@@ -292,7 +327,8 @@ class _TrialPoints:
         keep &= finite
         self.n_foreign, ground_truth = _not_ground_truth(trials, samples, tcode, keep, warnings)
         keep &= ground_truth
-        xyz, tcode = xyz[keep], tcode[keep]
+        if not keep.all():  # (every sample kept: no copy)
+            xyz, tcode = xyz[keep], tcode[keep]
         if len(tcode) and not np.all(tcode[1:] >= tcode[:-1]):   # samples not in trial order: sort them
             order = np.argsort(tcode, kind="stable")
             xyz, tcode = xyz[order], tcode[order]
