@@ -6,13 +6,23 @@ goal point for every point on all cores, per-trial and per-condition tubes,
 point95 and tube95) plus building the trilinear map and 10,000 queries.
 Target (issue 4): ≤ 2 s for the 3.75 M points on the 2-core machine.
 
-Baseline, in the same run: brute force on a subset — the full point × goal distance
+The acceptance row (issue 14): ``longreach tube-report RUN`` timed as a whole command from
+the shell (a new Python process: start-up, imports, reading the RUN, the metric, writing
+tubes.parquet) on the same 3.75 M points written as a finished ``run-grid`` leaves them
+(one compacted samples file), against a bare ``cKDTree(reference).query(points,
+workers=-1)`` of those points in this process: target ≤ 2×. The same command on the
+one-file-per-trial form (runs of older versions, a run still going) is reported beside it.
+
+Baseline of the in-process rows, in the same run: brute force on a subset — the full point × goal distance
 matrix in numpy for the nearest goal, then the tube as the authors' per-goal-point
 loop — timed per point and scaled to the same 3.75 M points.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -80,9 +90,52 @@ def _best(fn, repeat=2):
     return best
 
 
+def write_grid_run(run_dir: Path, trials, samples, refs, compacted: bool = True) -> Path:
+    """The synthetic grid as ``run-grid`` writes it: batches of 75 trials, then (finished) compacted."""
+    from longreach.experiments import trials as trials_io
+
+    samples = samples.assign(t_s=0.0)
+    groups = dict(tuple(samples.groupby("trial_id", sort=False)))
+    rows = trials.to_dict("records")
+    trials_io.write_reference(run_dir, "sq", refs["sq"])
+    for k in range(0, len(rows), 75):
+        batch = rows[k:k + 75]
+        trials_io.write_trials(run_dir, batch, [groups[r["trial_id"]].drop(columns="trial_id") for r in batch])
+    if compacted:
+        trials_io.compact_samples(run_dir)
+    return run_dir
+
+
+def _command_s(run_dir: Path, repeat: int = 3) -> float:
+    """Best wall time of ``longreach tube-report RUN`` as a new process."""
+    return _best(lambda: subprocess.run([sys.executable, "-m", "longreach", "tube-report", str(run_dir), "--overwrite"],
+                                        check=True, capture_output=True), repeat=repeat)
+
+
+def command_rows(trials, samples, refs) -> list[dict]:
+    """tube-report from the shell vs a bare KD-tree query of the same points (the acceptance row)."""
+    from scipy.spatial import cKDTree
+
+    pts = samples[["x_m", "y_m", "z_m"]].to_numpy(float)
+    query = _best(lambda: cKDTree(refs["sq"]).query(pts, workers=-1), repeat=3)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for compacted, label in ((True, "one compacted file, as a finished run-grid"),
+                                 (False, "one file per trial (older runs)")):
+            run_dir = write_grid_run(Path(tmp) / f"run{int(compacted)}", trials, samples, refs, compacted)
+            t = _command_s(run_dir)
+            rows.append({"name": f"tube-report command, {len(pts) / 1e6:.2f} M points, {label}", "value": t,
+                         "unit": "s", "baseline": query, "ratio": t / query,
+                         "target": "<= 2x the bare query" if compacted else None})
+    rows.append({"name": "  baseline: bare cKDTree query of the same points (workers=-1)", "value": query,
+                 "unit": "s", "baseline": query, "ratio": 1.0, "target": None})
+    return rows
+
+
 def run() -> list[dict]:
     rows = []
     trials, samples, refs = synthetic_grid()
+    rows += command_rows(trials, samples, refs)
     n = len(samples)
     # baseline: brute force on 2 trials (20,000 points), scaled per point
     sub = samples.iloc[:20_000][["x_m", "y_m", "z_m"]].to_numpy()

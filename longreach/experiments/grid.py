@@ -329,9 +329,12 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
     counts = _Progress(progress, len(todo), spec.motion_time_s(todo))
     gen = executor(ctx, chunks, workers, scheduler, counts.on_motion if progress is not None else None)
     counts.report()  # the totals are known before the first trial ends
+    sink = trials_io.compaction_sink(out) if fresh else None  # the compacted samples file, along the way
     try:
-        stopped = _write_as_they_finish(gen, out, counts, ctx.on_fault, prov)
+        stopped = _write_as_they_finish(gen, out, counts, ctx.on_fault, prov, sink)
     except BaseException as exc:
+        if sink is not None:
+            sink.discard()
         # a run that could not start (no robot answering, bad backend option) leaves no RUN
         # behind that a second try would have to --resume, and a folder that was there is as it was
         undone = fresh and counts.done == 0 and not any((out / trials_io.SAMPLES_DIR).glob("*.parquet"))
@@ -342,18 +345,20 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
         raise
     wall = time.perf_counter() - t0
     if stopped is None and counts.done + n_skipped == len(all_trials):  # the grid is whole: one samples file
-        trials_io.compact_samples(out)
+        trials_io.compact_samples(out, sink)
+    elif sink is not None:
+        sink.discard()
     return GridRunResult(out, len(all_trials), counts.done, n_skipped, counts.ok, counts.failed, counts.motion,
                          wall, stopped, ignored)
 
 
-def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov: dict) -> dict | None:
+def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov: dict, sink=None) -> dict | None:
     """Write each finished batch (one writer thread, in the order they finish; each trial's write
     atomic); ``on_fault="stop"``: end at the first failed trial ({trial_id, reason})."""
     import concurrent.futures as cf
 
     def write(results):
-        trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov)
+        trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov, sink=sink)
         counts.written([row for row, _ in results])
 
     writer = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="run-grid-writer")

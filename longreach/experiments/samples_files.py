@@ -66,7 +66,7 @@ def layout(sdir: Path) -> Layout:
             out.files[p.stem] = p
     if out.compacted is not None:
         try:
-            meta = pq.read_schema(out.compacted).metadata or {}
+            meta = pq.read_metadata(out.compacted).metadata or {}
             runs = json.loads(meta[b"longreach_runs"])
             out.compacted_rows = json.loads(meta[b"longreach_trials"])
         except (pa.ArrowInvalid, OSError, KeyError, ValueError) as exc:
@@ -192,3 +192,108 @@ def compact(run_dir: Path, index_ids: list[str], write_table) -> int:
     for t, p in lay.files.items():
         p.unlink(missing_ok=True)
     return len(lay.files)
+
+
+def _conform(table: pa.Table, schema: pa.Schema) -> pa.Table | None:
+    """``table`` with ``schema``'s columns (missing ones null), or None when it cannot have them."""
+    if table.schema.equals(schema):
+        return table
+    if set(table.column_names) - set(schema.names):
+        return None
+    try:
+        cols = [table[f.name].cast(f.type) if f.name in table.column_names else pa.nulls(table.num_rows, f.type)
+                for f in schema]
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    return pa.Table.from_arrays(cols, schema=schema)
+
+
+class Sink:
+    """The compacted file of a fresh run, written as its batches are written (beside each
+    trial's own file, on the run's writer thread) into a temporary file: at the end of the
+    run ``finish`` renames it into place, and the run needs no second read of its samples.
+
+    Anything it cannot follow (a trial whose columns differ from the first one's, a trial
+    written twice, a write error) turns it off; ``compact`` then does the work from the
+    files. A killed run leaves its temporary file (``.@compacted.parquet.*.tmp``), which
+    ``run-grid --resume`` clears with the other temporary files.
+    """
+
+    FLUSH_ROWS = 262_144
+
+    def __init__(self, sdir: Path):
+        self.sdir, self.writer, self.tmp, self.schema = sdir, None, None, None
+        self.runs: list[list] = []
+        self.rows: list[dict] = []
+        self.pending: list[pa.Table] = []
+        self.n_pending = 0
+        self.ok = True
+
+    def add(self, rows: list[dict], tables: list[pa.Table]) -> None:
+        if not self.ok:
+            return
+        try:
+            for row, table in zip(rows, tables):
+                table = table.replace_schema_metadata(None)
+                if self.schema is None:
+                    self.schema = table.schema
+                table = _conform(table, self.schema)
+                if table is None:
+                    return self.discard()
+                self.pending.append(table)
+                self.n_pending += table.num_rows
+                self.runs.append([row["trial_id"], table.num_rows])
+                self.rows.append(row)
+            if self.n_pending >= self.FLUSH_ROWS:
+                self._flush()
+        except (pa.ArrowException, OSError):
+            self.discard()
+
+    def _flush(self) -> None:
+        if self.writer is None:
+            import tempfile
+
+            self.sdir.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{COMPACTED}.", suffix=".tmp", dir=self.sdir)
+            os.close(fd)
+            self.tmp = Path(tmp)
+            self.writer = pq.ParquetWriter(self.tmp, self.schema)
+        if self.pending:
+            self.writer.write_table(pa.concat_tables(self.pending))
+        self.pending, self.n_pending = [], 0
+
+    def finish(self, index_ids: list[str]) -> int:
+        """Put the compacted file in place when it holds exactly the index's trials, in its
+        order, and remove their own files; returns how many (0: not done, the caller compacts)."""
+        ids = [r for r, _ in self.runs]
+        if not self.ok or not ids or ids != list(index_ids) or layout(self.sdir).compacted is not None:
+            self.discard()
+            return 0
+        from ..io.files import normal_mode
+
+        try:
+            self._flush()
+            self.writer.add_key_value_metadata({"longreach_runs": json.dumps(self.runs),
+                                                "longreach_trials": json.dumps(self.rows)})
+            self.writer.close()
+            self.writer = None
+            normal_mode(self.tmp)
+            os.replace(self.tmp, self.sdir / COMPACTED)
+        except (pa.ArrowException, OSError):
+            self.discard()
+            return 0
+        for t in ids:
+            (self.sdir / f"{t}.parquet").unlink(missing_ok=True)
+        return len(ids)
+
+    def discard(self) -> None:
+        self.ok = False
+        self.pending = []
+        if self.writer is not None:
+            try:
+                self.writer.close()
+            except (pa.ArrowException, OSError):
+                pass
+            self.writer = None
+        if self.tmp is not None:
+            self.tmp.unlink(missing_ok=True)

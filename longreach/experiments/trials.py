@@ -162,7 +162,7 @@ def write_trial(run_dir: str | os.PathLike, trial_row: dict, samples_df: pd.Data
 
 
 def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_list: list,
-                 provenance: dict | None = None) -> list[dict]:
+                 provenance: dict | None = None, sink: samples_files.Sink | None = None) -> list[dict]:
     """Write many trials at once: every samples file, then the index rewritten once.
 
     Each trial is as atomic and crash-safe as with :func:`write_trial`: its samples
@@ -172,6 +172,7 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     landed before the index did are recovered by :func:`read_run` (so ``--resume``
     skips them and loses nothing). Every row and samples table is checked before
     anything is written: bad input writes nothing. Returns the normalised rows.
+    ``sink`` (:func:`compaction_sink`) also gets the batch, for the run's compacted file.
     """
     run_dir = Path(run_dir)
     trial_rows = list(trial_rows)
@@ -202,7 +203,15 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     else:
         trials = new
     write_parquet(trials, run_dir / TRIALS_FILE, provenance=provenance, units=UNITS)
+    if sink is not None:
+        sink.add([_jsonable_row(r) for r in rows], tables)
     return rows
+
+
+def compaction_sink(run_dir: str | os.PathLike) -> samples_files.Sink:
+    """For a run that starts with no samples: its compacted file written along the way
+    (give it to every :func:`write_trials`, then to :func:`compact_samples`)."""
+    return samples_files.Sink(Path(run_dir) / SAMPLES_DIR)
 
 
 def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: pd.DataFrame,
@@ -345,13 +354,19 @@ def repair_index(run_dir: str | os.PathLike, provenance: dict | None = None) -> 
     return len(rows)
 
 
-def compact_samples(run_dir: str | os.PathLike) -> int:
+def compact_samples(run_dir: str | os.PathLike, sink: samples_files.Sink | None = None) -> int:
     """Merge a RUN's one-trial samples files into ``samples/@compacted.parquet`` (in index
     order) and remove them: a finished run read in one read of one file. Crash-safe at any
-    moment (``samples_files.compact``); returns the number of files merged (0: nothing to do)."""
+    moment (``samples_files.compact``); returns the number of files merged (0: nothing to do).
+    With the run's ``sink`` (:func:`compaction_sink`) the file it wrote along the way is used
+    when it holds exactly the index's trials (no second read of the samples)."""
     run_dir = Path(run_dir)
     trials = _read_index(run_dir)
     ids = [] if trials is None else list(trials["trial_id"].astype(str))
+    if sink is not None:
+        n = sink.finish(ids)
+        if n:
+            return n
 
     def write(table, path):
         with atomic_path(path) as tmp:

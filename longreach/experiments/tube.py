@@ -413,17 +413,23 @@ def _condition_table(trials, pts: _TrialPoints, dist, tubes, offsets, cond_index
                      min_points: int, warnings: list[str]):
     """One row per condition (all its repetitions' points in one tube) and the conditions' tube radii."""
     cond_rows, cond_radii = [], []
+    cols = {c: trials[c].to_numpy() for c in ("pitch_deg", "length_m", "speed_mm_s")}
+    ref_of = [str(r) for r in trials["reference_id"]]
+    e_m = trial_df["e_m"].to_numpy(float)
+    full_ok = (trial_df["status"].astype(str).to_numpy(object) == "ok") & np.isfinite(e_m)
+    radii_all, counts_all, fallback_all = (np.stack(part) for part in tubes)
+    members = np.argsort(cond_index, kind="stable")
+    bounds = np.searchsorted(cond_index[members], np.arange(int(cond_index.max()) + 2))
     for c in range(int(cond_index.max()) + 1):
-        rows = np.flatnonzero(cond_index == c)
-        first = trials.loc[rows[0]]
-        ref_ids = trials.loc[rows, "reference_id"].unique()
+        rows = members[bounds[c]:bounds[c + 1]]
+        first = {k: v[rows[0]] for k, v in cols.items()}
+        ref_ids = list(dict.fromkeys(ref_of[r] for r in rows))
         if len(ref_ids) > 1:
             raise DataError(f"condition pitch {first['pitch_deg']}°, length {first['length_m']} m, speed "
                             f"{first['speed_mm_s']} mm/s mixes references {', '.join(ref_ids)}; one tube needs one reference")
         d = np.concatenate([dist[pts.bounds[r]:pts.bounds[r + 1]] for r in rows])
-        radii = merge_tubes(*(np.stack([part[r] for r in rows]) for part in tubes))
-        full = trial_df.loc[rows]
-        full = full[(full["status"] == "ok") & np.isfinite(full["e_m"])]
+        radii = merge_tubes(radii_all[rows], counts_all[rows], fallback_all[rows])
+        full = e_m[rows][full_ok[rows]]
         ok = len(d) >= min_points
         p95, t95 = (point95(d, overwrite=len(rows) > 1), tube95(radii)) if ok else (np.nan, np.nan)
         if not ok:
@@ -438,8 +444,8 @@ def _condition_table(trials, pts: _TrialPoints, dist, tubes, offsets, cond_index
             "n_nan_dropped": int(pts.n_nan[rows].sum()), "n_not_ground_truth": int(pts.n_foreign[rows].sum()),
             "n_trials": int(len(rows)),
             "n_full_trials": int(len(full)),
-            # run-to-run spread: standard deviation of the full repetitions' e
-            "spread_m": float(full["e_m"].std(ddof=1)) if len(full) >= 2 else np.nan,
+            # run-to-run spread: standard deviation of the full repetitions' e (pandas' std, as before)
+            "spread_m": float(pd.Series(full).std(ddof=1)) if len(full) >= 2 else np.nan,
             "offset_x_m": offsets[rows[0], 0], "offset_y_m": offsets[rows[0], 1], "offset_z_m": offsets[rows[0], 2],
         })
         cond_radii.append(radii)
