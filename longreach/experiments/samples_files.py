@@ -93,7 +93,10 @@ def _open(path: Path, want: list[str] | None, dictionary: tuple = ()) -> pa.Tabl
         pf = _parquet(path, dictionary)
         names = [c for c in pf.schema_arrow.names if c != "trial_id"]
         cols = names if want is None else [c for c in want if c in names]
-        return pf.read(columns=cols, use_threads=False).replace_schema_metadata(None)
+        table = pf.read(columns=cols, use_threads=False).replace_schema_metadata(None)
+        if not cols:  # no column: a table of the file's length (a read of none may give 0 rows)
+            table = pa.table({"_": pa.nulls(pf.metadata.num_rows)}).drop_columns(["_"])
+        return table
     except (pa.ArrowInvalid, OSError) as exc:  # cut short or not parquet: not the atomic writer's
         raise _unreadable(path, exc) from None
 
@@ -105,6 +108,8 @@ def _read_compacted(lay: Layout, want: list[str] | None, dictionary: tuple = ())
         pf = _parquet(lay.compacted, dictionary)
         names = [c for c in pf.schema_arrow.names if c != "trial_id"]
         cols = names if want is None else [c for c in want if c in names]
+        if not cols:
+            return pa.table({"_": pa.nulls(pf.metadata.num_rows)}).drop_columns(["_"])
         return pf.read(columns=cols, use_threads=True).replace_schema_metadata(None)
     except (pa.ArrowInvalid, OSError) as exc:
         raise _unreadable(lay.compacted, exc) from None
