@@ -13,11 +13,21 @@ camera-only loop (experiments/grid_375.toml) measured in the same run — on its
 45° rows only: on these softer robots the camera-only loop undamps the vertical 1.8 m
 boom until the trials diverge (> 150 mm), so its map has no 90°/1.8 m conditions.
 Four loops: about 2 minutes on the 2-core machine.
+
+Timing rows (issue 14), each a whole command from the shell: ``longreach loop --truth
+experiments/hidden_shoulder.toml`` (target ≤ 30 s) against the wall time of its grids
+alone (the ``run-grid`` steps of its own ``wall_s``: the simulation, measured in the same
+run), and ``python -m longreach.demo`` (``make demo`` once installed; target ≤ 60 s)
+against the loop command of the same run (the demo's largest step).
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 from longreach.analysis.loop import Region, acceptance, run_loop
@@ -27,8 +37,33 @@ ROOT = Path(__file__).resolve().parents[1]
 TRUTHS = {"shoulder k=300 N*m/rad": "hidden_shoulder.toml", "end mass 1.0 kg (model 0.5)": "hidden_end_mass.toml"}
 
 
-def run(seed: int = 0) -> list[dict]:
+def timing_rows() -> list[dict]:
+    """The loop and the demo as commands, with what of them is simulation."""
     rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "longreach", "loop", "--truth", "experiments/hidden_shoulder.toml",
+                               "--out", str(Path(tmp) / "loop"), "--json"], cwd=ROOT, capture_output=True, text=True,
+                              check=True)
+        loop_s = time.perf_counter() - t0
+        wall = json.loads(proc.stdout)["wall_s"]
+        grids = sum(v for k, v in wall.items() if k.startswith("run-grid"))
+        rows.append({"name": "loop command on the shipped example (hidden_shoulder)", "value": loop_s, "unit": "s",
+                     "baseline": grids, "ratio": loop_s / grids, "target": "<= 30 s (baseline: its grids' wall)"})
+        for k, v in wall.items():
+            rows.append({"name": f"  loop step: {k}", "value": v, "unit": "s", "baseline": None, "ratio": None,
+                         "target": None})
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "longreach.demo", "--out", str(Path(tmp) / "demo")], cwd=ROOT,
+                       capture_output=True, text=True, check=True)
+        demo_s = time.perf_counter() - t0
+    rows.append({"name": "make demo (python -m longreach.demo, installed)", "value": demo_s, "unit": "s",
+                 "baseline": loop_s, "ratio": demo_s / loop_s, "target": "<= 60 s (baseline: the loop command)"})
+    return rows
+
+
+def run(seed: int = 0) -> list[dict]:
+    rows = timing_rows()
     for label, truth in TRUTHS.items():
         res = {}
         paper = GridSpec.load(ROOT / "experiments" / "grid_375.toml")

@@ -1,7 +1,7 @@
 """The samples files of a RUN (``RUN/samples/``), in their two forms, read in one go.
 
 A RUN's ``samples/`` folder is one dataset of parquet files, every one with a
-``trial_id`` column (DuckDB: ``read_parquet('RUN/samples/*.parquet')``):
+``trial_id`` column (DuckDB: ``read_parquet('RUN/samples/*.parquet', union_by_name = true)``):
 
 ``<trial_id>.parquet``   one trial, written whole (renamed into place) while a run goes
                          on, its own trial row as JSON in the metadata (``longreach_trial``).
@@ -224,7 +224,7 @@ class Sink:
     ``run-grid --resume`` clears with the other temporary files.
     """
 
-    FLUSH_ROWS = 262_144
+    FLUSH_ROWS = 65_536  # about a batch of a sim grid: little left to write at the end
 
     def __init__(self, sdir: Path):
         self.sdir, self.writer, self.tmp, self.schema = sdir, None, None, None

@@ -5,8 +5,14 @@ A RUN is a directory::
 
     RUN/
       trials.parquet               one row per trial (the index; see TRIAL_COLUMNS)
-      samples/<trial_id>.parquet   that trial's samples, in time order
+      samples/<trial_id>.parquet   that trial's samples, in time order (while a run goes on)
+      samples/@compacted.parquet   a finished run's samples, all trials in index order
       references/<ref_id>.parquet  reference paths (ordered x_m, y_m, z_m), optional
+
+``samples/`` is one parquet dataset in either form (every file has ``trial_id``): a
+finished ``run-grid`` leaves one compacted file, read in one read (``samples_files``
+has its rules: a trial's own file wins over the compacted copy); runs of older
+versions, imports and runs still going have one file per trial, read on threads.
 
 ``trials.parquet`` columns (more are kept as they are):
 
@@ -41,6 +47,10 @@ path once with :func:`write_reference`. Readers call
 that :func:`read_run` recovers back into ``trials.parquet`` for good (``run-grid
 --resume`` does). A RUN written whole (:func:`write_run`) or by ``run-grid`` carries the
 marker ``.longreach-run`` (``io.files``): only such a RUN is ever replaced.
+:func:`compact_samples` merges the one-trial files of a finished run into the compacted
+file (``run-grid`` does it at the end of a whole grid, from the file its
+:func:`compaction_sink` wrote along the way); the compacted file carries every trial's row
+too, so the index is rebuilt from it as from the one-trial files.
 """
 
 from __future__ import annotations
@@ -128,7 +138,7 @@ def _check_samples(samples: pd.DataFrame | None, trial_id: str) -> pd.DataFrame:
 
 
 def _samples_table(samples: pd.DataFrame, row: dict, prov: dict | None) -> pa.Table:
-    table = pa.Table.from_pandas(samples, preserve_index=False)
+    table = pa.Table.from_pandas(samples, preserve_index=False, nthreads=1)  # no thread pool per trial
     meta = dict(table.schema.metadata or {})
     meta[b"longreach"] = json.dumps({"provenance": prov or {}, "units": UNITS}).encode()
     meta[b"longreach_trial"] = json.dumps(_jsonable_row(row)).encode()

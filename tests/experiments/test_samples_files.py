@@ -132,7 +132,7 @@ def test_the_sink_writes_what_compaction_would(tmp_path):
     make_run(a)
     T.compact_samples(a)
     sink = T.compaction_sink(b)
-    sink.FLUSH_ROWS = 100  # written batch by batch (a real run: every 262,144 rows)
+    sink.FLUSH_ROWS = 100  # written batch by batch (a real run: every 65,536 rows)
     rows = [row(f"t{k:02d}", rep=k % 3, speed=17 + 16 * (k // 3)) for k in range(9)]
     data = [samples(50 + 7 * k, k) for k in range(9)]
     rows[4]["status"], rows[4]["reason"], data[4] = "failed", "diverged", None
