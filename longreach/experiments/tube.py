@@ -79,13 +79,15 @@ def group_tubes(points: np.ndarray, dist: np.ndarray, idx: np.ndarray, groups: n
     fallback = np.full((n_groups, n_ref), np.nan)
     empty_groups = np.flatnonzero(((counts == 0).any(axis=1)) & (counts.sum(axis=1) > 0))
     if len(empty_groups):
-        order = np.argsort(groups, kind="stable")
-        bounds = np.searchsorted(groups[order], np.arange(n_groups + 1))
+        groups = np.asarray(groups)
+        ordered = bool(np.all(groups[1:] >= groups[:-1]))  # a run's points come trial by trial
+        order = None if ordered else np.argsort(groups, kind="stable")
+        bounds = np.searchsorted(groups if ordered else groups[order], np.arange(n_groups + 1))
         for g in empty_groups:
-            pts = points[order[bounds[g]:bounds[g + 1]]]
+            pts = points[bounds[g]:bounds[g + 1]] if ordered else points[order[bounds[g]:bounds[g + 1]]]
             empty = np.flatnonzero(counts[g] == 0)
-            if len(empty) * len(pts) > 2_000_000:
-                fd, _ = cKDTree(pts).query(reference[empty])
+            if len(empty) * len(pts) > 2_000:
+                fd, _ = cKDTree(pts).query(reference[empty])   # (thousands of trials: no distance matrix each)
             else:
                 fd = np.sqrt(((reference[empty, None, :] - pts[None, :, :]) ** 2).sum(-1)).min(axis=1)
             fallback[g, empty] = fd
