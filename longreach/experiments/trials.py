@@ -5,8 +5,14 @@ A RUN is a directory::
 
     RUN/
       trials.parquet               one row per trial (the index; see TRIAL_COLUMNS)
-      samples/<trial_id>.parquet   that trial's samples, in time order
+      samples/<trial_id>.parquet   that trial's samples, in time order (while a run goes on)
+      samples/@compacted.parquet   a finished run's samples, all trials in index order
       references/<ref_id>.parquet  reference paths (ordered x_m, y_m, z_m), optional
+
+``samples/`` is one parquet dataset in either form (every file has ``trial_id``): a
+finished ``run-grid`` leaves one compacted file, read in one read (``samples_files``
+has its rules: a trial's own file wins over the compacted copy); runs of older
+versions, imports and runs still going have one file per trial, read on threads.
 
 ``trials.parquet`` columns (more are kept as they are):
 
@@ -41,6 +47,10 @@ path once with :func:`write_reference`. Readers call
 that :func:`read_run` recovers back into ``trials.parquet`` for good (``run-grid
 --resume`` does). A RUN written whole (:func:`write_run`) or by ``run-grid`` carries the
 marker ``.longreach-run`` (``io.files``): only such a RUN is ever replaced.
+:func:`compact_samples` merges the one-trial files of a finished run into the compacted
+file (``run-grid`` does it at the end of a whole grid, from the file its
+:func:`compaction_sink` wrote along the way); the compacted file carries every trial's row
+too, so the index is rebuilt from it as from the one-trial files.
 """
 
 from __future__ import annotations
@@ -61,6 +71,7 @@ import pyarrow.parquet as pq
 from ..errors import DataError
 from ..io import atomic_path, write_parquet
 from ..io.files import LOCK, MARKER, is_own, make_temp_dir, mark_dir
+from . import samples_files
 
 log = logging.getLogger(__name__)
 
@@ -127,7 +138,7 @@ def _check_samples(samples: pd.DataFrame | None, trial_id: str) -> pd.DataFrame:
 
 
 def _samples_table(samples: pd.DataFrame, row: dict, prov: dict | None) -> pa.Table:
-    table = pa.Table.from_pandas(samples, preserve_index=False)
+    table = pa.Table.from_pandas(samples, preserve_index=False, nthreads=1)  # no thread pool per trial
     meta = dict(table.schema.metadata or {})
     meta[b"longreach"] = json.dumps({"provenance": prov or {}, "units": UNITS}).encode()
     meta[b"longreach_trial"] = json.dumps(_jsonable_row(row)).encode()
@@ -161,7 +172,7 @@ def write_trial(run_dir: str | os.PathLike, trial_row: dict, samples_df: pd.Data
 
 
 def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_list: list,
-                 provenance: dict | None = None) -> list[dict]:
+                 provenance: dict | None = None, sink: samples_files.Sink | None = None) -> list[dict]:
     """Write many trials at once: every samples file, then the index rewritten once.
 
     Each trial is as atomic and crash-safe as with :func:`write_trial`: its samples
@@ -171,6 +182,7 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     landed before the index did are recovered by :func:`read_run` (so ``--resume``
     skips them and loses nothing). Every row and samples table is checked before
     anything is written: bad input writes nothing. Returns the normalised rows.
+    ``sink`` (:func:`compaction_sink`) also gets the batch, for the run's compacted file.
     """
     run_dir = Path(run_dir)
     trial_rows = list(trial_rows)
@@ -201,7 +213,15 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     else:
         trials = new
     write_parquet(trials, run_dir / TRIALS_FILE, provenance=provenance, units=UNITS)
+    if sink is not None:
+        sink.add([_jsonable_row(r) for r in rows], tables)
     return rows
+
+
+def compaction_sink(run_dir: str | os.PathLike) -> samples_files.Sink:
+    """For a run that starts with no samples: its compacted file written along the way
+    (give it to every :func:`write_trials`, then to :func:`compact_samples`)."""
+    return samples_files.Sink(Path(run_dir) / SAMPLES_DIR)
 
 
 def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: pd.DataFrame,
@@ -312,18 +332,20 @@ def _read_index(run_dir: Path) -> pd.DataFrame | None:
         raise DataError(f"{path}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
 
 
-def _unindexed_rows(trials: pd.DataFrame | None, files: dict) -> list[dict]:
-    """Rows of trials whose samples file exists but whose row never reached the index
-    (a crash between the two writes): each samples file carries its own row."""
+def _unindexed_rows(trials: pd.DataFrame | None, lay: samples_files.Layout) -> list[dict]:
+    """Rows of trials whose samples exist but whose row never reached the index (a crash
+    between the two writes): each one-trial file carries its own row, the compacted file all of its."""
     known = set(trials["trial_id"].astype(str)) if trials is not None else set()
     rows = []
-    for tid in sorted(set(files) - known):
+    for tid in sorted(set(lay.files) - known):
         try:
-            meta = pq.read_schema(files[tid]).metadata or {}
+            meta = pq.read_schema(lay.files[tid]).metadata or {}
         except (pa.ArrowInvalid, OSError) as exc:  # not written by the atomic writer: cut or foreign
-            raise DataError(f"{files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
+            raise DataError(f"{lay.files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
         if b"longreach_trial" in meta:
             rows.append(normalise_trial_row(json.loads(meta[b"longreach_trial"])))
+    rows += [normalise_trial_row(r) for r in lay.compacted_rows
+             if str(r["trial_id"]) not in known and str(r["trial_id"]) not in lay.files]
     return rows
 
 
@@ -331,10 +353,8 @@ def repair_index(run_dir: str | os.PathLike, provenance: dict | None = None) -> 
     """Write the rows of trials that have samples but no index row into ``trials.parquet``
     (after a kill between a samples file and the index); returns how many were added."""
     run_dir = Path(run_dir)
-    sdir = run_dir / SAMPLES_DIR
-    files = {p.stem: p for p in sdir.glob("*.parquet")} if sdir.is_dir() else {}
     trials = _read_index(run_dir)
-    rows = _unindexed_rows(trials, files)
+    rows = _unindexed_rows(trials, samples_files.layout(run_dir / SAMPLES_DIR))
     if not rows:
         return 0
     new = pd.DataFrame(rows)
@@ -344,20 +364,38 @@ def repair_index(run_dir: str | os.PathLike, provenance: dict | None = None) -> 
     return len(rows)
 
 
-def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Read a RUN → ``(trials_df, samples_df)``; samples in trial order, then time order.
+def compact_samples(run_dir: str | os.PathLike, sink: samples_files.Sink | None = None) -> int:
+    """Merge a RUN's one-trial samples files into ``samples/@compacted.parquet`` (in index
+    order) and remove them: a finished run read in one read of one file. Crash-safe at any
+    moment (``samples_files.compact``); returns the number of files merged (0: nothing to do).
+    With the run's ``sink`` (:func:`compaction_sink`) the file it wrote along the way is used
+    when it holds exactly the index's trials (no second read of the samples)."""
+    run_dir = Path(run_dir)
+    trials = _read_index(run_dir)
+    ids = [] if trials is None else list(trials["trial_id"].astype(str))
+    if sink is not None:
+        n = sink.finish(ids)
+        if n:
+            return n
 
-    ``columns`` limits the samples columns read (``trial_id`` is always included).
-    """
+    def write(table, path):
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp)
+
+    return samples_files.compact(run_dir, ids, write)
+
+
+def read_trials(run_dir: str | os.PathLike) -> tuple[pd.DataFrame, samples_files.Layout]:
+    """The index of a RUN (with the rows recovered from samples files it lacks), checked:
+    every trial that did not fail has samples. Also returns what ``samples/`` holds."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise DataError(f"{run_dir}: no such RUN directory (make one with import-trials or run-grid)")
     trials = _read_index(run_dir)
-    sdir = run_dir / SAMPLES_DIR
-    files = {p.stem: p for p in sdir.glob("*.parquet")} if sdir.is_dir() else {}
-    if trials is None and not files:
+    lay = samples_files.layout(run_dir / SAMPLES_DIR)
+    if trials is None and not lay.ids():
         raise DataError(f"{run_dir}: not a trials dataset (no {TRIALS_FILE} and no {SAMPLES_DIR}/)")
-    recovered = _unindexed_rows(trials, files)
+    recovered = _unindexed_rows(trials, lay)
     if recovered:
         log.warning("%s: %d trial(s) had samples but no row in %s; recovered from the samples files "
                     "(run-grid --resume writes them into the index)", run_dir, len(recovered), TRIALS_FILE)
@@ -367,24 +405,39 @@ def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None) -> tu
         if col not in trials.columns:
             trials[col] = default
     trials["trial_id"] = trials["trial_id"].astype(str)
-    missing = [t for t in trials["trial_id"] if t not in files and
-               trials.loc[trials["trial_id"] == t, "status"].iloc[0] != "failed"]
+    status = dict(zip(trials["trial_id"], trials["status"].astype(str)))
+    missing = [t for t in trials["trial_id"] if not lay.has(t) and status[t] != "failed"]
     if missing:
         raise DataError(f"{run_dir}: samples missing for {len(missing)} trial(s) listed in {TRIALS_FILE}, "
                         f"e.g. {missing[0]} (expected {SAMPLES_DIR}/{missing[0]}.parquet)")
-    want = None if columns is None else ["trial_id", *[c for c in columns if c != "trial_id"]]
-    tables = []
-    for tid in trials["trial_id"]:
-        if tid in files:
-            try:
-                t = pq.read_table(files[tid])
-            except (pa.ArrowInvalid, OSError) as exc:  # cut short or not parquet: not the atomic writer's
-                raise DataError(f"{files[tid]}: cannot be read as parquet: {str(exc).splitlines()[0]}") from None
-            if want is not None:
-                t = t.select([c for c in want if c in t.column_names])
-            tables.append(t.replace_schema_metadata(None))
-    if tables:
-        samples = pa.concat_tables(tables, promote_options="default").to_pandas()
-    else:
-        samples = pd.DataFrame({c: pd.Series(dtype=float) for c in SAMPLE_COLUMNS})
-    return trials.reset_index(drop=True), samples
+    return trials.reset_index(drop=True), lay
+
+
+def read_run(run_dir: str | os.PathLike, columns: list[str] | None = None,
+             ids: str = "str") -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Read a RUN → ``(trials_df, samples_df)``; samples in trial order, then time order.
+
+    ``columns`` limits the samples columns read (``trial_id`` is always included);
+    ``ids="category"`` gives ``trial_id`` (and ``source``) as pandas Categoricals: no
+    string per sample (what the tube metric reads its millions of points with); ``"str"``
+    (default) as strings.
+    """
+    trials, lay = read_trials(run_dir)
+    return trials, read_samples(trials, lay, columns, ids)
+
+
+def read_samples(trials: pd.DataFrame, lay: samples_files.Layout, columns: list[str] | None = None,
+                 ids: str = "str") -> pd.DataFrame:
+    """The samples of ``trials`` (from :func:`read_trials`), as :func:`read_run` gives them."""
+    want = None if columns is None else [c for c in columns if c != "trial_id"]
+    table, order, counts = samples_files.read_samples(lay, list(trials["trial_id"]), want,
+                                                      ("source",) if ids == "category" else ())
+    if not len(order):
+        return pd.DataFrame({c: pd.Series(dtype=float) for c in SAMPLE_COLUMNS})
+    tid = samples_files.trial_id_column(order, counts, ids)
+    if ids == "category":
+        samples = table.to_pandas() if table is not None else pd.DataFrame(index=range(int(counts.sum())))
+        samples.insert(0, "trial_id", tid)
+        return samples
+    table = table.add_column(0, "trial_id", tid) if table is not None else pa.table({"trial_id": tid})
+    return table.to_pandas()

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from ..errors import DataError
@@ -80,13 +79,15 @@ def group_tubes(points: np.ndarray, dist: np.ndarray, idx: np.ndarray, groups: n
     fallback = np.full((n_groups, n_ref), np.nan)
     empty_groups = np.flatnonzero(((counts == 0).any(axis=1)) & (counts.sum(axis=1) > 0))
     if len(empty_groups):
-        order = np.argsort(groups, kind="stable")
-        bounds = np.searchsorted(groups[order], np.arange(n_groups + 1))
+        groups = np.asarray(groups)
+        ordered = bool(np.all(groups[1:] >= groups[:-1]))  # a run's points come trial by trial
+        order = None if ordered else np.argsort(groups, kind="stable")
+        bounds = np.searchsorted(groups if ordered else groups[order], np.arange(n_groups + 1))
         for g in empty_groups:
-            pts = points[order[bounds[g]:bounds[g + 1]]]
+            pts = points[bounds[g]:bounds[g + 1]] if ordered else points[order[bounds[g]:bounds[g + 1]]]
             empty = np.flatnonzero(counts[g] == 0)
-            if len(empty) * len(pts) > 2_000_000:
-                fd, _ = cKDTree(pts).query(reference[empty])
+            if len(empty) * len(pts) > 2_000:
+                fd, _ = cKDTree(pts).query(reference[empty])   # (thousands of trials: no distance matrix each)
             else:
                 fd = np.sqrt(((reference[empty, None, :] - pts[None, :, :]) ** 2).sum(-1)).min(axis=1)
             fallback[g, empty] = fd
@@ -147,6 +148,8 @@ def fit_offset(points: np.ndarray, reference: np.ndarray, metric: str = "point95
     Nelder–Mead from no offset, on an evenly strided subset of at most
     ``max_points`` points; the offset lies in the reference's own plane.
     """
+    from scipy.optimize import minimize  # only here: a second of start-up for every other use
+
     points = np.asarray(points, dtype=float)
     if len(points) > max_points:
         points = points[:: int(np.ceil(len(points) / max_points))]
@@ -209,9 +212,9 @@ def _not_ground_truth(trials: pd.DataFrame, samples: pd.DataFrame, tcode: np.nda
     if "source" not in samples.columns or "sample_source" not in trials.columns:
         return counts, np.ones(len(tcode), bool)
     truth = trials["sample_source"].fillna("").astype(str).to_numpy()
-    src = samples["source"].fillna("").astype(str).to_numpy()
-    declared = np.append(truth, "")[tcode]  # tcode −1 (no listed trial) → ''
-    foreign = keep & (declared != "") & (src != declared)
+    src, declared = _source_codes(samples["source"], truth)
+    declared = np.append(declared, -1)[tcode]  # tcode −1 (no listed trial) → none declared
+    foreign = keep & (declared >= 0) & (src != declared)
     counts = np.bincount(tcode[foreign], minlength=len(trials))
     if counts.sum():
         warnings.append(f"{int(counts.sum())} sample(s) not from their trial's ground truth dropped "
@@ -221,6 +224,40 @@ def _not_ground_truth(trials: pd.DataFrame, samples: pd.DataFrame, tcode: np.nda
         warnings.append(f"{int(camera.sum())} trial(s) are scored on the camera's pose (no motion capture): "
                         f"the controller's own feedback, not an independent ground truth")
     return counts, ~foreign
+
+
+def _source_codes(source: pd.Series, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples' ``source`` and the trials' declared ground truth as integer codes of one
+    table of names (a missing source is ''; a trial that declares '' gets −1, one that
+    declares a name no sample has gets a code no sample has): no string per sample when
+    ``source`` is a Categorical."""
+    if isinstance(source.dtype, pd.CategoricalDtype):
+        names = [str(c) for c in source.cat.categories] + [""]
+        codes = source.cat.codes.to_numpy().astype(np.int64)
+        codes[codes < 0] = len(names) - 1
+    else:
+        codes, uniq = pd.factorize(source.fillna("").astype(str).to_numpy())
+        names = [str(u) for u in uniq]
+    first: dict[str, int] = {}
+    for k, n in enumerate(names):
+        first.setdefault(n, k)
+    canon = np.array([first[n] for n in names], dtype=np.int64)
+    src = canon[codes] if len(codes) else codes
+    declared = np.array([-1 if t == "" else first.get(t, len(names)) for t in truth], dtype=np.int64)
+    return src, declared
+
+
+def read_for_tubes(run, sample_references: bool | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A RUN's trials and only the samples columns the tubes need (``trial_id``, ``x_m``,
+    ``y_m``, ``z_m``, ``source``; the reference columns too when a trial has no stored
+    reference and ``sample_references`` is not False), ``trial_id`` as a Categorical."""
+    from . import trials as trials_io
+
+    trials, lay = trials_io.read_trials(run)
+    cols = ["x_m", "y_m", "z_m", "source"]
+    if sample_references is not False and (trials["reference_id"].astype(str) == "").any():
+        cols += list(trials_io.REFERENCE_COLUMNS)
+    return trials, trials_io.read_samples(trials, lay, cols, ids="category")
 
 
 def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[str, np.ndarray],
@@ -292,7 +329,8 @@ class _TrialPoints:
         keep &= finite
         self.n_foreign, ground_truth = _not_ground_truth(trials, samples, tcode, keep, warnings)
         keep &= ground_truth
-        xyz, tcode = xyz[keep], tcode[keep]
+        if not keep.all():  # (every sample kept: no copy)
+            xyz, tcode = xyz[keep], tcode[keep]
         if len(tcode) and not np.all(tcode[1:] >= tcode[:-1]):   # samples not in trial order: sort them
             order = np.argsort(tcode, kind="stable")
             xyz, tcode = xyz[order], tcode[order]
@@ -377,17 +415,23 @@ def _condition_table(trials, pts: _TrialPoints, dist, tubes, offsets, cond_index
                      min_points: int, warnings: list[str]):
     """One row per condition (all its repetitions' points in one tube) and the conditions' tube radii."""
     cond_rows, cond_radii = [], []
+    cols = {c: trials[c].to_numpy() for c in ("pitch_deg", "length_m", "speed_mm_s")}
+    ref_of = [str(r) for r in trials["reference_id"]]
+    e_m = trial_df["e_m"].to_numpy(float)
+    full_ok = (trial_df["status"].astype(str).to_numpy(object) == "ok") & np.isfinite(e_m)
+    radii_all, counts_all, fallback_all = (np.stack(part) for part in tubes)
+    members = np.argsort(cond_index, kind="stable")
+    bounds = np.searchsorted(cond_index[members], np.arange(int(cond_index.max()) + 2))
     for c in range(int(cond_index.max()) + 1):
-        rows = np.flatnonzero(cond_index == c)
-        first = trials.loc[rows[0]]
-        ref_ids = trials.loc[rows, "reference_id"].unique()
+        rows = members[bounds[c]:bounds[c + 1]]
+        first = {k: v[rows[0]] for k, v in cols.items()}
+        ref_ids = list(dict.fromkeys(ref_of[r] for r in rows))
         if len(ref_ids) > 1:
             raise DataError(f"condition pitch {first['pitch_deg']}°, length {first['length_m']} m, speed "
                             f"{first['speed_mm_s']} mm/s mixes references {', '.join(ref_ids)}; one tube needs one reference")
         d = np.concatenate([dist[pts.bounds[r]:pts.bounds[r + 1]] for r in rows])
-        radii = merge_tubes(*(np.stack([part[r] for r in rows]) for part in tubes))
-        full = trial_df.loc[rows]
-        full = full[(full["status"] == "ok") & np.isfinite(full["e_m"])]
+        radii = merge_tubes(radii_all[rows], counts_all[rows], fallback_all[rows])
+        full = e_m[rows][full_ok[rows]]
         ok = len(d) >= min_points
         p95, t95 = (point95(d, overwrite=len(rows) > 1), tube95(radii)) if ok else (np.nan, np.nan)
         if not ok:
@@ -402,8 +446,8 @@ def _condition_table(trials, pts: _TrialPoints, dist, tubes, offsets, cond_index
             "n_nan_dropped": int(pts.n_nan[rows].sum()), "n_not_ground_truth": int(pts.n_foreign[rows].sum()),
             "n_trials": int(len(rows)),
             "n_full_trials": int(len(full)),
-            # run-to-run spread: standard deviation of the full repetitions' e
-            "spread_m": float(full["e_m"].std(ddof=1)) if len(full) >= 2 else np.nan,
+            # run-to-run spread: standard deviation of the full repetitions' e (pandas' std, as before)
+            "spread_m": float(pd.Series(full).std(ddof=1)) if len(full) >= 2 else np.nan,
             "offset_x_m": offsets[rows[0], 0], "offset_y_m": offsets[rows[0], 1], "offset_z_m": offsets[rows[0], 2],
         })
         cond_radii.append(radii)
