@@ -197,6 +197,8 @@ class BlossomFit:
     measured: dict               # per log: blossoming_metrics of the log
     simulated: dict              # per log: the same of the fitted law driven by the log's commands
     logs: list = field(default_factory=list)
+    structure: dict = field(default_factory=dict)   # per log: residual RMS, sample noise, forms (blossoming_adequacy)
+    adequacy: dict = field(default_factory=dict)    # the verdict: explains the logs to their noise, or what is missing
 
     def plant_fields(self) -> dict:
         """The fitted values as ``[plant]`` fields of a truth file."""
@@ -204,7 +206,8 @@ class BlossomFit:
 
     def to_dict(self) -> dict:
         return {"values": self.values, "ci95": self.ci95, "plant": self.plant_fields(), "slack0": self.slack0,
-                "rms_m": self.rms_m, "measured": self.measured, "simulated": self.simulated, "logs": self.logs}
+                "rms_m": self.rms_m, "measured": self.measured, "simulated": self.simulated, "logs": self.logs,
+                "structure": self.structure, "adequacy": self.adequacy}
 
 
 def _window(log: BoomLog):
@@ -256,17 +259,29 @@ def fit_blossoming(logs: list[BoomLog], start: dict | None = None) -> BlossomFit
     values = {p: float(x[i]) for i, p in enumerate(PARAMS)}
     ci95 = {p: [max(BOUNDS[p][0], values[p] - 1.96 * se[i]), min(BOUNDS[p][1], values[p] + 1.96 * se[i])]
             for i, p in enumerate(PARAMS)}
-    simulated, rms, slack0 = {}, {}, {}
+    fit = BlossomFit(values, ci95, {}, {}, measured, {}, [log.name for log in logs])
+    _assess(fit, x, logs, windows)
+    return fit
+
+
+def _assess(fit: BlossomFit, x, logs, windows) -> None:
+    """Per log the fitted law's metrics, residual RMS and structure; the verdict over the logs."""
+    from .blossoming_adequacy import log_structure, verdict
+
     res = _residuals(x, logs, windows)
     off = 0
     for i, (log, w) in enumerate(zip(logs, windows)):
         r = simulate_boom(log.t_s, log.cmd_m, *x[:3], x[3 + i])
-        simulated[log.name] = blossoming_metrics(log.t_s, log.cmd_m, r, where=log.name)
+        fit.simulated[log.name] = blossoming_metrics(log.t_s, log.cmd_m, r, where=log.name)
         nw = int(w.sum())
-        rms[log.name] = float(np.sqrt(np.mean(res[off: off + nw] ** 2)))
+        e = res[off: off + nw]
         off += nw
-        slack0[log.name] = float(x[3 + i])
-    return BlossomFit(values, ci95, slack0, rms, measured, simulated, [log.name for log in logs])
+        fit.rms_m[log.name] = float(np.sqrt(np.mean(e ** 2)))
+        fit.slack0[log.name] = float(x[3 + i])
+        tp = cycle_turning_points(log.cmd_m, log.t_s)
+        starts = [log.t_s[j] for j, kind in tp if kind == tp[0][1]]
+        fit.structure[log.name] = log_structure(log.t_s[w], log.cmd_m[w], e, starts)
+    fit.adequacy = verdict(fit.structure)
 
 
 def save_blossoming_truth(path, fit: BlossomFit, base_file=None) -> None:

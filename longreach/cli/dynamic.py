@@ -348,5 +348,6 @@ def fit_blossoming_cmd(
                   f"{a['ratio']:.3f} / {b['ratio']:.3f}", f"{a['lag_s']:.2f} / {b['lag_s']:.2f}",
                   f"{fit.rms_m[name] * 1e3:.1f}")
     Console(width=max(console.width, 150)).print(m)
+    console.print(f"verdict: {fit.adequacy['statement']}")
     if out is not None:
         console.print(f"→ {out}")
