@@ -165,6 +165,7 @@ class PlantFit:
     n_evals: int
     warnings: list = field(default_factory=list)
     steps: list = field(default_factory=list)  # stepwise selection log
+    jac: np.ndarray | None = None  # d residual / d parameter value at the optimum (columns in ``values`` order)
 
     @property
     def bic(self) -> float:
@@ -342,14 +343,15 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     n, k = len(r), len(params)
     rss = float(r @ r)
     vals = values_of(x)
-    ci, warnings = _intervals(res.jac * (hi - lo)[None, :] ** -1, rss, n, params, vals, lo, hi)
+    jac_values = res.jac * (hi - lo)[None, :] ** -1
+    ci, warnings = _intervals(jac_values, rss, n, params, vals, lo, hi)
     warnings += plausibility_warnings(vals)
     fitted = with_values(truth, vals)
     cells = _cells(m)
     verdict = adequacy(cells)
     if not verdict["adequate"]:
         warnings.append(verdict["statement"])
-    return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings)
+    return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings, jac=jac_values)
 
 
 def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=None) -> pd.DataFrame:
@@ -360,7 +362,11 @@ def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=Non
 
 def select_effects(target: Target, truth, base, candidates=None, repetitions: int = 1, seed: int = 0, spec=None,
                    max_evals: int = 40, max_steps: int = 2, **fit_options) -> PlantFit:
-    """Forward stepwise selection by ΔBIC: base parameters, then the candidate effects that help."""
+    """Forward stepwise selection by ΔBIC: base parameters, then the candidate effects that help; warns
+    where the data do not decide (``plantfit_select``: near ties, confounded sensitivities and estimates)."""
+    from . import plantfit_select as sel
+
+    notes: list[str] = []
     cands = dict(CANDIDATES if candidates is None else candidates)
     fit = fit_plant(target, truth, base, repetitions, seed, spec, max_evals, **fit_options)
     steps = [{"step": 0, "effects": fit.effects, "bic": fit.bic, "rss": fit.rss, "k": fit.k}]
@@ -380,6 +386,8 @@ def select_effects(target: Target, truth, base, candidates=None, repetitions: in
             break
         trials.sort(key=lambda t: t[0])
         steps.append({"step": step, "candidates": {t[1]: t[0] for t in trials}})
+        notes += sel.tie_warnings(step, [(t[0], t[1]) for t in trials])
+        notes += sel.sensitivity_warnings(step, list(fit.values), fit.jac, [(t[1], t[2], t[3].jac) for t in trials])
         dbic, name, new, f = trials[0]
         if dbic >= -2.0:
             steps[-1]["added"] = None
@@ -389,6 +397,8 @@ def select_effects(target: Target, truth, base, candidates=None, repetitions: in
         fit = fit_plant(target, f.truth, chosen, repetitions, seed, spec, max_evals, **dict(fit_options, scan_passes=0))
         steps[-1]["bic"] = fit.bic
     fit.steps = steps
+    notes += sel.correlated_estimates(list(fit.values), fit.jac)
+    fit.warnings += [w for w in dict.fromkeys(notes) if w not in fit.warnings]
     return fit
 
 
