@@ -59,27 +59,36 @@ DIFF_STEP = 0.05
 
 def _param(key: str):
     from ..drivers.sim.dynamics import get
+    from . import plantfit_controller as ctl
 
+    if ctl.is_controller(key):
+        return ctl.param(key)
     name, _, pname = key.partition(".")
     if not pname:
         raise ConfigError(f"plant parameter '{key}' must be EFFECT.PARAM (e.g. shoulder_spring.compliance_rad_Nm)")
     return get(name).param(pname)
 
 
-def current_values(truth, keys) -> dict:
+def current_values(truth, keys, spec=None) -> dict:
     from ..drivers.sim.dynamics import get
+    from . import plantfit_controller as ctl
 
     out = {}
     for key in keys:
+        if ctl.is_controller(key):
+            out[key] = ctl.current(spec, key)
+            continue
         name, _, pname = key.partition(".")
         out[key] = get(name).values(truth.plant)[pname]
     return out
 
 
 def with_values(truth, values: dict):
+    """``truth`` with the plant values set (controller values, ``controller.*``, go to the spec)."""
     from ..drivers.sim.dynamics import set_params
 
-    return replace(truth, plant=set_params(truth.plant, values))
+    plant = {k: v for k, v in values.items() if not k.startswith("controller.")}
+    return replace(truth, plant=set_params(truth.plant, plant)) if plant else truth
 
 
 @dataclass
@@ -119,10 +128,10 @@ class Simulator:
     feature_weight: float = FEATURE_WEIGHT
     n_evals: int = 0
 
-    def predict(self, truth) -> pd.DataFrame:
+    def predict(self, truth, spec=None) -> pd.DataFrame:
         self.n_evals += 1
         sim = simulate_conditions(truth, self.target.cells, repetitions=self.repetitions, seed=self.seed,
-                                  spec=self.spec)
+                                  spec=self.spec if spec is None else spec)
         bad = sim.trials["status"].astype(str) == "failed"
         if bad.any():
             log.info("fit-plant: %d simulated trial(s) failed (%s)", int(bad.sum()),
@@ -135,8 +144,8 @@ class Simulator:
                                                                                  how="left")
         return out
 
-    def residuals(self, truth) -> tuple[np.ndarray, pd.DataFrame]:
-        pred = self.predict(truth)
+    def residuals(self, truth, spec=None) -> tuple[np.ndarray, pd.DataFrame]:
+        pred = self.predict(truth, spec)
         m = self.target.cells.merge(pred, on=KEYS, suffixes=("_meas", "_pred"), how="left")
         r = [np.log(np.clip(m["point95_m_pred"].to_numpy(float), 1e-5, None) / m["point95_m_meas"].to_numpy(float))]
         for f in FIT_FEATURES:
@@ -166,6 +175,7 @@ class PlantFit:
     warnings: list = field(default_factory=list)
     steps: list = field(default_factory=list)  # stepwise selection log
     jac: np.ndarray | None = None  # d residual / d parameter value at the optimum (columns in ``values`` order)
+    spec: object = None  # the grid spec with fitted controller values (``controller.*``), else None
 
     @property
     def bic(self) -> float:
@@ -294,6 +304,7 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
 
     from ..drivers.sim.dynamics import plausibility_warnings
     from ..drivers.sim.truth import load_truth
+    from . import plantfit_controller as ctl
 
     truth = load_truth(truth)
     if fixed:
@@ -306,7 +317,8 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     hi = np.array([p.upper for p in specs])
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
         raise ConfigError("fit-plant: every fitted parameter needs finite bounds")
-    start = current_values(truth, params)
+    start = current_values(truth, params, spec)
+    has_ctl = any(ctl.is_controller(k) for k in params)
     x0 = np.clip((np.array([start[k] for k in params]) - lo) / (hi - lo), 0.0, 1.0)
     sim = Simulator(target, repetitions, seed, spec, feature_weight)
     cache: dict = {}
@@ -317,7 +329,8 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     def fun(x):
         key = tuple(np.round(x, 12))
         if key not in cache:
-            cache[key] = sim.residuals(with_values(truth, values_of(x)))
+            v = values_of(x)
+            cache[key] = sim.residuals(with_values(truth, v), ctl.spec_with(spec, v) if has_ctl else None)
             log.info("fit-plant: eval %d, cost %.4f at %s", sim.n_evals, float(cache[key][0] @ cache[key][0]),
                      {k: f"{v:.4g}" for k, v in values_of(x).items()})
         return cache[key][0]
@@ -345,13 +358,15 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     vals = values_of(x)
     jac_values = res.jac * (hi - lo)[None, :] ** -1
     ci, warnings = _intervals(jac_values, rss, n, params, vals, lo, hi)
-    warnings += plausibility_warnings(vals)
+    warnings += plausibility_warnings({k: v for k, v in vals.items() if not ctl.is_controller(k)})
+    warnings += ctl.plausibility_warnings(vals)
     fitted = with_values(truth, vals)
     cells = _cells(m)
     verdict = adequacy(cells)
     if not verdict["adequate"]:
         warnings.append(verdict["statement"])
-    return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings, jac=jac_values)
+    return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings, jac=jac_values,
+                    spec=ctl.spec_with(spec, vals) if has_ctl else None)
 
 
 def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=None) -> pd.DataFrame:
@@ -412,7 +427,7 @@ def hold_out(target: Target, truth, params, pitch: float, repetitions: int = 1, 
     if not rest:
         raise DataError("cross-validation needs at least two pitches in the measured run")
     fit = fit_plant(target.subset(rest), truth, params, repetitions, seed, spec, max_evals, **fit_options)
-    return fit, predict(target.subset([pitch]), fit.truth, repetitions, seed, spec)
+    return fit, predict(target.subset([pitch]), fit.truth, repetitions, seed, fit.spec or spec)
 
 
 def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dict:
@@ -425,6 +440,8 @@ def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dic
     eff = plant.setdefault("effects", {})
     for key, v in fit.values.items():
         name, _, pname = key.partition(".")
+        if name == "controller":   # a setting of the experiment: the grid spec's [controller] (save_truth says so)
+            continue
         eff.setdefault(name, {})[pname] = float(v)
         # a field the base file sets directly would fight the effect table: the fitted value wins
         fname, idx = get(name).fields[pname]
@@ -442,7 +459,9 @@ def save_truth(path, fit: PlantFit, base_file=None, data_file=None, note: str = 
 
     save_toml(path, truth_table(fit, base_file),
               header="longreach fit-plant: a truth file (the simulated plant fitted to measured trials); SI units\n"
-                     f"fitted: {', '.join(fit.values)}; log-ratio RMS {fit.summary()['log_ratio_rms']:.3f}")
+                     f"fitted: {', '.join(fit.values)}; log-ratio RMS {fit.summary()['log_ratio_rms']:.3f}"
+                     + "".join(f"\nwith the grid spec's [controller] {k.partition('.')[2]} = {v:.4g} (run-grid/"
+                               f"compare-grid --spec)" for k, v in fit.values.items() if k.startswith("controller.")))
     model = SimpleNamespace(kind="plant", effects=fit.effects,
                             describe=lambda: {k: {"value": v} for k, v in fit.values.items()},
                             ci95={k: list(v) for k, v in fit.ci95.items()})

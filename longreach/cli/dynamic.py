@@ -220,6 +220,12 @@ def fit_plant_cmd(
                                scan_passes=int(scan > 1))
     pf.save_truth(out, fit, base_file=truth, data_file=None, note=f"fit-plant {' '.join(str(r) for r in runs)}")
     payload = {"out": str(out), "runs": [str(r) for r in runs], **fit.to_dict()}
+    if fit.spec is not None:   # fitted controller settings: a grid spec beside the truth (run-grid --spec)
+        from ..io import save_toml
+
+        payload["spec_out"] = str(out.with_name(out.stem + "_grid.toml"))
+        save_toml(payload["spec_out"], fit.spec.raw, header="longreach fit-plant: the grid spec with the fitted "
+                  f"[controller] settings of the experiment; use with --truth {out.name}")
     if held is not None:
         payload["held_out"] = _held_summary(held, hold_out)
     _warn("fit-plant", fit.warnings)
@@ -227,6 +233,8 @@ def fit_plant_cmd(
         emit_json(payload)
         return
     _print_fit(fit, payload.get("held_out"), out)
+    if "spec_out" in payload:
+        console.print(f"→ {payload['spec_out']} (the fitted [controller]: run-grid/compare-grid --spec)")
 
 
 def _load_runs(runs):

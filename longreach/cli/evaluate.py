@@ -339,6 +339,8 @@ def pick_speed_cmd(
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow configurations outside the measured grid"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="with --hooks: a twin's s* beside the map's (simulated)"),
     reps: int = typer.Option(2, "--reps", help="with --truth: simulated trials per hook and speed"),
+    spec: Optional[Path] = typer.Option(None, "--spec", help="with --truth: grid spec for the path and controller "
+                                        "(e.g. fit-plant's TRUTH_grid.toml with the fitted [controller])"),
     json_out: bool = JsonOpt,
 ):
     """The largest speed s* with e ≤ ē at every speed up to it (paper eq. 12); exit 1 if no measured speed is safe."""
@@ -351,7 +353,7 @@ def pick_speed_cmd(
     if truth is not None:  # each hook simulated with the twin at the map's speeds (cli/speed_twin.py)
         from .speed_twin import pick_speed_twin
 
-        return pick_speed_twin(map_file, max_error_mm, hooks, truth, reps, json_out)
+        return pick_speed_twin(map_file, max_error_mm, hooks, truth, reps, json_out, spec)
     checks.positive("--max-error-mm", max_error_mm, "mm")
     checks.number("--pitch-deg", pitch_deg, unit="°")
     checks.positive("--length-m", length_m, "m")

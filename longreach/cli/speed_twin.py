@@ -15,7 +15,7 @@ from .app import console, emit_json, err_console
 
 
 def pick_speed_twin(map_file: Path, max_error_mm: float, hooks: Optional[Path], truth: Path, reps: int,
-                    json_out: bool) -> None:
+                    json_out: bool, spec: Optional[Path] = None) -> None:
     from ..drivers.sim.truth import load_truth
     from ..experiments.error_map import ErrorMap
     from ..analysis.twinspeed import twin_speeds
@@ -27,12 +27,18 @@ def pick_speed_twin(map_file: Path, max_error_mm: float, hooks: Optional[Path], 
         raise ConfigError("--truth needs --hooks FILE (the configurations to simulate)")
     checks.input_file("--hooks", hooks, "hooks file")
     checks.input_file("--truth", truth, "truth file")
+    spec = checks.input_file("--spec", spec, "grid spec") or spec
     emap = ErrorMap.load(map_file)
     table = read_hooks(hooks)
     tr = load_truth(truth)  # a bad truth is refused before anything is simulated
     e_bar = max_error_mm / 1000.0
     meas = pick_speeds(emap, table, e_bar, extrapolate=True)
-    twin = twin_speeds(tr, table, emap.speed_mm_s, e_bar, metric=emap.metric, repetitions=reps)
+    gs = None
+    if spec is not None:  # a bad spec is refused before anything is simulated
+        from ..experiments.grid import GridSpec
+
+        gs = GridSpec.load(spec)
+    twin = twin_speeds(tr, table, emap.speed_mm_s, e_bar, metric=emap.metric, repetitions=reps, spec=gs)
     rows = []
     for m, t in zip(meas.to_dict("records"), twin.to_dict("records")):
         sm, st = m["speed_mm_s"], t["speed_mm_s"]
