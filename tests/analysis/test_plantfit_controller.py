@@ -33,7 +33,7 @@ def test_fit_recovers_a_planted_feedforward_gain():
     measured = simulate_conditions(load_truth(None), COND, repetitions=1, seed=7,
                                    spec=ctl.spec_with(None, {"controller.feedforward": TRUE_FF}))
     target = Target.from_data(measured)
-    fit = fit_plant(target, None, ["controller.feedforward"], repetitions=1, seed=0, max_evals=4, scan=4)
+    fit = fit_plant(target, None, ["controller.feedforward"], repetitions=1, seed=0, max_evals=2, scan=4)
     ff = fit.values["controller.feedforward"]
     lo, hi = fit.ci95["controller.feedforward"]
     assert ff == pytest.approx(TRUE_FF, abs=0.12)
