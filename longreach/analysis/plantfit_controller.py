@@ -49,13 +49,12 @@ def load_spec(spec):
 
 
 def current(spec, key: str) -> float:
-    """The value ``spec``'s [controller] table (or the controller's default) gives ``key``."""
-    from ..control.task import ControlGains
-
+    """The value ``spec``'s [controller] table (or the controller's default, the parameter's
+    default: ``ControlGains``' own, tested) gives ``key``."""
     name = key[len(PREFIX):]
-    param(key)
+    p = param(key)
     table = load_spec(spec).controller or {}
-    return float(table.get(name, getattr(ControlGains(), name)))
+    return float(table.get(name, p.default))
 
 
 def spec_with(spec, values: dict):

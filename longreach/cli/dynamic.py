@@ -165,7 +165,9 @@ def fit_plant_cmd(
     params: Optional[str] = typer.Option(None, "--params", help="EFFECT.PARAM,… to fit (default: the base "
                                          "disturbance and its vertical gain, blossoming β, camera latency, the "
                                          "shoulder spring's compliance). Plant effects: "
-                                         + EFFECTS_HELP),
+                                         + EFFECTS_HELP + "; the experiment's visual-servo gains "
+                                         "controller.feedforward, controller.kp_task (written to OUT_grid.toml, "
+                                         "a grid spec for --spec)"),
     effects: Optional[str] = typer.Option(None, "--effects", help="candidate effects for stepwise selection by "
                                           "ΔBIC (e.g. shoulder_spring,shoulder_backlash,damping_length)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="start from this truth file (default: the built-in)"),

@@ -25,6 +25,10 @@ def test_spec_with_sets_only_the_controller_table():
     assert gs.controller["feedforward"] == 0.3
     assert ctl.current(gs, "controller.feedforward") == 0.3
     assert ctl.current(None, "controller.feedforward") == 1.0     # the paper's law: full feed-forward
+    from longreach.control.task import ControlGains
+
+    for key, (p, _, _) in ctl.PARAMS.items():   # the defaults are the controller's own
+        assert p.default == getattr(ControlGains(), p.name), key
     with pytest.raises(ConfigError, match="cannot be fitted"):
         ctl.param("controller.boom_ki")
 

@@ -37,3 +37,19 @@ def test_cli_truth_needs_hooks(tmp_path):
     res = CliRunner().invoke(app, ["pick-speed", "--map", "x.parquet", "--max-error-mm", "15", "--truth",
                                    "experiments/giraf_twin.toml"])
     assert res.exit_code == 2 and "--hooks" in res.output
+
+
+def test_cli_bad_spec_is_refused_before_anything_is_simulated(tmp_path):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    hooks = tmp_path / "hooks.csv"
+    hooks.write_text("hook,pitch_deg,length_m\n1,0,0.9\n")
+    bad = tmp_path / "bad_grid.toml"
+    bad.write_text("[controller]\nfeedforward = 'half'\n")
+    for spec, words in ((tmp_path / "nope.toml", "--spec"), (bad, "bad_grid.toml")):
+        res = CliRunner().invoke(app, ["pick-speed", "--map", str(root / "experiments" / "giraf_published_errors.csv"),
+                                       "--max-error-mm", "15", "--hooks", str(hooks), "--truth",
+                                       str(root / "experiments" / "giraf_twin.toml"), "--spec", str(spec)])
+        assert res.exit_code == 2, res.output
+        assert words in res.output and len(res.output.strip().splitlines()) == 1, res.output
