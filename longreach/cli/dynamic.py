@@ -151,7 +151,9 @@ def fit_plant_cmd(
     params: Optional[str] = typer.Option(None, "--params", help="EFFECT.PARAM,… to fit (default: the base "
                                          "disturbance and its vertical gain, blossoming β, camera latency, the "
                                          "shoulder spring's compliance). Plant effects: "
-                                         + EFFECTS_HELP),
+                                         + EFFECTS_HELP + "; the experiment's visual-servo gains "
+                                         "controller.feedforward, controller.kp_task (written to OUT_grid.toml, "
+                                         "a grid spec for --spec)"),
     effects: Optional[str] = typer.Option(None, "--effects", help="candidate effects for stepwise selection by "
                                           "ΔBIC (e.g. shoulder_spring,shoulder_backlash,damping_length)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="start from this truth file (default: the built-in)"),
@@ -206,6 +208,12 @@ def fit_plant_cmd(
                                scan_passes=int(scan > 1))
     pf.save_truth(out, fit, base_file=truth, data_file=None, note=f"fit-plant {' '.join(str(r) for r in runs)}")
     payload = {"out": str(out), "runs": [str(r) for r in runs], **fit.to_dict()}
+    if fit.spec is not None:   # fitted controller settings: a grid spec beside the truth (run-grid --spec)
+        from ..io import save_toml
+
+        payload["spec_out"] = str(out.with_name(out.stem + "_grid.toml"))
+        save_toml(payload["spec_out"], fit.spec.raw, header="longreach fit-plant: the grid spec with the fitted "
+                  f"[controller] settings of the experiment; use with --truth {out.name}")
     if held is not None:
         payload["held_out"] = _held_summary(held, hold_out)
     _warn("fit-plant", fit.warnings)
@@ -213,6 +221,8 @@ def fit_plant_cmd(
         emit_json(payload)
         return
     _print_fit(fit, payload.get("held_out"), out)
+    if "spec_out" in payload:
+        console.print(f"→ {payload['spec_out']} (the fitted [controller]: run-grid/compare-grid --spec)")
 
 
 def _load_runs(runs):
@@ -334,5 +344,6 @@ def fit_blossoming_cmd(
                   f"{a['ratio']:.3f} / {b['ratio']:.3f}", f"{a['lag_s']:.2f} / {b['lag_s']:.2f}",
                   f"{fit.rms_m[name] * 1e3:.1f}")
     Console(width=max(console.width, 150)).print(m)
+    console.print(f"verdict: {fit.adequacy['statement']}")
     if out is not None:
         console.print(f"→ {out}")
