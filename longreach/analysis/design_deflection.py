@@ -13,7 +13,7 @@ import pandas as pd
 from ..errors import ConfigError, FitError
 from ..physics.model import BoomModel
 from .design_rivals import Rival, noise_estimate, planning_start
-from .design_search import TARGET_DELTA_BIC, plan_from_rivals
+from .design_search import TARGET_DELTA_BIC, plan_from_rivals, smallest_n
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
 
@@ -226,8 +226,7 @@ def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits
     for i, p in enumerate(preds):
         pts[f"pred_{i}_m"] = p[chosen[:n]]
     pts["expected_delta_bic"] = curve[:n]
-    reached = np.flatnonzero(curve >= threshold)
-    n_needed = 0 if now >= threshold else (int(reached[0]) + 1 if reached.size else None)
+    n_needed = smallest_n(curve, now, threshold)
     log.info("design: %d rivals, σ = %.3g m, worst-pair ΔBIC %.1f now → %.1f after %d points", len(rivals), sigma,
              now, curve[n - 1], n)
     return Plan(pts, rivals, list(selected or []), sigma, source, limits, curve, hardest, n_needed, now, len(grid),

@@ -31,7 +31,7 @@ from ..physics.arm import Arm
 from ..physics.model import BoomModel
 from .design_deflection import Limits, candidate_grid, robot_limits
 from .design_rivals import Rival, noise_estimate, planning_start
-from .design_search import TARGET_DELTA_BIC, plan_from_rivals
+from .design_search import RivalPlan, plan_from_rivals, smallest_n
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
 
@@ -98,40 +98,26 @@ def pose_predictor(robot, design: pd.DataFrame):
     return predict
 
 
-@dataclass
-class PosePlan:
+@dataclass(kw_only=True)
+class PosePlan(RivalPlan):
     """The proposed poses, the rivals, and the expected ΔBIC as poses are added."""
 
     design: pd.DataFrame  # pose_id, joint columns, load_n (the plan file)
     points: pd.DataFrame  # pitch_deg, d3_m, load_n, expected_delta_bic (for the table)
     predicted: dict  # rival name → tip positions (N × 3) at the planned poses
-    rivals: list[Rival]
     sigma_m: float
     noise_source: str
-    limits: Limits
-    curve: np.ndarray
-    n_needed: int | None
-    delta_bic_now: float
-    pair_curves: tuple
-    target: float = TARGET_DELTA_BIC
 
     @property
     def conditions(self) -> pd.DataFrame:
         return self.design.copy()
 
     def to_dict(self) -> dict:
-        n = len(self.design)
-        names, by_pair = self.pair_curves
-        return {"kind": "poses", "n": n, "noise_m": self.sigma_m, "noise_source": self.noise_source,
-                "criterion": "T-optimal, refit-aware expected ΔBIC (worst pair)", "target_delta_bic": self.target,
+        return {"kind": "poses", "n": len(self.design), "noise_m": self.sigma_m, "noise_source": self.noise_source,
                 "rivals": [{"name": r.name, "effects": r.effects, "bic": r.bic,
                             "delta_bic": r.bic - self.rivals[0].bic, "params": r.fit.effect_params()}
                            for r in self.rivals],
-                "limits": self.limits.to_dict(), "delta_bic_now": self.delta_bic_now,
-                "expected_delta_bic": float(self.curve[n - 1]), "n_needed": self.n_needed,
-                "expected_delta_bic_by_n": [float(v) for v in self.curve],
-                "pairs": [{"truth": a, "rival_refitted": b, "expected_delta_bic": float(by_pair[n - 1, j])}
-                          for j, (a, b) in enumerate(names)],
+                **self.outcome_dict(len(self.design)),
                 "points": [{c: float(v) for c, v in row.items()} for _, row in self.points.iterrows()]}
 
 
@@ -158,12 +144,12 @@ def plan_poses(data: Measurements, start: BoomModel, n: int, limits: Limits, bet
     points = pd.DataFrame({"pitch_deg": np.degrees(design[cols[robot.boom_joint - 1]].to_numpy(float)),
                            "d3_m": design[cols[robot.boom_joint]].to_numpy(float),
                            "load_n": design["load_n"].to_numpy(float), "expected_delta_bic": curve[:n]})
-    reached = np.flatnonzero(curve >= threshold)
-    n_needed = 0 if now >= threshold else (int(reached[0]) + 1 if reached.size else None)
+    n_needed = smallest_n(curve, now, threshold)
     log.info("pose design: %d rivals, σ = %.3g m, worst-pair ΔBIC %.1f now → %.1f after %d poses", len(rivals),
              sigma, now, curve[n - 1], n)
     predicted = {r.name: np.asarray(p)[chosen[:n]] for r, p in zip(rivals, preds)}
-    return PosePlan(design, points, predicted, rivals, sigma, source, limits, curve, n_needed, now, pairs, threshold)
+    return PosePlan(design=design, points=points, predicted=predicted, rivals=rivals, sigma_m=sigma, noise_source=source,
+                    limits=limits, curve=curve, n_needed=n_needed, delta_bic_now=now, pair_curves=pairs, target=threshold)
 
 
 def read_pose_plan(path, robot) -> pd.DataFrame:

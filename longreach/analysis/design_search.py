@@ -204,3 +204,33 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
     now = min(float(_bic_gap(p, 0.0, n_old)) for p in pairs)
     names = [(rivals[p.truth].name, rivals[p.refit].name) for p in pairs]
     return chosen, np.asarray(curve), hardest, now, preds, rivals, (names, np.asarray(by_pair))
+
+
+def smallest_n(curve: np.ndarray, now: float, target: float = TARGET_DELTA_BIC) -> int | None:
+    """The smallest N whose worst-pair expected ΔBIC reaches ``target`` (0: decided already; None: not in the run)."""
+    reached = np.flatnonzero(np.asarray(curve) >= target)
+    return 0 if now >= target else (int(reached[0]) + 1 if reached.size else None)
+
+
+@dataclass(kw_only=True)
+class RivalPlan:
+    """What every kind of plan carries: the rivals planned against, the limits, and the worst-pair
+    expected ΔBIC as points are added (``curve``), per ordered pair (``pair_curves``)."""
+
+    rivals: list[Rival]
+    limits: object
+    curve: np.ndarray
+    n_needed: int | None
+    delta_bic_now: float
+    pair_curves: tuple  # ([(truth, refitted rival)…], expected ΔBIC per step × pair)
+    target: float = TARGET_DELTA_BIC
+
+    def outcome_dict(self, n: int) -> dict:
+        """The JSON keys every plan shares: criterion, target, limits, ΔBIC now / after n / by N, pairs."""
+        names, by_pair = self.pair_curves
+        return {"criterion": "T-optimal, refit-aware expected ΔBIC (worst pair)", "target_delta_bic": self.target,
+                "limits": self.limits.to_dict(), "delta_bic_now": self.delta_bic_now,
+                "expected_delta_bic": float(self.curve[n - 1]), "n_needed": self.n_needed,
+                "expected_delta_bic_by_n": [float(v) for v in self.curve],
+                "pairs": [{"truth": a, "rival_refitted": b, "expected_delta_bic": float(by_pair[n - 1, j])}
+                          for j, (a, b) in enumerate(names)]}

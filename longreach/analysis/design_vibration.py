@@ -28,7 +28,7 @@ from ..errors import ConfigError, DataError, FitError
 from ..physics.model import BoomModel
 from .design_deflection import GRID_LENGTHS, robot_limits
 from .design_rivals import Rival, planning_start
-from .design_search import TARGET_DELTA_BIC, plan_from_rivals
+from .design_search import RivalPlan, plan_from_rivals, smallest_n
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
 
@@ -75,33 +75,20 @@ def vibration_limits_for(robot, data: Measurements, tip_masses_kg=None, pitch_de
     return lim
 
 
-@dataclass
-class VibrationPlan:
+@dataclass(kw_only=True)
+class VibrationPlan(RivalPlan):
     points: pd.DataFrame  # the plan's columns + f_<i>_hz + expected_delta_bic
-    rivals: list[Rival]
     sigma_rel: float
-    limits: VibrationLimits
-    curve: np.ndarray
-    n_needed: int | None
-    delta_bic_now: float
-    pair_curves: tuple
-    target: float = TARGET_DELTA_BIC
 
     @property
     def conditions(self) -> pd.DataFrame:
         return self.points[list(VIBRATION_PLAN_COLUMNS)].copy()
 
     def to_dict(self) -> dict:
-        n = len(self.points)
-        names, by_pair = self.pair_curves
-        return {"kind": "vibration", "n": n, "noise_rel": self.sigma_rel, "limits": self.limits.to_dict(),
-                "criterion": "T-optimal, refit-aware expected ΔBIC (worst pair)", "target_delta_bic": self.target,
+        return {"kind": "vibration", "n": len(self.points), "noise_rel": self.sigma_rel,
                 "rivals": [{"name": r.name, "effects": r.effects, "bic": r.bic,
                             "delta_bic": r.bic - self.rivals[0].bic} for r in self.rivals],
-                "delta_bic_now": self.delta_bic_now, "expected_delta_bic": float(self.curve[n - 1]),
-                "n_needed": self.n_needed, "expected_delta_bic_by_n": [float(v) for v in self.curve],
-                "pairs": [{"truth": a, "rival_refitted": b, "expected_delta_bic": float(by_pair[n - 1, j])}
-                          for j, (a, b) in enumerate(names)],
+                **self.outcome_dict(len(self.points)),
                 "points": [{"length_m": float(r.length_m), "tip_mass_kg": float(r.tip_mass_kg),
                             "predicted_hz": {rv.name: float(getattr(r, f"f_{i}_hz"))
                                              for i, rv in enumerate(self.rivals)},
@@ -138,9 +125,9 @@ def plan_vibration(data: Measurements, start: BoomModel, n: int, limits: Vibrati
     for i, p in enumerate(preds):
         pts[f"f_{i}_hz"] = np.asarray(p)[chosen[:n]] * f_ref[chosen[:n]]
     pts["expected_delta_bic"] = curve[:n]
-    reached = np.flatnonzero(curve >= threshold)
-    n_needed = 0 if now >= threshold else (int(reached[0]) + 1 if reached.size else None)
-    return VibrationPlan(pts, rivals, sigma, limits, curve, n_needed, now, pairs, threshold)
+    return VibrationPlan(points=pts, rivals=rivals, sigma_rel=sigma, limits=limits, curve=curve,
+                         n_needed=smallest_n(curve, now, threshold), delta_bic_now=now, pair_curves=pairs,
+                         target=threshold)
 
 
 def read_vibration_plan(path, limits: VibrationLimits | None = None) -> pd.DataFrame:
