@@ -31,7 +31,7 @@ from longreach.robot import Robot
 
 ROOT = Path(__file__).resolve().parents[1]
 AUTHORS = ROOT.parent / "shared" / "data" / "giraf" / "cantilever_deflection" / "deflection_test_040425.csv"
-NOISE = 1.0e-3  # the authors read whole millimetres; their best model leaves 1.7 mm
+NOISE = 1.767e-3  # the authors' file: the residual RMS of its best model (design prints σ = 1.767 mm)
 END_CAP = 0.025484
 # truth effect: (parameter, low, high, random sign), rival named for --between
 CASES = {
@@ -56,31 +56,40 @@ def truth_for(effect: str, seed: int, weak: bool = False) -> BoomModel:
     return base().with_effect(effect, {p: v})
 
 
-def trial(effect: str, seed: int, n: int, conditions: pd.DataFrame, between: bool = False,
-          weak: bool = False, limit_options: dict | None = None) -> dict:
+def trial(effect: str, seed: int, ns: list[int], conditions: pd.DataFrame, between: bool = False,
+          weak: bool = False, noise_m: float = NOISE, limit_options: dict | None = None) -> dict:
+    """One seed: does diagnose select the truth after the first N planned / random readings, for each N?
+
+    The greedy plan's first N readings are its plan for N, and the first N of i.i.d. uniform
+    draws are N uniform draws, so one plan and one random sequence of max(ns) serve every N;
+    the new readings' noise is the same draws for both (common random numbers)."""
     robot = Robot.load()
     truth = truth_for(effect, seed, weak)
-    old = simulate_deflection(truth, DeflectionDesign(rows=conditions), noise_m=NOISE, seed=seed)
+    old = simulate_deflection(truth, DeflectionDesign(rows=conditions), noise_m=noise_m, seed=seed)
     data = measurements_from_frame(old, "static")
     limits = limits_for(robot, data, **(limit_options or {}))
     behind = robot.boom_length_offset_m
     names = [effect, CASES[effect][4]] if between else None
 
-    def selects(new_conditions, s) -> bool:
-        new = simulate_deflection(truth, DeflectionDesign(rows=new_conditions), noise_m=NOISE, seed=s)
-        both = measurements_from_frame(pd.concat([old, new], ignore_index=True), "static")
-        return set(diagnose(both, base(), cv="none", max_extra_length_m=behind).selected) == {effect}
+    def selects(frame) -> bool:
+        d = measurements_from_frame(frame, "static")
+        return set(diagnose(d, base(), cv="none", max_extra_length_m=behind, assess=False).selected) == {effect}
 
-    before = set(diagnose(data, base(), cv="none", max_extra_length_m=behind).selected) == {effect}
+    def rates(new_conditions) -> dict:
+        new = simulate_deflection(truth, DeflectionDesign(rows=new_conditions), noise_m=noise_m, seed=10_000 + seed)
+        return {n: selects(pd.concat([old, new.iloc[:n]], ignore_index=True)) for n in ns}
+
+    before = selects(old)
+    n_max = max(ns)
     try:
-        plan = plan_deflection(data, base(), n, limits, between=names, max_extra_length_m=behind)
+        plan = plan_deflection(data, base(), n_max, limits, between=names, max_extra_length_m=behind)
     except Exception as exc:  # nothing to separate: the old data already decide
-        return {"effect": effect, "seed": seed, "before": before, "planned": before, "random": before,
+        same = {n: before for n in ns}
+        return {"effect": effect, "seed": seed, "before": before, "planned": same, "random": same,
                 "n_needed": 0, "rivals": [], "note": str(exc)}
-    planned = selects(plan.conditions, 10_000 + seed)
-    rand = selects(random_plan(plan.rivals[0].fit.model, limits, n, seed=seed), 10_000 + seed)
-    return {"effect": effect, "seed": seed, "before": before, "planned": planned, "random": rand,
-            "n_needed": plan.n_needed, "expected_delta_bic": float(plan.curve[n - 1]),
+    return {"effect": effect, "seed": seed, "before": before, "planned": rates(plan.conditions),
+            "random": rates(random_plan(plan.rivals[0].fit.model, limits, n_max, seed=seed)),
+            "n_needed": plan.n_needed, "expected_delta_bic": [float(v) for v in plan.curve[:n_max]],
             "rivals": [r.name for r in plan.rivals]}
 
 
@@ -91,35 +100,56 @@ def _median_needed(g: pd.DataFrame) -> float | None:
     return float(np.median(pd.to_numeric(planned["n_needed"], errors="coerce").fillna(41.0)))
 
 
+def _first_reaching(rates: dict, target: float = 0.9):
+    """The smallest N whose selection rate reaches ``target`` (None: none of the Ns)."""
+    return next((n for n, r in rates.items() if r >= target), None)
+
+
+def summarise(df: pd.DataFrame, ns: list[int]) -> dict:
+    summary = {}
+    for e, g in df.groupby("effect", sort=False):
+        planned = {n: float(np.mean([p[n] for p in g["planned"]])) for n in ns}
+        rand = {n: float(np.mean([p[n] for p in g["random"]])) for n in ns}
+        summary[e] = {"rival": CASES[e][4], "seeds": len(g), "before_rate": float(g["before"].mean()),
+                      "planned_rate": planned, "random_rate": rand,
+                      "planned_n90": _first_reaching(planned), "random_n90": _first_reaching(rand),
+                      # over the seeds that needed a plan (old data undecided); not within 40 readings = 41
+                      "median_n_needed": _median_needed(g)}
+    return summary
+
+
+def print_table(summary: dict, ns: list[int]) -> None:
+    print("truth (rival) | old data | " + " | ".join(f"N={n}" for n in ns) + " | N reaching 90 %")
+    for e, s in summary.items():
+        cells = " | ".join(f"{s['planned_rate'][n]:.0%} / {s['random_rate'][n]:.0%}" for n in ns)
+        print(f"{e} ({s['rival']}) | {s['before_rate']:.0%} | {cells} | "
+              f"planned {s['planned_n90'] or '>' + str(max(ns))}, random {s['random_n90'] or '>' + str(max(ns))}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--n", type=int, default=12)
+    ap.add_argument("--ns", default="1,2,3,4,6,8,12", help="numbers of new readings, comma-separated")
+    ap.add_argument("--noise-mm", type=float, default=NOISE * 1e3, help="reading noise σ (default: the authors' file's)")
     ap.add_argument("--between", action="store_true", help="plan between the truth and its named rival only")
     ap.add_argument("--weak", action="store_true", help="half-size effects (more often confounded)")
     ap.add_argument("--cases", default=",".join(CASES), help="truth effects to run, comma-separated")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    ns = sorted({int(x) for x in args.ns.split(",")})
     conditions = read_measurements(AUTHORS).frame[["length_m", "load_n", "pitch_deg"]]
     t0 = time.time()
-    rows = [trial(e, s, args.n, conditions, args.between, args.weak) for e in args.cases.split(",") for s in range(args.seeds)]
+    rows = [trial(e, s, ns, conditions, args.between, args.weak, args.noise_mm * 1e-3)
+            for e in args.cases.split(",") for s in range(args.seeds)]
     df = pd.DataFrame(rows)
-    summary = {}
-    for e, g in df.groupby("effect", sort=False):
-        summary[e] = {"rival": CASES[e][4], "seeds": len(g), "before_rate": float(g["before"].mean()),
-                      "planned_rate": float(g["planned"].mean()), "random_rate": float(g["random"].mean()),
-                      # over the seeds that needed a plan (old data undecided); not within 40 readings = 41
-                      "median_n_needed": _median_needed(g)}
-    out = {"n": args.n, "noise_m": NOISE, "between": args.between, "weak": args.weak, "cases": summary, "wall_s": time.time() - t0,
-           "planned_rate": float(df["planned"].mean()), "random_rate": float(df["random"].mean())}
+    summary = summarise(df, ns)
+    out = {"ns": ns, "noise_m": args.noise_mm * 1e-3, "between": args.between, "weak": args.weak, "cases": summary,
+           "wall_s": time.time() - t0}
     if args.json:
         print(json.dumps(out))
     else:
-        for e, s in summary.items():
-            print(f"{e:20s} vs {s['rival']:20s}: truth selected before {s['before_rate']:.0%}, with the plan "
-                  f"{s['planned_rate']:.0%}, with {args.n} random readings {s['random_rate']:.0%} "
-                  f"({s['seeds']} seeds; median N needed {s['median_n_needed']})")
-        print(f"all: planned {out['planned_rate']:.0%}, random {out['random_rate']:.0%} ({out['wall_s']:.0f} s)")
+        print_table(summary, ns)
+        print(f"planned / random, {args.seeds} seeds each, σ = {args.noise_mm:g} mm ({out['wall_s']:.0f} s)")
     return 0
 
 

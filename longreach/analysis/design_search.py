@@ -224,11 +224,12 @@ class RivalPlan:
     delta_bic_now: float
     pair_curves: tuple  # ([(truth, refitted rival)…], expected ΔBIC per step × pair)
     target: float = TARGET_DELTA_BIC
+    criterion: str = "T-optimal, refit-aware expected ΔBIC (worst pair)"
 
     def outcome_dict(self, n: int) -> dict:
         """The JSON keys every plan shares: criterion, target, limits, ΔBIC now / after n / by N, pairs."""
         names, by_pair = self.pair_curves
-        return {"criterion": "T-optimal, refit-aware expected ΔBIC (worst pair)", "target_delta_bic": self.target,
+        return {"criterion": self.criterion, "target_delta_bic": self.target,
                 "limits": self.limits.to_dict(), "delta_bic_now": self.delta_bic_now,
                 "expected_delta_bic": float(self.curve[n - 1]), "n_needed": self.n_needed,
                 "expected_delta_bic_by_n": [float(v) for v in self.curve],

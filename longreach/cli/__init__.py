@@ -14,6 +14,7 @@ from . import route  # noqa: F401,E402  route
 from . import hardware  # noqa: F401,E402  doctor, measure-poses
 from . import dynamic  # noqa: F401,E402  compare-grid, fit-plant
 from . import design  # noqa: F401,E402  design
+from . import design_grid  # noqa: F401,E402  design-grid
 
 
 def main() -> None:

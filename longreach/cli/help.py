@@ -17,7 +17,7 @@ PANELS = {
     "Explain": ("simulate", "compare", "diagnose", "history", "loop", "design"),
     "Evaluate": ("import-trials", "tube-report", "build-map", "pick-speed", "compare-maps"),
     "Run": ("run-grid", "boom-test", "route"),
-    "Dynamic model": ("compare-grid", "fit-plant", "fit-blossoming"),
+    "Dynamic model": ("compare-grid", "fit-plant", "fit-blossoming", "design-grid"),
     "Hardware": ("doctor", "measure-poses"),
 }
 
@@ -51,6 +51,7 @@ EXAMPLES = {
     "measure-poses": "longreach measure-poses --out poses.csv",
     "compare-grid": "longreach compare-grid RUN --truth experiments/giraf_twin.toml",
     "fit-plant": "longreach fit-plant RUN --out twin.toml",
+    "design-grid": "longreach design-grid RUN --between twin_a.toml,twin_b.toml --n 6 --out plan_grid.toml",
     "fit-blossoming": f"longreach fit-blossoming {DATA}/deployer_blossoming/*.csv --out blossoming.toml",
 }
 

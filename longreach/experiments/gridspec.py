@@ -60,6 +60,7 @@ class GridSpec:
     batch: int
     source: str = ""
     raw: dict = field(default_factory=dict)
+    conditions: tuple | None = None  # [grid] conditions: these (pitch, length, speed) only, not the product
 
     @classmethod
     def load(cls, path) -> "GridSpec":
@@ -103,7 +104,8 @@ class GridSpec:
         if n_trials > MAX_TRIALS:
             raise ConfigError(f"{source}: [grid] expands to {n_trials:,} trials (more than {MAX_TRIALS:,}); "
                               "fewer values or repetitions, or split the grid into several specs")
-        unknown = set(g) - {"name", "pitch_deg", "length_m", "speed_mm_s", "repetitions", *DESIGN_AXES}
+        conditions = _conditions(g["conditions"], axes, source) if "conditions" in g else None
+        unknown = set(g) - {"name", "pitch_deg", "length_m", "speed_mm_s", "repetitions", "conditions", *DESIGN_AXES}
         if unknown:
             raise ConfigError(f"{source}: [grid] has unknown key(s) {sorted(unknown)} "
                               f"(axes: pitch_deg, length_m, speed_mm_s, repetitions, {', '.join(DESIGN_AXES)})")
@@ -135,7 +137,8 @@ class GridSpec:
         if batch < 1:
             raise ConfigError(f"{source}: [run] batch must be an integer >= 1, not {run.get('batch')!r}")
         return cls(name=str(g.get("name", Path(source).stem)), axes=axes, repetitions=reps, design=design,
-                   path=path, timing=timing, controller=controller, batch=batch, source=source, raw=data)
+                   path=path, timing=timing, controller=controller, batch=batch, source=source, raw=data,
+                   conditions=conditions)
 
     def trials(self, seed: int) -> list[Trial]:
         """Every trial in a fixed order (design, pitch, length, speed, rep), with its seed."""
@@ -145,6 +148,8 @@ class GridSpec:
             design = tuple(zip(dkeys, dvals))
             suffix = "".join(f"_{_short(k)}{v:g}" for k, v in design)
             for p, L, s in itertools.product(self.axes["pitch_deg"], self.axes["length_m"], self.axes["speed_mm_s"]):
+                if self.conditions is not None and (p, L, s) not in self.conditions:
+                    continue
                 for rep in range(self.repetitions):
                     tid = f"p{p:g}_L{L:g}_s{s:g}_r{rep}{suffix}"
                     out.append(Trial(tid, p, L, s, rep, trial_seed(seed, tid), design))
@@ -171,6 +176,23 @@ class GridSpec:
         trials = self.trials(0) if trials is None else trials
         per = 4 * self.path["size_m"] * self.path["laps"]
         return float(sum(per / (t.speed_mm_s / 1000) for t in trials))
+
+
+def _conditions(rows, axes: dict, source: str) -> tuple:
+    """[grid] conditions (a plan, ``longreach design-grid``): [pitch, length, speed] rows on the axes, each once."""
+    out: list = []
+    for i, row in enumerate(rows if isinstance(rows, list) else []):
+        t = tuple(float(v) for v in row)
+        off = [k for k, v in zip(("pitch_deg", "length_m", "speed_mm_s"), t) if v not in axes[k]]
+        if off:
+            raise ConfigError(f"{source}: [grid] conditions row {i + 1} {list(t)}: {off[0]} is not on the {off[0]} axis")
+        if t in out:
+            raise ConfigError(f"{source}: [grid] conditions row {i + 1} repeats row {out.index(t) + 1}; "
+                              "a plan lists each condition once")
+        out.append(t)
+    if not out:
+        raise ConfigError(f"{source}: [grid] conditions is empty: list [pitch_deg, length_m, speed_mm_s] rows")
+    return tuple(out)
 
 
 def _count(value) -> int:

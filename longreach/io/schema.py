@@ -262,6 +262,7 @@ class GridAxes(_Table):
     g_m_s2: Annotated[list[NonNeg], BeforeValidator(_listify), Field(min_length=1)] | None = None
     end_mass_kg: Annotated[list[NonNeg], BeforeValidator(_listify), Field(min_length=1)] | None = None
     EI_scale: Annotated[PositiveOrOne, Field(min_length=1)] | None = None
+    conditions: list[Annotated[list[float], Field(min_length=3, max_length=3)]] | None = None  # a design-grid plan
 
 
 class PathTable(_Table):
