@@ -135,12 +135,27 @@ def main(argv=None) -> int:
     ap.add_argument("--weak", action="store_true", help="half-size effects (more often confounded)")
     ap.add_argument("--cases", default=",".join(CASES), help="truth effects to run, comma-separated")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--pitch-deg", help="pitches the plan and the random readings may use (default 0)")
+    ap.add_argument("--progress", help="append each seed's result to this file (JSON lines)")
+    ap.add_argument("--table", nargs="+", help="only print the table of these --progress files")
     args = ap.parse_args(argv)
     ns = sorted({int(x) for x in args.ns.split(",")})
+    if args.table:
+        rows = [json.loads(line) for f in args.table for line in Path(f).read_text().splitlines() if line.strip()]
+        for r in rows:
+            r["planned"], r["random"] = ({int(k): v for k, v in r[c].items()} for c in ("planned", "random"))
+        print_table(summarise(pd.DataFrame(rows), ns), ns)
+        return 0
     conditions = read_measurements(AUTHORS).frame[["length_m", "load_n", "pitch_deg"]]
+    limit_options = {"pitches_deg": [float(p) for p in args.pitch_deg.split(",")]} if args.pitch_deg else None
     t0 = time.time()
-    rows = [trial(e, s, ns, conditions, args.between, args.weak, args.noise_mm * 1e-3)
-            for e in args.cases.split(",") for s in range(args.seeds)]
+    rows = []
+    for e in args.cases.split(","):
+        for s in range(args.seeds):
+            rows.append(trial(e, s, ns, conditions, args.between, args.weak, args.noise_mm * 1e-3, limit_options))
+            if args.progress:  # one JSON line per seed: a long run's partial results survive
+                with open(args.progress, "a") as fh:
+                    fh.write(json.dumps(rows[-1]) + "\n")
     df = pd.DataFrame(rows)
     summary = summarise(df, ns)
     out = {"ns": ns, "noise_m": args.noise_mm * 1e-3, "between": args.between, "weak": args.weak, "cases": summary,

@@ -130,14 +130,12 @@ def _print_plan(plan, meas, data, out: Path, plot: Optional[Path], payload: dict
         params = "; ".join(f"{p.key} {p.value:.4g} {p.unit}" for p in r.fit.params)
         t.add_row(r.name, f"{r.bic - plan.rivals[0].bic:+.1f}", f"{r.fit.rms * 1e3:.3f} mm", params)
     console.print(t)
-    t = Table(title=f"plan: {len(plan.points)} readings (worst-pair expected ΔBIC after each)")
-    for col in ["#", "length", "load", "pitch"] + [f"{r.name} [mm]" for r in plan.rivals] + ["ΔBIC"]:
-        t.add_column(col)
-    for i, row in plan.points.iterrows():
-        t.add_row(str(i + 1), f"{row['length_m']:.3f} m", f"{row['load_n']:.2f} N", f"{row['pitch_deg']:g}°",
-                  *[f"{row[f'pred_{j}_m'] * 1e3:.1f}" for j in range(len(plan.rivals))],
-                  f"{row['expected_delta_bic']:+.1f}")
-    console.print(t)
+    console.print(plan_table(f"plan: {len(plan.points)} readings (worst-pair expected ΔBIC after each)",
+                             ["#", "length", "load", "pitch"] + [f"{r.name} [mm]" for r in plan.rivals] + ["ΔBIC"],
+                             [[str(i + 1), f"{row['length_m']:.3f} m", f"{row['load_n']:.2f} N",
+                               f"{row['pitch_deg']:g}°", *[f"{row[f'pred_{j}_m'] * 1e3:.1f}"
+                                                           for j in range(len(plan.rivals))],
+                               f"{row['expected_delta_bic']:+.1f}"] for i, row in plan.points.iterrows()]))
     d = plan.to_dict()
     console.print(_pairs_table(d["pairs"]))
     console.print(f"worst-pair ΔBIC now {plan.delta_bic_now:+.1f} → expected {d['expected_delta_bic']:+.1f} after "
@@ -152,6 +150,18 @@ def _print_plan(plan, meas, data, out: Path, plot: Optional[Path], payload: dict
         console.print(f"wrote {len(payload['plots'])} figure(s) in {plot}")
     console.print(f"wrote {out}; measure it (or `simulate deflection TRUTH --at {out}`), then "
                   f"`diagnose {' '.join(str(p) for p in data)} RESULTS.csv`", highlight=False)
+
+
+def plan_table(title: str, columns: list[str], rows: list[list[str]]) -> "Table":
+    """A plan's rows under its columns (design and design-grid print their plans alike)."""
+    from rich.table import Table
+
+    t = Table(title=title)
+    for col in columns:
+        t.add_column(col)
+    for row in rows:
+        t.add_row(*row)
+    return t
 
 
 def _record(history: Optional[Path], plan, data: List[Path], out: Path) -> None:

@@ -66,9 +66,9 @@ def design_grid_cmd(
     from ..io import provenance, save_toml
     from ..robot import Robot
 
-    checks.input_dir("RUN", run, "RUN directory")
-    checks.output_file("--out", out, overwrite, suffixes=(".toml",))
     checks.number("--n", n, ge=1)
+    checks.output_file("--out", out, overwrite, suffixes=(".toml",))
+    checks.input_dir("RUN", run, "RUN directory")
     checks.number("--predict-repetitions", predict_repetitions, ge=1)
     if repetitions is not None:
         checks.number("--repetitions", repetitions, ge=1)
@@ -101,19 +101,17 @@ def design_grid_cmd(
 
 
 def _print_grid_plan(plan, d: dict, run: Path, out: Path) -> None:
-    from rich.table import Table
+    from .design import plan_table
 
     console.print(f"design-grid {run}: noise σ(ln point95) = {plan.sigma_log:.3f} per trial ({plan.noise_source}); "
                   f"{plan.n_grid} conditions on the design grid, {plan.predict_repetitions} simulated trial(s) per "
                   "rival and condition", highlight=False)
-    t = Table(title=f"plan: {len(plan.points)} conditions × {plan.repetitions} trials (worst-pair expected Δχ² after each)")
-    for col in ["#", "pitch", "d3", "speed"] + [f"{r.name} point95 [mm]" for r in plan.rivals] + ["Δχ²"]:
-        t.add_column(col)
-    for i, row in plan.points.iterrows():
-        t.add_row(str(i + 1), f"{row['pitch_deg']:g}°", f"{row['length_m']:.3f} m", f"{row['speed_mm_s']:g} mm/s",
-                  *[f"{row[f'p95_{j}_m'] * 1e3:.2f}" for j in range(len(plan.rivals))],
-                  f"{row['expected_delta_bic']:+.1f}")
-    console.print(t)
+    console.print(plan_table(
+        f"plan: {len(plan.points)} conditions × {plan.repetitions} trials (worst-pair expected Δχ² after each)",
+        ["#", "pitch", "d3", "speed"] + [f"{r.name} point95 [mm]" for r in plan.rivals] + ["Δχ²"],
+        [[str(i + 1), f"{row['pitch_deg']:g}°", f"{row['length_m']:.3f} m", f"{row['speed_mm_s']:g} mm/s",
+          *[f"{row[f'p95_{j}_m'] * 1e3:.2f}" for j in range(len(plan.rivals))], f"{row['expected_delta_bic']:+.1f}"]
+         for i, row in plan.points.iterrows()]))
     if plan.n_needed is not None:
         console.print(f"smallest N expected to reach Δχ² ≥ {plan.target:g} (no condition counting for more than a "
                       f"third): {plan.n_needed}")

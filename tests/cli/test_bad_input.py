@@ -329,6 +329,13 @@ CASES = [
                             "--max-moment-nm", "0", "--out", "{T}/plan.csv"], "--max-moment-nm", []),
     ("design-poses-length", ["design", "{D}/poses.csv", "--n", "4", "--min-length-m", "0.5", "--out",
                              "{T}/plan.csv"], "--min-length-m", []),
+    # ---- design-grid (the plan's own checks: tests/analysis/test_design_grid.py)
+    ("design-grid-run-missing", ["design-grid", "{T}/NORUN", "--between", "a.toml,b.toml", "--n", "2", "--out",
+                                 "{T}/plan.toml"], "NORUN", []),
+    ("design-grid-n-zero", ["design-grid", "{T}/NORUN", "--between", "a.toml,b.toml", "--n", "0", "--out",
+                            "{T}/plan.toml"], "--n", []),
+    ("design-grid-out-csv", ["design-grid", "{T}/NORUN", "--between", "a.toml,b.toml", "--n", "2", "--out",
+                             "{T}/plan.csv"], "--out", []),
     # ---- bad plans: simulate --at, measure-poses --plan
     ("simd-at-empty", ["simulate", "deflection", TRUTH, "--out", "{T}/s.csv", "--at", "{D}/plan_empty.csv"],
      "plan_empty.csv", []),
