@@ -1,14 +1,24 @@
-"""Acceptance of ``design`` (issue 15): does measuring the plan let diagnose find the truth?
+"""Acceptance of ``design`` (issue 15): does measuring the plan let diagnose find the truth, and from which N?
 
-On the authors' cantilever design (the 8 lengths and loads of deflection_test_040425.csv,
-their 25 g end cap, pitch 0) with a confounded truth — shoulder_compliance (rival
-length_offset), precurvature (rival tip_mass_offset), shear (rival shoulder_compliance) —
-simulated with 0.5 mm noise: plan N readings with ``plan_deflection`` (rivals found
-automatically, or ``--between`` the pair), simulate them from the truth with the same noise,
-and count how often ``diagnose`` on old + new data selects exactly the truth; against the
-same number of readings drawn at random within the same limits, and the old data alone.
+On the authors' cantilever design (the lengths and loads of deflection_test_040425.csv, their
+25 g end cap, pitch 0) with a confounded truth — shoulder_compliance (rival length_offset),
+precurvature (rival tip_mass_offset), shear (rival shoulder_compliance) — simulated with the
+authors' noise (1.767 mm, the residual RMS of their file's best model): plan 12 readings with
+``plan_deflection`` (rivals found automatically, or ``--between`` the pair), and for each N in
+``--ns`` simulate the first N from the truth (same noise) and count how often ``diagnose`` on
+old + new data selects exactly the truth; against the first N of 12 readings drawn uniformly
+within the same limits (the same noise draws), and the old data alone.
 
-    .venv/bin/python bench/bench_design.py --seeds 20 --n 12
+    .venv/bin/python bench/bench_design.py --seeds 20 --ns 1,2,3,4,6,8,12 [--pitch-deg 0,45,90] \
+        [--progress seeds.jsonl]; .venv/bin/python bench/bench_design.py --table seeds.jsonl
+
+Measured (20 seeds each, planned / random, docs/design.md):
+
+    truth (rival)                        old   N=1    N=2    N=3    N=4    N=6    N=8    N=12    90 % at
+    shoulder_compliance (length_offset)  75%   75/75  75/75  70/65  80/70  85/85  85/90  100/90  planned 12, random 8
+    precurvature (tip_mass_offset)       40%   55/45  45/45  55/50  60/60  60/50  65/55  70/55   neither
+    shear (shoulder_compliance)          95%   95/95  100/95 95/90  95/85  95/90  100/90 100/90  planned 2, random 2
+    precurvature, --pitch-deg 0,45,90    40%   60/45  80/55  95/55  95/65  100/75 100/80 100/85  planned 3, random >12
 """
 
 from __future__ import annotations
