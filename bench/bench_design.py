@@ -19,6 +19,8 @@ Measured (20 seeds each, planned / random, docs/design.md):
     precurvature (tip_mass_offset)       40%   55/45  45/45  55/50  60/60  60/50  65/55  70/55   neither
     shear (shoulder_compliance)          95%   95/95  100/95 95/90  95/85  95/90  100/90 100/90  planned 2, random 2
     precurvature, --pitch-deg 0,45,90    40%   60/45  80/55  95/55  95/65  100/75 100/80 100/85  planned 3, random >12
+    shoulder_compliance, --pitch-deg …   75%   75/75  85/75  70/80  90/80  85/85  85/85  100/90  planned 4, random 12
+    shear, --pitch-deg 0,45,90           95%   90/95  100/95 95/95  95/90  100/100 100/100 100/95 planned 2, random 1
 """
 
 from __future__ import annotations
