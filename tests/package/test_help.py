@@ -3,6 +3,7 @@ texts (a TOML table name such as [plant] survives rendering), plain metavars, co
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -58,7 +59,10 @@ def test_toml_table_names_in_help_survive_rich_rendering():
 def test_shell_completion_is_offered():
     text = _help("")
     assert "--install-completion" in text
-    r = subprocess.run([sys.executable, "-m", "longreach", "--show-completion", "bash"], capture_output=True, text=True)
+    # the shell is named, so the script must not depend on what shell (if any) started the tests
+    env = {**os.environ, "SHELL": "/bin/bash"}
+    r = subprocess.run([sys.executable, "-m", "longreach", "--show-completion", "bash"],
+                       capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL)
     assert r.returncode == 0, r.stderr
     assert "complete -o default -F" in r.stdout and "COMPREPLY" in r.stdout  # a bash completion script
 
