@@ -174,7 +174,29 @@ def run() -> list[dict]:
                      "unit": "s", "baseline": base_real, "ratio": t / base_real, "target": None})
         rows.append({"name": "  (import of the 50 converted files, laps split)", "value": t_imp, "unit": "s",
                      "baseline": None, "ratio": None, "target": None})
+        rows += real_x10_rows(res)
     return rows
+
+
+def real_x10_rows(res) -> list[dict]:
+    """tube-report from the shell on the 50 real runs ×10 as import-trials writes them (one file per
+    trial: 3,460 files), against a bare query of the same points to their goal square."""
+    from scipy.spatial import cKDTree
+
+    from longreach.experiments import trials as trials_io
+
+    trials, samples = [], []
+    for k in range(10):
+        trials.append(res.trials.assign(trial_id=res.trials["trial_id"] + f"_x{k}", rep=res.trials["rep"] + 100 * k))
+        samples.append(res.samples.assign(trial_id=res.samples["trial_id"] + f"_x{k}"))
+    trials, samples = pd.concat(trials, ignore_index=True), pd.concat(samples, ignore_index=True)
+    pts = samples[["x_m", "y_m", "z_m"]].to_numpy(float)
+    query = _best(lambda: cKDTree(res.references["0722_OPTIMAL_SQUARE"]).query(pts, workers=-1), repeat=3)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = trials_io.write_run(Path(tmp) / "real10", trials, samples, dict(res.references))
+        t = _command_s(run_dir, repeat=2)
+    return [{"name": f"tube-report command, real runs x10 ({len(trials)} files, {len(pts) / 1e6:.2f} M points)",
+             "value": t, "unit": "s", "baseline": query, "ratio": t / query, "target": None}]
 
 
 if __name__ == "__main__":
