@@ -92,6 +92,29 @@ def test_batched_tubes_match_brute_force_and_merge_is_the_union():
     assert np.allclose(merge_tubes(radii, counts, fallback), naive_tube(pts, ref))
 
 
+def test_unchosen_goal_points_get_the_exact_nearest_point_in_any_order_and_size():
+    """Goal points no point chose get the distance to their group's nearest point: the same
+    number, to the last bit, as the distance matrix (small groups) and a KD-tree (large ones),
+    whether the points come group by group or shuffled."""
+    rng = np.random.default_rng(4)
+    ref = square_path(0.1, [0, 0, 0], "xy", 200)
+    sizes = [3, 40, 900, 2500]  # 3 × 200 pairs (matrix) … 2500 × ~150 (KD-tree)
+    groups = np.repeat(np.arange(len(sizes)), sizes)
+    side = ref[:50]  # every point near one side: the other goal points are unchosen
+    pts = side[rng.integers(0, 50, groups.size)] + rng.normal(0, 0.003, (groups.size, 3))
+    for order in (np.arange(groups.size), rng.permutation(groups.size)):
+        g, p = groups[order], pts[order]
+        d, i = nearest_reference(p, ref)
+        radii, counts, fallback = group_tubes(p, d, i, g, len(sizes), ref)
+        for k in range(len(sizes)):
+            mine = p[g == k]
+            empty = counts[k] == 0
+            assert empty.sum() > 100
+            exact = np.sqrt(((ref[empty, None, :] - mine[None, :, :]) ** 2).sum(-1)).min(axis=1)
+            assert np.array_equal(fallback[k, empty], exact) and np.array_equal(radii[k, empty], exact)
+            assert np.isnan(fallback[k, ~empty]).all()
+
+
 def test_percentile_helpers():
     assert point95(np.arange(101.0)) == pytest.approx(95.0)
     assert tube95(np.array([np.nan, 1.0, 2.0, 3.0])) == pytest.approx(np.percentile([1, 2, 3], 95))
