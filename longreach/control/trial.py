@@ -132,13 +132,15 @@ class _TrialLoop:
         robot = self.robot = driver.robot
         n = self.n = robot.n_joints
         boom = self.boom = robot.boom_joint
+        if plans:  # the compiled path kernel is ready before the robot's clock is read (a cold numba cache)
+            self.path = BatchPath.stack([p.path for p in plans])
+            self.path.at(np.zeros(len(plans)))
         state = driver.read_state()
         self.single = np.ndim(state.q) == 1
         B = self.B = 1 if self.single else int(np.shape(state.q)[0])
         if len(plans) != B:
             raise LongreachError(f"{len(plans)} trial plan(s) for a driver of {B} robot(s)")
         self.dt = driver.period_s
-        self.path = BatchPath.stack([p.path for p in plans])
         self.q_start = np.stack([np.asarray(p.q_start, float) for p in plans])
         T_task = np.stack([np.asarray(p.task_frame, float) for p in plans])
         self.R_te_ref = np.stack([np.asarray(p.R_task_ee, float) for p in plans])
