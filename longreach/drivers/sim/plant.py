@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...kinematics.camera import camera_frame
 from ...kinematics.fast import _jit, fk_batch, robot_arrays
 from ...kinematics.rotation import inv_pose as inv_h, rot_exp as _rot_exp  # one rotation module
 from ...physics.table import DeflectionTable
@@ -297,6 +298,8 @@ class Plant:
         # per trial, per tag: placement error on the board (static) and occlusion state
         self.tag_err = np.stack([g.standard_normal((self.n_tags, 2)) for g in self.streams.setup]) * self.p.tag_placement_m
         self.occluded = np.zeros((B, self.n_tags), dtype=bool)
+        self._tag_xy = np.ascontiguousarray(self.tags[None, :, :2] + self.tag_err)  # (B, nt, 2) true, on the board
+        self._nom_xy = np.ascontiguousarray(self.tags[:, :2], dtype=float)  # what the detector believes
         self.mocap_i = 0
         self.cam_i = 0
         self.wheel_offset = 0.0
@@ -384,25 +387,13 @@ class Plant:
         rot = self.streams.take("cam_rot", i) * p.camera_rotation_noise_rad
         pos = self.streams.take("cam_pos", i) * np.asarray(p.camera_position_noise_m)
         occ_u = self.streams.take("cam_occ", i)
-        # true tag poses on the board (with their placement error) and in the camera
-        T_task_tag = np.tile(np.eye(4), (B, nt, 1, 1))
-        T_task_tag[..., 0, 3] = self.tags[:, 0] + self.tag_err[..., 0]
-        T_task_tag[..., 1, 3] = self.tags[:, 1] + self.tag_err[..., 1]
-        T_cam_tag = inv_h(T_task_cam)[:, None] @ T_task_tag
-        pc = T_cam_tag[..., :3, 3]
-        dist = np.linalg.norm(pc, axis=-1)
-        in_view = (pc[..., 2] > 0) & (pc[..., 2] >= dist * math.cos(math.radians(p.camera_fov_deg / 2)))
+        # the in-view test needs no occlusion state: update it first, then one compiled kernel
+        # (kinematics/camera.py: the true tag poses in the camera, field of view, the
+        # detector's noisy estimate, the pose it implies with the nominal layout)
         self.occluded = np.where(self.occluded, occ_u >= p.camera_recovery_p, occ_u < p.camera_occlusion_p)
-        seen = in_view & ~self.occluded
-        est = T_cam_tag.copy()
-        est[..., :3, :3] = _rot_exp(rot) @ T_cam_tag[..., :3, :3]
-        est[..., :3, 3] += pos
-        # the detector believes the nominal layout
-        T_nom = np.tile(np.eye(4), (B, nt, 1, 1))
-        T_nom[..., 0, 3] = self.tags[:, 0]
-        T_nom[..., 1, 3] = self.tags[:, 1]
-        poses = T_nom @ inv_h(est)
-        poses[~seen] = np.nan
+        poses = np.empty((B, nt, 4, 4))
+        camera_frame(np.ascontiguousarray(T_task_cam), self._tag_xy, self._nom_xy, np.ascontiguousarray(rot),
+                     np.ascontiguousarray(pos), self.occluded, math.cos(math.radians(p.camera_fov_deg / 2)), poses)
         self.frames.append((tc + p.camera_latency_s, tc, poses))
 
     # ---- what the sensors have now --------------------------------------------------------
