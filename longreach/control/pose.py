@@ -13,12 +13,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from .tagfuse import fuse_tags_batch
 from ..kinematics.rotation import IDENTITY_QUAT, matrix_from_quat, quat_from_matrix, quat_mean, slerp
 
 
 def fuse_tags(poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fuse per-tag estimates (…, K, 4, 4), NaN = not seen → (p (…, 3), quat (…, 4), n_seen (…))."""
     poses = np.asarray(poses, float)
+    if poses.ndim == 4:  # a batch (B, K, 4, 4): the compiled kernel, the same numbers bit for bit
+        B = poses.shape[0]
+        p, qs, n = np.empty((B, 3)), np.empty((B, 4)), np.empty(B, np.int64)
+        fuse_tags_batch(np.ascontiguousarray(poses), p, qs, n)
+        return p, qs, n
     seen = np.isfinite(poses[..., 0, 0])
     n = seen.sum(-1)
     w = seen[..., None].astype(float)

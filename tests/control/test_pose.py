@@ -49,3 +49,23 @@ def test_batched_damped_solve_follows_the_damped_pinv_law():
         damped_solve_batch(J, v, damping, threshold, out)
         ref = (damped_pinv(J, damping, threshold) @ v[..., None])[..., 0]
         assert np.allclose(out, ref, rtol=1e-4, atol=1e-6 * np.abs(ref).max())
+
+
+def test_the_compiled_batch_fusion_gives_the_numpy_fusions_numbers_bit_for_bit():
+    # a (B, K, 4, 4) batch goes through the compiled kernel, one more leading axis through numpy
+    rng = np.random.default_rng(1)
+    B, K = 2000, 4
+    base = Rotation.random(B, random_state=2).as_matrix()
+    T = np.zeros((B, K, 4, 4))
+    T[..., 3, 3] = 1.0
+    for k in range(K):
+        T[:, k, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.01, (B, 3))).as_matrix() @ base
+    T[..., :3, 3] = rng.normal(0, 1, (B, K, 3))
+    T[rng.random((B, K)) < 0.3] = np.nan
+    T[0] = np.nan  # nothing seen
+    T[1, 0, :3, :3] = np.diag([1.0, -1.0, -1.0])  # Shepperd's x branch
+    p, q, n = fuse_tags(T)
+    p_ref, q_ref, n_ref = (a[0] for a in fuse_tags(T[None]))
+    assert n.tolist() == n_ref.tolist() and 0 in n and K in n
+    assert np.array_equal(p, p_ref, equal_nan=True) and np.array_equal(q, q_ref, equal_nan=True)
+    assert np.all(np.isnan(p[0])) and np.all(np.isnan(q[0]))
