@@ -38,7 +38,8 @@ from .joint import BoomPI, JointVelocityControl
 from ..kinematics.rotation import matrix_from_quat, quat_from_matrix, slerp
 from .pose import KinematicFusion, PoseFilter, fuse_tags
 from .reference import BatchPath
-from .task import ControlGains, resolved_rates, task_twist
+from .task import ControlGains, resolved_rates
+from .twist import base_twist
 
 log = logging.getLogger(__name__)
 
@@ -154,6 +155,7 @@ class _TrialLoop:
         self.q_bt = quat_from_matrix(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
         self.bt_seen = np.zeros(B, bool)
         self.R_bt = matrix_from_quat(self.q_bt)
+        self._no_extra = np.zeros((B, 3))
         self.phase = np.full(B, RESET)
         self.t_run0 = np.full(B, np.inf)
         self.reason = [""] * B
@@ -297,15 +299,17 @@ class _TrialLoop:
             self.reason[b] = f"tracking error {err[b] * 1e3:.0f} mm exceeded {self.timing.max_error_m * 1e3:.0f} mm"
         phase[div] = FAILED
         servo &= ~div
-        v_t, w_t = task_twist(T_ee[:, :3, 3], T_ee[:, :3, :3], p_ref, v_ref, self.R_te_ref, gains)
+        extra = self._no_extra
         if fusion is not None and gains.vibration_damping > 0:
             # ride with the boom's first mode instead of fighting it: moving the base toward
             # the tip's dynamic deflection feeds the mode energy out (paper eq. 13 alone, on
             # the camera, pushes against it a camera latency late and undamps it)
-            v_t = v_t + gains.vibration_damping * fusion.dynamic
-        v_b = (self.R_bt @ v_t[..., None])[..., 0]
-        w_b = (self.R_bt @ w_t[..., None])[..., 0]
-        qd_ref = resolved_rates(arm, q_kin, v_b, w_b, gains, J=J_now, rows=servo)  # 0 off the servo
+            extra = np.ascontiguousarray(gains.vibration_damping * fusion.dynamic, dtype=float)
+        tw = np.empty((self.B, 6))  # eq. 13 (task.task_twist) + extra, in the base frame: one kernel
+        base_twist(np.ascontiguousarray(T_ee[:, :3, 3]), np.ascontiguousarray(T_ee[:, :3, :3]), p_ref, v_ref,
+                   self.R_te_ref, self.R_bt, extra, gains.feedforward, gains.kp_task, gains.max_task_speed_m_s,
+                   gains.kr_task, tw)
+        qd_ref = resolved_rates(arm, q_kin, tw[:, :3], tw[:, 3:], gains, J=J_now, rows=servo)  # 0 off the servo
         v = self.joint.step(qd_ref, q, self.dt)
         v[:, boom] = self.pi.step(qd_ref[:, boom], None if se.boom_wheel_m_s is None else
                                   np.asarray(se.boom_wheel_m_s, float).reshape(self.B), self.dt)
