@@ -119,37 +119,56 @@ def fk_jac_batch(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, ddq, dpq, T
 
 
 @_jit
+def _fk_chain(a, alpha, d0, th0, offs, pris, boom, qc, delta_c, phi_c, T, tmp, L, D):
+    """T (4, 4) ← the deflected chain's pose at one configuration ``qc`` (n,)."""
+    n = qc.shape[0]
+    for i in range(4):
+        for j in range(4):
+            T[i, j] = 1.0 if i == j else 0.0
+    for i in range(n):
+        v = qc[i] + offs[i]
+        if pris[i]:
+            _link(a[i], alpha[i], d0[i] + v, th0[i], L)
+        else:
+            _link(a[i], alpha[i], d0[i], th0[i] + v, L)
+        if i == boom + 1:
+            cp, sp = np.cos(phi_c), np.sin(phi_c)
+            D[0, 0] = 1.0
+            D[1, 1] = cp
+            D[1, 2] = sp
+            D[2, 1] = -sp
+            D[2, 2] = cp
+            D[1, 3] = delta_c
+            D[3, 3] = 1.0
+            _mul44(T, D, tmp)
+            T[:, :] = tmp
+        _mul44(T, L, tmp)
+        T[:, :] = tmp
+
+
+@_jit
 def fk_batch(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, T_out):
     """T (N,4,4) alone: ``fk_jac_batch``'s pose, the same operations, without the Jacobian."""
-    N, n = q.shape
     T = np.empty((4, 4))
     tmp = np.empty((4, 4))
     L = np.empty((4, 4))
     D = np.zeros((4, 4))
-    for c in range(N):
-        for i in range(4):
-            for j in range(4):
-                T[i, j] = 1.0 if i == j else 0.0
-        for i in range(n):
-            v = q[c, i] + offs[i]
-            if pris[i]:
-                _link(a[i], alpha[i], d0[i] + v, th0[i], L)
-            else:
-                _link(a[i], alpha[i], d0[i], th0[i] + v, L)
-            if i == boom + 1:
-                cp, sp = np.cos(phi[c]), np.sin(phi[c])
-                D[0, 0] = 1.0
-                D[1, 1] = cp
-                D[1, 2] = sp
-                D[2, 1] = -sp
-                D[2, 2] = cp
-                D[1, 3] = delta[c]
-                D[3, 3] = 1.0
-                _mul44(T, D, tmp)
-                T[:, :] = tmp
-            _mul44(T, L, tmp)
-            T[:, :] = tmp
+    for c in range(q.shape[0]):
+        _fk_chain(a, alpha, d0, th0, offs, pris, boom, q[c], delta[c], phi[c], T, tmp, L, D)
         T_out[c, :, :] = T
+
+
+@_jit
+def fk_batch_pre(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, pre, per, T_out):
+    """T_out[c] = pre[c // per] · fk_batch's T[c]: the poses already in another frame
+    (the sim's task frame; the product a plain loop, not BLAS: equal to ``pre @ T`` to rounding)."""
+    T = np.empty((4, 4))
+    tmp = np.empty((4, 4))
+    L = np.empty((4, 4))
+    D = np.zeros((4, 4))
+    for c in range(q.shape[0]):
+        _fk_chain(a, alpha, d0, th0, offs, pris, boom, q[c], delta[c], phi[c], T, tmp, L, D)
+        _mul44(pre[c // per], T, T_out[c])
 
 
 @_jit

@@ -75,3 +75,25 @@ def test_fk_batch_is_fk_jac_batchs_pose_bit_for_bit():
     fk_batch(*robot_arrays(robot), q, delta, phi, T)
     assert np.array_equal(T, T0)
     assert np.abs(T0[:, :3, 3]).max() > 0.5  # real poses
+
+
+def test_fk_batch_pre_is_the_frame_times_fk_batchs_pose():
+    from scipy.spatial.transform import Rotation
+
+    from longreach.kinematics.fast import fk_batch, fk_batch_pre, robot_arrays
+
+    robot = Robot.load()
+    rng = np.random.default_rng(8)
+    B, k = 100, 3
+    q = rng.uniform([-1, -0.4, 0.6, -1, -1, -1], [1, 1.5, 2.9, 1, 1, 1], (B * k, 6))
+    delta, phi = rng.normal(0, 0.02, B * k), rng.normal(0, 0.02, B * k)
+    pre = np.tile(np.eye(4), (B, 1, 1))
+    pre[:, :3, :3] = Rotation.random(B, random_state=3).as_matrix()
+    pre[:, :3, 3] = rng.normal(0, 1, (B, 3))
+    T = np.empty((B * k, 4, 4))
+    fk_batch(*robot_arrays(robot), q, delta, phi, T)
+    want = pre[:, None] @ T.reshape(B, k, 4, 4)  # trial b's frame for its k configurations
+    out = np.empty((B * k, 4, 4))
+    fk_batch_pre(*robot_arrays(robot), q, delta, phi, pre, k, out)
+    np.testing.assert_allclose(out.reshape(B, k, 4, 4), want, rtol=0, atol=1e-14)
+    assert not np.allclose(out, T, atol=1e-3)

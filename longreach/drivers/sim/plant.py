@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...kinematics.camera import camera_frame
-from ...kinematics.fast import _jit, fk_batch, robot_arrays
+from ...kinematics.fast import _jit, fk_batch_pre, robot_arrays
 from ...kinematics.rotation import inv_pose as inv_h, rot_exp as _rot_exp  # one rotation module
 from ...physics.table import DeflectionTable
 from ...robot import Robot
@@ -370,9 +370,9 @@ class Plant:
         q = np.ascontiguousarray(states[..., : self.n].reshape(B * k, self.n))
         delta = np.ascontiguousarray(states[..., self.n].reshape(-1))
         phi = np.ascontiguousarray(states[..., self.n + 1].reshape(-1))
-        T = np.empty((B * k, 4, 4))
-        fk_batch(*self._arr, q, delta, phi, T)  # the pose alone (no Jacobian): fk_jac_batch's T
-        return self.T_tb[:, None] @ T.reshape(B, k, 4, 4)
+        T = np.empty((B * k, 4, 4))  # the pose alone (no Jacobian), times T_tb, in one kernel
+        fk_batch_pre(*self._arr, q, delta, phi, np.ascontiguousarray(self.T_tb), k, T)
+        return T.reshape(B, k, 4, 4)
 
     def _mocap(self, tc, T_task_ee):
         noise = self.streams.take("mocap", self.mocap_i) * self.p.mocap_noise_m
