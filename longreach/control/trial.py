@@ -97,6 +97,7 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
     ``fk_and_jacobian``). ``progress(t_s)`` is called once per second of controller time.
     """
     loop = _TrialLoop(driver, plans, arm, gains or ControlGains(), timing or TrialTiming())
+    interrupted = False
     try:
         while True:
             se, q, wheel, q_kin = loop.sense()
@@ -115,13 +116,36 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
                 loop.phase[b] = FAILED
                 loop.reason[b] = loop.reason[b] or f"{driver.backend}: {exc}"
         driver.safe_stop(str(exc))
+    except KeyboardInterrupt:  # Ctrl-C: stop the robot, keep the trials that had already ended
+        interrupted = True
+        for b in range(loop.B):
+            if loop.phase[b] not in (DONE, FAILED):
+                loop.phase[b] = FAILED
+                loop.reason[b] = INTERRUPTED
+        driver.safe_stop()
     driver.need_camera(False)
     try:
         driver.command_velocity(loop.one(np.zeros((loop.B, loop.n))))
     except HardwareError:
         driver.safe_stop("could not command a stop after the trials")
-    return _results(driver.robot, plans, loop.rec, loop.phase, loop.reason, loop.max_err, loop.sum_err2,
-                    loop.n_err, loop.frames, loop.tag_count, loop.truth)
+    results = _results(driver.robot, plans, loop.rec, loop.phase, loop.reason, loop.max_err, loop.sum_err2,
+                       loop.n_err, loop.frames, loop.tag_count, loop.truth)
+    if interrupted:
+        raise TrialsInterrupted(results)
+    return results
+
+
+INTERRUPTED = "interrupted (Ctrl-C) before it ended"
+
+
+class TrialsInterrupted(KeyboardInterrupt):
+    """Ctrl-C during ``run_trials``: the robot was stopped and ``results`` holds every trial,
+    those that had not ended failed with reason ``INTERRUPTED`` (not finished work: a resumed
+    run runs them again); the trials that had ended are whole."""
+
+    def __init__(self, results: list[TrialResult]):
+        super().__init__()
+        self.results = results
 
 
 class _TrialLoop:

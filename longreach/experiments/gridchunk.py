@@ -20,7 +20,7 @@ import numpy as np
 
 from ..control.reference import BatchPath, plan_square, square_points
 from ..control.task import ControlGains
-from ..control.trial import TrialPlan, TrialResult, run_trials
+from ..control.trial import INTERRUPTED, TrialPlan, TrialResult, TrialsInterrupted, run_trials
 from ..drivers import registry
 from ..errors import ConfigError, HardwareError, LongreachError
 from ..physics.arm import Arm
@@ -114,7 +114,8 @@ def _chunk_setup(ctx: RunContext, trials: list[Trial]):
 
 def iter_chunk(ctx: RunContext, trials: list[Trial], on_motion=None):
     """Run one chunk, yielding lists of finished (trial row, samples) as they finish: the
-    whole chunk at once on a lockstep backend (written when its slowest trial ends), one
+    whole chunk at once on a lockstep backend (written when its slowest trial ends; a Ctrl-C
+    meanwhile keeps the trials that had ended and raises KeyboardInterrupt after them), one
     trial at a time on a one-robot backend (so a crash or Ctrl-C there loses at most the
     trial that was running). ``on_motion(trial_id, seconds)``, if given, hears once per
     second of controller time how much lap motion the trials running with ``trial_id``
@@ -131,10 +132,18 @@ def iter_chunk(ctx: RunContext, trials: list[Trial], on_motion=None):
         return row, res.samples
 
     if cls.supports_batch:  # B robots in lockstep: the whole chunk at once
+        stopped = None
         with cls(robot, batch=len(plans), **options) as driver:
-            results = run_trials(driver, plans, arm, gains, spec.timing,
-                                 progress=_motion_ticker(on_motion, trials, spec))
-        yield [item(t, res) for t, res in zip(trials, results)]
+            try:
+                results = run_trials(driver, plans, arm, gains, spec.timing,
+                                     progress=_motion_ticker(on_motion, trials, spec))
+            except TrialsInterrupted as exc:  # Ctrl-C: the trials that had ended are kept
+                results, stopped = exc.results, exc
+        ended = [item(t, res) for t, res in zip(trials, results) if res.reason != INTERRUPTED]
+        if ended:
+            yield ended
+        if stopped is not None:
+            raise KeyboardInterrupt
         return
     with cls(robot, **options) as driver:  # one robot: the trials one after the other
         yield from _one_by_one(ctx, driver, trials, plans, arm, gains, spec, item, on_motion)

@@ -105,3 +105,45 @@ def test_joint_layer_eq2_and_pi_eq3(robot):
 def test_gains_refuse_unknown_settings():
     with pytest.raises(ConfigError, match="kp_tsk"):
         ControlGains().updated(kp_tsk=1.0)
+
+
+class _CtrlCAt(SimRobot):
+    """The sim robot, with a Ctrl-C arriving at tick ``at`` (as SIGINT would, in the loop)."""
+
+    def __init__(self, *a, at: int, **k):
+        super().__init__(*a, **k)
+        self.at, self.ticks, self.stops = at, 0, 0
+
+    def wait_tick(self):
+        self.ticks += 1
+        if self.ticks == self.at:
+            raise KeyboardInterrupt
+        return super().wait_tick()
+
+    def _stop(self):
+        self.stops += 1
+        return super()._stop()
+
+
+def test_ctrl_c_keeps_the_trials_that_had_ended_and_stops_the_robot(robot):
+    """A fast and a slow trial in lockstep, Ctrl-C after the fast one's lap: the fast one is
+    whole and bit-equal to an uninterrupted run; the slow one is marked interrupted (not kept)."""
+    arm = FastArm(Arm(robot, BoomModel(params={"gravity_bending": {"EI": robot.EI_Nm2}})))
+    fast = plans(arm, 0.0, 0.6, 80.0, size=0.04, seed=3)[0]
+    slow = plans(arm, 0.0, 0.6, 17.0, size=0.04, seed=4)[0]
+    timing = TrialTiming(hold_s=0.5)
+    with SimRobot(robot, batch=2) as d:
+        full = run_trials(d, [fast, slow], arm, timing=timing)
+    lap_fast = 0.16 / 0.080  # s
+    lap_slow = 0.16 / 0.017
+    at = int(round((timing.hold_s + lap_fast + 0.5 * (lap_slow - lap_fast)) * 100)) + 300  # mid slow lap
+    with _CtrlCAt(robot, batch=2, at=at) as d:
+        with pytest.raises(KeyboardInterrupt) as info:
+            run_trials(d, [fast, slow], arm, timing=timing)
+        assert d.stops >= 1  # the robot got its safe stop before the interrupt went on
+    from longreach.control.trial import INTERRUPTED, TrialsInterrupted
+
+    assert isinstance(info.value, TrialsInterrupted)
+    got_fast, got_slow = info.value.results
+    assert got_fast.status == "ok" and got_fast.samples.equals(full[0].samples)
+    assert got_slow.status == "failed" and got_slow.reason == INTERRUPTED
