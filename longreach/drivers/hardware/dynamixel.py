@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 
 from ...errors import ConfigError, HardwareError, HardwareTimeout
+from .dxl_protocol import INST_STATUS, split_packets
 
 log = logging.getLogger(__name__)
 
@@ -78,49 +79,16 @@ def le32(value: int) -> list[int]:
     return [v & 0xFF, (v >> 8) & 0xFF, (v >> 16) & 0xFF, (v >> 24) & 0xFF]
 
 
-def _parse_statuses(buf: bytearray, ph, data_length: int):
+def _parse_statuses(buf: bytearray, data_length: int):
     """Complete Protocol 2.0 status packets at the front of ``buf`` (consumed from it):
     (id, COMM result, error byte, unstuffed data)."""
     import dynamixel_sdk as sdk
 
-    header = bytes([0xFF, 0xFF, 0xFD, 0x00])
-    while True:
-        start = buf.find(header)
-        if start < 0:
-            del buf[:max(0, len(buf) - 3)]
-            return
-        del buf[:start]
-        if len(buf) < 7:
-            return
-        length = buf[5] | (buf[6] << 8)
-        if length < 4 or length > 1024:
-            del buf[:1]
-            continue
-        if len(buf) < 7 + length:
-            return
-        raw = bytes(buf[:7 + length])
-        del buf[:7 + length]
-        crc = raw[-2] | (raw[-1] << 8)
-        if ph.updateCRC(0, raw, len(raw) - 2) != crc:
-            yield raw[4], sdk.COMM_RX_CORRUPT, 0, []
-            continue
-        body = _unstuff(raw[7:-2])  # instruction 0x55, error, parameters
-        if body[0] != 0x55:
-            continue
-        yield raw[4], sdk.COMM_SUCCESS, body[1], list(body[2:2 + data_length])
-
-
-def _unstuff(body: bytes) -> bytes:
-    """Undo the byte stuffing of a packet body (FF FF FD FD → FF FF FD)."""
-    out = bytearray()
-    i = 0
-    while i < len(body):
-        out.append(body[i])
-        if body[i] == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF \
-                and i + 1 < len(body) and body[i + 1] == 0xFD:
-            i += 1
-        i += 1
-    return bytes(out)
+    for dxl_id, body in split_packets(buf, min_length=4):
+        if body is None:
+            yield dxl_id, sdk.COMM_RX_CORRUPT, 0, []
+        elif body[0] == INST_STATUS:  # instruction 0x55, error, parameters
+            yield dxl_id, sdk.COMM_SUCCESS, body[1], list(body[2:2 + data_length])
 
 
 class DynamixelBus:
@@ -258,7 +226,7 @@ class DynamixelBus:
                     if not chunk:
                         time.sleep(0.0005)
                 buf.extend(chunk)
-                for dxl_id, result, error, data in _parse_statuses(buf, self.ph, data_length):
+                for dxl_id, result, error, data in _parse_statuses(buf, data_length):
                     if dxl_id in want and dxl_id not in out:
                         out[dxl_id] = (result, error, data)
                 need = len(want - set(out)) * (11 + data_length)

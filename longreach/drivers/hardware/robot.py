@@ -31,12 +31,11 @@ trial expects it (a real robot's board is where the operator put it).
 same pose chain at a fraction of the CPU); ``"render"`` draws the tags and runs the real
 detector (~70 ms a frame: on a loaded 2-core machine it starves the 100 Hz loop).
 
-Options (``open_robot("hardware", robot, **options)``, ``run-grid --option``):
-``HardwareRobot.option_names()``, any other a ``ConfigError``. ``mocap_frame = "base"``:
-the gripper in the robot base frame (``measure-poses``), not the task frame. ``priority = "rr"`` (default; ``"nice"``, ``"normal"``): while enabled,
-the enabling thread and every device thread run in ``SCHED_RR`` (``priority.py``: a real
-robot's loop runs above its neighbours, and the emulators stand in for devices with
-CPUs of their own).
+Options (``open_robot("hardware", robot, **options)``, ``run-grid --option``): ``HardwareRobot.option_names()``,
+any other a ``ConfigError``. ``mocap_frame = "base"``: the gripper in the robot base frame (``measure-poses``).
+``priority = "rr"`` (default; ``"nice"``, ``"normal"``): while enabled, every Python thread of the process
+runs in ``SCHED_RR`` (``priority.py``: a real robot's loop runs above its neighbours, the
+emulators stand in for devices with CPUs of their own, and the threads share the GIL).
 
 By job: this module enables, commands and stops the devices; ``readings.py`` reads them
 (``DeviceReadings``, the reading half of the driver); ``drivers/emulated.py`` starts and
@@ -377,6 +376,7 @@ class HardwareRobot(DeviceReadings, RobotDriver):
 
     def _wait_tick(self) -> float:
         self._guard_tripped()
+        _priority.adopt()  # a Python thread started by anyone meanwhile: the loop's priority (priority.py)
         if self._rebase:  # after a deliberate stop (between trials) the schedule starts afresh
             self._rebase = False
             self._sched0 = time.monotonic()

@@ -65,3 +65,39 @@ def _never_left_real_time():
     if after != before:
         os.sched_setscheduler(tid, before[0], os.sched_param(before[1]))
         raise AssertionError(f"the test left its thread at scheduling policy {after} (was {before})")
+
+
+@pytest.fixture(autouse=True)
+def _tick_gaps(request):
+    """``LONGREACH_TICK_LOG=FILE``: each test appends the longest gap between two control ticks
+    of a hardware driver (a tick after a deliberate stop, when the schedule restarts, does not
+    count) — the evidence of a loop stall when a test beside busy processes fails. Off by default."""
+    import os
+    import time
+
+    path = os.environ.get("LONGREACH_TICK_LOG")
+    if not path:
+        yield
+        return
+    from longreach.drivers.hardware import HardwareRobot
+
+    worst = [0.0]
+    orig = HardwareRobot._wait_tick
+
+    def timed(self):
+        restart = self._rebase
+        out = orig(self)
+        now = time.monotonic()
+        last = getattr(self, "_probe_last_tick", None)
+        if last is not None and not restart:
+            worst[0] = max(worst[0], now - last)
+        self._probe_last_tick = now
+        return out
+
+    HardwareRobot._wait_tick = timed
+    try:
+        yield
+    finally:
+        HardwareRobot._wait_tick = orig
+        with open(path, "a") as f:
+            f.write(f"{request.node.nodeid}\t{worst[0] * 1e3:.1f}\n")

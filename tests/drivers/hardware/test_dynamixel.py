@@ -11,9 +11,8 @@ from longreach.drivers.hardware.dynamixel import (
     ADDR_GOAL_POSITION, ADDR_OPERATING_MODE, ADDR_TORQUE_ENABLE, MODE_POSITION, DynamixelBus, EncoderWheel,
     ServoGroup, rad_s_to_velocity_raw, signed32, velocity_raw_to_rad_s,
 )
-from longreach.drivers.hardware.emulators.dynamixel import (
-    DynamixelEmulator, crc16, make_packet, stuff, unstuff,
-)
+from longreach.drivers.hardware.dxl_protocol import crc16, make_packet, stuff, unstuff
+from longreach.drivers.hardware.emulators.dynamixel import DynamixelEmulator
 from longreach.errors import HardwareError, HardwareTimeout
 
 IDS = (11, 12, 13, 10)

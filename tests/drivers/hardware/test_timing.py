@@ -130,6 +130,38 @@ def test_the_loop_and_every_device_thread_run_round_robin_while_enabled(robot):
     assert os.sched_getparam(me).sched_priority == 0
 
 
+@needs_rt
+def test_every_python_thread_runs_at_the_loops_priority_while_enabled_and_gets_its_own_back(robot):
+    """Threads the driver did not start share the GIL with the loop too: run-grid's writer thread,
+    at normal priority beside two busy loops, held the GIL while pre-empted and stalled the
+    100 Hz loop for up to 0.2 s (a tip 16 mm behind the square). From the loop's next tick on,
+    every Python thread is at its policy; at shutdown the ones still alive get theirs back."""
+    stop = threading.Event()
+    early = threading.Thread(target=stop.wait, name="started-before-enable", daemon=True)
+    early.start()
+    nice_before = os.getpriority(os.PRIO_PROCESS, early.native_id)
+    late = None
+    try:
+        with open_robot("hardware", robot, emulate=True, camera=None, watchdog_periods=1000) as drv:
+            late = threading.Thread(target=stop.wait, name="started-while-enabled", daemon=True)
+            late.start()
+            assert os.sched_getscheduler(late.native_id) == os.SCHED_OTHER  # nobody has adopted it yet
+            drv.command_velocity(np.zeros(6))
+            drv.wait_tick()
+            for t in (early, late):
+                assert os.sched_getscheduler(t.native_id) & ~os.SCHED_RESET_ON_FORK == os.SCHED_RR, t.name
+                assert os.sched_getparam(t.native_id).sched_priority == priority.RT_PRIORITY, t.name
+        for t in (early, late):
+            assert os.sched_getscheduler(t.native_id) == os.SCHED_OTHER, t.name
+            assert os.sched_getparam(t.native_id).sched_priority == 0, t.name
+        assert os.getpriority(os.PRIO_PROCESS, early.native_id) == nice_before
+    finally:
+        stop.set()
+        early.join()
+        if late is not None:
+            late.join()
+
+
 def test_priority_normal_leaves_the_threads_alone_and_a_bad_one_is_refused(robot):
     me = threading.get_native_id()
     with open_robot("hardware", robot, emulate=True, camera=None, watchdog_periods=1000, priority="normal"):

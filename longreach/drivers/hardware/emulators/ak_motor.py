@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 from ..cubemars import (AKModel, DEFAULT_MODELS, ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, SET_ZERO, arbitration_id,
                         pack_reply, unpack_command)
+from .device import DeviceThread
 
 
 @dataclass
@@ -39,12 +40,13 @@ class Received:
     t_ff: float = 0.0
 
 
-class AKMotorEmulator:
+class AKMotorEmulator(DeviceThread):
     """Use as a context manager; ``channel`` is any name shared with the host's bus."""
 
     def __init__(self, channel: str, motor_id: int, model: AKModel | str = "AK70-10", protocol: str = "legacy",
                  tau_s: float = 0.01, tau_pos_s: float = 0.02, kp_ref: float = 50.0, p0: float = 0.0,
                  temperature_c: int = 30, wrap: bool = True):
+        super().__init__()
         self.channel = channel
         self.motor_id = int(motor_id)
         self.model = DEFAULT_MODELS[model] if isinstance(model, str) else model
@@ -63,8 +65,6 @@ class AKMotorEmulator:
         self.log: list[Received] = []
         self._last_t: float | None = None
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._bus = None
 
     # ---- fault injection --------------------------------------------------------------
@@ -74,30 +74,20 @@ class AKMotorEmulator:
     def silence(self, on: bool = True) -> None:
         self.silent = on
 
-    # ---- life cycle -------------------------------------------------------------------
-    def start(self) -> "AKMotorEmulator":
+    # ---- life cycle (DeviceThread) ------------------------------------------------------
+    @property
+    def thread_name(self) -> str:
+        return f"ak-emulator-{self.motor_id}"
+
+    def _open(self) -> None:
         import can
 
         self._bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"ak-emulator-{self.motor_id}", daemon=True)
-        self._thread.start()
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _close(self) -> None:
         if self._bus is not None:
             self._bus.shutdown()
             self._bus = None
-
-    def __enter__(self) -> "AKMotorEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     # ---- the motor ----------------------------------------------------------------------
     def reported_position(self) -> float:
@@ -186,12 +176,9 @@ class AKMotorEmulator:
             return pack_reply(self.motor_id, self.reported_position(), self.v, self.torque, self.temperature_c,
                               self.error, self.model)
 
-    def _run(self) -> None:
+    def _serve(self) -> None:
         import can
 
-        from ..priority import join
-
-        join()  # a device with its own CPU: the loop's priority, not a busy process's leftovers
         while not self._stop.is_set():
             msg = self._bus.recv(timeout=0.02)
             if msg is None or msg.arbitration_id != self.arb_id or msg.is_extended_id != self.extended:

@@ -1,10 +1,10 @@
 """Dynamixel Protocol 2.0 servos on a pseudo-terminal (``os.openpty``).
 
 The host opens ``emulator.port`` (a ``/dev/pts/N`` path) with the real dynamixel-sdk.
-Implemented: ping, read, write, sync read, sync write; CRC-16 (polynomial 0x8005,
-as in the ROBOTIS manual) and byte stuffing (``FF FF FD`` → ``FF FF FD FD`` in the
-body) both ways; the XL430 control-table addresses the driver uses; the EEPROM area
-(addresses < 64) refuses writes while torque is on, as the real servo does.
+Implemented: ping, read, write, sync read, sync write; the packets (CRC-16 and byte
+stuffing, both ways) are ``dxl_protocol``'s, written from the ROBOTIS manual (the tests check
+its CRC against the SDK's); the XL430 control-table addresses the driver uses; the EEPROM
+area (addresses < 64) refuses writes while torque is on, as the real servo does.
 
 Motion: with torque on, position mode moves present position towards the goal at
 ``max_speed_rad_s``; velocity mode integrates the goal velocity. With torque off the
@@ -25,69 +25,13 @@ import threading
 import time
 import tty
 
-HEADER = bytes([0xFF, 0xFF, 0xFD, 0x00])
+from ..dxl_protocol import split_packets, status_packet
+from .device import DeviceThread
+
 BROADCAST = 0xFE
-INST_PING, INST_READ, INST_WRITE, INST_SYNC_READ, INST_SYNC_WRITE, INST_STATUS = 0x01, 0x02, 0x03, 0x82, 0x83, 0x55
+INST_PING, INST_READ, INST_WRITE, INST_SYNC_READ, INST_SYNC_WRITE = 0x01, 0x02, 0x03, 0x82, 0x83
 ERR_INSTRUCTION, ERR_CRC, ERR_DATA_LENGTH, ERR_ACCESS = 0x02, 0x03, 0x05, 0x07
 ALERT = 0x80
-
-_CRC_TABLE: list[int] = []
-
-
-def _make_table() -> list[int]:
-    table = []
-    for i in range(256):
-        crc = i << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return table
-
-
-def crc16(data: bytes, crc: int = 0) -> int:
-    """CRC-16/BUYPASS (poly 0x8005, init 0, no reflection): the Protocol 2.0 checksum."""
-    global _CRC_TABLE
-    if not _CRC_TABLE:
-        _CRC_TABLE = _make_table()
-    for b in data:
-        crc = ((crc << 8) ^ _CRC_TABLE[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF
-    return crc
-
-
-def stuff(body: bytes) -> bytes:
-    """Insert 0xFD after every FF FF FD inside instruction/parameters (header excluded)."""
-    out = bytearray()
-    for b in body:
-        out.append(b)
-        if b == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF:
-            out.append(0xFD)
-    return bytes(out)
-
-
-def unstuff(body: bytes) -> bytes:
-    out = bytearray()
-    i = 0
-    while i < len(body):
-        out.append(body[i])
-        if body[i] == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF \
-                and i + 1 < len(body) and body[i + 1] == 0xFD:
-            i += 1  # skip the stuffed byte
-        i += 1
-    return bytes(out)
-
-
-def make_packet(dxl_id: int, instruction: int, params: bytes = b"") -> bytes:
-    """A complete Protocol 2.0 packet (stuffed, with CRC)."""
-    body = stuff(bytes([instruction]) + bytes(params))
-    length = len(body) + 2
-    head = HEADER + bytes([dxl_id, length & 0xFF, length >> 8])
-    pkt = head + body
-    crc = crc16(pkt)
-    return pkt + bytes([crc & 0xFF, crc >> 8])
-
-
-def status_packet(dxl_id: int, error: int, params: bytes = b"") -> bytes:
-    return make_packet(dxl_id, INST_STATUS, bytes([error & 0xFF]) + bytes(params))
 
 
 class Servo:
@@ -161,11 +105,14 @@ class Servo:
         return 0
 
 
-class DynamixelEmulator:
+class DynamixelEmulator(DeviceThread):
     """Servos answering on a pty; use as a context manager. ``port`` is the device path."""
+
+    thread_name = "dynamixel-emulator"
 
     def __init__(self, ids=(11, 12, 13, 10), model_number: int = 1060, max_speed_rad_s: float = 6.0,
                  modes: dict | None = None):
+        super().__init__()
         self.servos = {int(i): Servo(int(i), model_number, mode=(modes or {}).get(int(i), 3)) for i in ids}
         self.max_speed_ticks_s = max_speed_rad_s * 4096.0 / (2 * math.pi)
         self.port = ""
@@ -176,8 +123,6 @@ class DynamixelEmulator:
         self._master = self._slave = -1
         self._buf = bytearray()
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._last_t: float | None = None
         self._followers: dict = {}
 
@@ -240,22 +185,14 @@ class DynamixelEmulator:
     def goal_ticks(self, dxl_id: int) -> int:
         return self.servos[dxl_id]._get(116, 4, signed=True)
 
-    # ---- life cycle -------------------------------------------------------------------
-    def start(self) -> "DynamixelEmulator":
+    # ---- life cycle (DeviceThread) ------------------------------------------------------
+    def _open(self) -> None:
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         tty.setraw(self._master)
         self.port = os.ttyname(self._slave)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="dynamixel-emulator", daemon=True)
-        self._thread.start()
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _close(self) -> None:
         for fd in (self._master, self._slave):
             if fd >= 0:
                 try:
@@ -263,12 +200,6 @@ class DynamixelEmulator:
                 except OSError:
                     pass
         self._master = self._slave = -1
-
-    def __enter__(self) -> "DynamixelEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     # ---- protocol -----------------------------------------------------------------------
     def _tick(self) -> None:
@@ -285,10 +216,7 @@ class DynamixelEmulator:
             else:
                 s.advance(dt, self.max_speed_ticks_s)
 
-    def _run(self) -> None:
-        from ..priority import join
-
-        join()  # servos with their own CPUs: the loop's priority, not a busy process's leftovers
+    def _serve(self) -> None:
         while not self._stop.is_set():
             try:
                 r, _, _ = select.select([self._master], [], [], 0.02)
@@ -312,31 +240,12 @@ class DynamixelEmulator:
 
     def _packets(self):
         """Complete, CRC-checked, unstuffed packets from the input buffer: (id, instruction, params)."""
-        buf = self._buf
-        while True:
-            start = buf.find(HEADER)
-            if start < 0:
-                del buf[:max(0, len(buf) - 3)]
-                return
-            del buf[:start]
-            if len(buf) < 7:
-                return
-            length = buf[5] | (buf[6] << 8)
-            total = 7 + length
-            if length < 3 or length > 1024:
-                del buf[:1]
-                continue
-            if len(buf) < total:
-                return
-            raw = bytes(buf[:total])
-            del buf[:total]
-            crc = raw[-2] | (raw[-1] << 8)
-            if crc16(raw[:-2]) != crc:
+        for dxl_id, body in split_packets(self._buf, min_length=3):
+            if body is None:
                 self.crc_errors += 1
-                yield raw[4], None, b""
-                continue
-            body = unstuff(raw[7:-2])
-            yield raw[4], body[0], body[1:]
+                yield dxl_id, None, b""
+            else:
+                yield dxl_id, body[0], body[1:]
 
     def _status(self, servo: Servo, error: int, params: bytes = b"") -> bytes:
         pkt = status_packet(servo.id, error | (ALERT if servo.alert else 0), params)
