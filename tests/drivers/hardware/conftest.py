@@ -39,9 +39,26 @@ def _kernels_compiled(robot_file):
     damped_solve(np.ascontiguousarray(J[0]), np.zeros(6), 1e-3, 1e-2)  # the square's IK (control.reference)
 
 
+def _real_stderr(config):
+    """The terminal's stderr, past pytest's capture: the stacks of a hung test are dumped by a C
+    thread and the process ends at once, so whatever pytest captured is lost (a hang used to end
+    a run with exit 1 and not a line of output)."""
+    import os
+
+    capman = config.pluginmanager.get_plugin("capturemanager")
+    err = getattr(getattr(getattr(capman, "_global_capturing", None), "err", None), "targetfd_save", None)
+    if isinstance(err, int):
+        try:
+            os.fstat(err)
+            return err
+        except OSError:
+            pass
+    return sys.stderr
+
+
 @pytest.fixture(autouse=True)
-def _never_hang():
-    faulthandler.dump_traceback_later(HANG_S, exit=True, file=sys.stderr)
+def _never_hang(request):
+    faulthandler.dump_traceback_later(HANG_S, exit=True, file=_real_stderr(request.config))
     yield
     faulthandler.cancel_dump_traceback_later()
 
