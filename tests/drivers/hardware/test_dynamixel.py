@@ -11,7 +11,7 @@ from longreach.drivers.hardware.dynamixel import (
     ADDR_GOAL_POSITION, ADDR_OPERATING_MODE, ADDR_TORQUE_ENABLE, MODE_POSITION, DynamixelBus, EncoderWheel,
     ServoGroup, rad_s_to_velocity_raw, signed32, velocity_raw_to_rad_s,
 )
-from longreach.drivers.hardware.dxl_protocol import crc16, make_packet, stuff, unstuff
+from longreach.drivers.hardware.dxl_protocol import crc16, make_packet, split_packets, stuff, unstuff
 from longreach.drivers.hardware.emulators.dynamixel import DynamixelEmulator
 from longreach.errors import HardwareError, HardwareTimeout
 
@@ -47,6 +47,27 @@ def test_byte_stuffing_round_trip():
     s = stuff(body)
     assert s == bytes([0x03, 0x74, 0x00, 0xFF, 0xFF, 0xFD, 0xFD, 0x00, 0xFF, 0xFF, 0xFD, 0xFD])
     assert unstuff(s) == body
+
+
+def test_packets_are_split_from_a_byte_stream_as_they_come():
+    """The one splitter the driver (sync-read statuses) and the emulator (instructions) share:
+    noise before a header dropped, a packet split across reads kept for the next one, a false
+    header (absurd length) skipped, a bad CRC reported, the body unstuffed."""
+    ping = bytes.fromhex("FFFFFD0001030001194E")  # the manual's ping of ID 1
+    buf = bytearray(b"\x00\x12" + ping + ping[:5])
+    assert list(split_packets(buf)) == [(1, b"\x01")]
+    assert bytes(buf) == ping[:5]  # the start of the next packet waits for its rest
+    buf.extend(ping[5:])
+    assert list(split_packets(buf)) == [(1, b"\x01")] and not buf
+    bad = bytearray(ping[:-1] + bytes([ping[-1] ^ 0xFF]))
+    assert list(split_packets(bad)) == [(1, None)]
+    false_header = bytearray(b"\xff\xff\xfd\x00\x01\xff\xff" + ping)
+    assert list(split_packets(false_header)) == [(1, b"\x01")]
+    stuffed = bytearray(bytes.fromhex("FFFFFD00030800" "03FFFFFDFD01") + b"\x00\x00")
+    crc = crc16(bytes(stuffed[:-2]))
+    stuffed[-2:] = bytes([crc & 0xFF, crc >> 8])
+    assert list(split_packets(stuffed)) == [(3, bytes.fromhex("03FFFFFD01"))]
+    assert list(split_packets(bytearray(ping), min_length=4)) == []  # a status has its error byte too
 
 
 def test_ping_read_write(bus, emu):
