@@ -39,9 +39,26 @@ def _kernels_compiled(robot_file):
     damped_solve(np.ascontiguousarray(J[0]), np.zeros(6), 1e-3, 1e-2)  # the square's IK (control.reference)
 
 
+def _real_stderr(config):
+    """The terminal's stderr, past pytest's capture: the stacks of a hung test are dumped by a C
+    thread and the process ends at once, so whatever pytest captured is lost (a hang used to end
+    a run with exit 1 and not a line of output)."""
+    import os
+
+    capman = config.pluginmanager.get_plugin("capturemanager")
+    err = getattr(getattr(getattr(capman, "_global_capturing", None), "err", None), "targetfd_save", None)
+    if isinstance(err, int):
+        try:
+            os.fstat(err)
+            return err
+        except OSError:
+            pass
+    return sys.stderr
+
+
 @pytest.fixture(autouse=True)
-def _never_hang():
-    faulthandler.dump_traceback_later(HANG_S, exit=True, file=sys.stderr)
+def _never_hang(request):
+    faulthandler.dump_traceback_later(HANG_S, exit=True, file=_real_stderr(request.config))
     yield
     faulthandler.cancel_dump_traceback_later()
 
@@ -65,3 +82,39 @@ def _never_left_real_time():
     if after != before:
         os.sched_setscheduler(tid, before[0], os.sched_param(before[1]))
         raise AssertionError(f"the test left its thread at scheduling policy {after} (was {before})")
+
+
+@pytest.fixture(autouse=True)
+def _tick_gaps(request):
+    """``LONGREACH_TICK_LOG=FILE``: each test appends the longest gap between two control ticks
+    of a hardware driver (a tick after a deliberate stop, when the schedule restarts, does not
+    count) — the evidence of a loop stall when a test beside busy processes fails. Off by default."""
+    import os
+    import time
+
+    path = os.environ.get("LONGREACH_TICK_LOG")
+    if not path:
+        yield
+        return
+    from longreach.drivers.hardware import HardwareRobot
+
+    worst = [0.0]
+    orig = HardwareRobot._wait_tick
+
+    def timed(self):
+        restart = self._rebase
+        out = orig(self)
+        now = time.monotonic()
+        last = getattr(self, "_probe_last_tick", None)
+        if last is not None and not restart:
+            worst[0] = max(worst[0], now - last)
+        self._probe_last_tick = now
+        return out
+
+    HardwareRobot._wait_tick = timed
+    try:
+        yield
+    finally:
+        HardwareRobot._wait_tick = orig
+        with open(path, "a") as f:
+            f.write(f"{request.node.nodeid}\t{worst[0] * 1e3:.1f}\n")
