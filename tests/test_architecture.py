@@ -64,6 +64,7 @@ def test_the_committed_import_graph_is_the_codes():
 
 # ---- one quaternion convention ------------------------------------------------------------
 ROTATION = PKG / "kinematics" / "rotation.py"
+ROTATION_KERNELS = PKG / "kinematics" / "rotation_kernels.py"  # its compiled twin, the same order
 OTHER_ORDER = re.compile(r"\(\s*w\s*,\s*x\s*,\s*y\s*,\s*z\s*\)|scalar[ _-]first|\bwxyz\b", re.I)
 
 
@@ -85,10 +86,11 @@ def convention_problems(path: Path, text: str) -> list[str]:
 def test_one_quaternion_convention_in_the_package():
     problems = []
     for path in sorted(PKG.rglob("*.py")):
-        if path != ROTATION:
+        if path not in (ROTATION, ROTATION_KERNELS):
             problems += convention_problems(path.relative_to(ROOT), path.read_text(encoding="utf-8"))
     assert not problems, "\n".join(problems)
     assert "(x, y, z, w)" in ROTATION.read_text(encoding="utf-8")  # the one order, documented
+    assert "(x, y, z, w)" in ROTATION_KERNELS.read_text(encoding="utf-8")
 
 
 def test_the_convention_search_finds_a_second_convention():

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .tagfuse import fuse_tags_batch
+from ..kinematics.rotation_kernels import fuse_tags_batch
 from ..kinematics.rotation import IDENTITY_QUAT, matrix_from_quat, quat_from_matrix, quat_mean, slerp
 
 

@@ -1,4 +1,5 @@
-"""``pose.fuse_tags`` for a batch (B, K, 4, 4) as one compiled kernel.
+"""``control.pose.fuse_tags`` for a batch (B, K, 4, 4) as one compiled kernel: the compiled
+twin of ``rotation.py``'s quaternion functions, in the same (x, y, z, w) order.
 
 The same arithmetic in the same order as the numpy version (``quat_from_matrix``'s
 Shepperd branches, ``quat_mean``'s sign alignment and sums over the tags, the w, x, y, z
@@ -13,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..kinematics.fast import _jit
+from .fast import _jit
 
 
 @_jit
