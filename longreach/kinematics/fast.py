@@ -147,12 +147,15 @@ def _fk_chain(a, alpha, d0, th0, offs, pris, boom, qc, delta_c, phi_c, T, tmp, L
 
 
 @_jit
+def _chain_buffers():
+    """The pose, a scratch product, a link and a deflection matrix for ``_fk_chain``."""
+    return np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.zeros((4, 4))
+
+
+@_jit
 def fk_batch(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, T_out):
     """T (N,4,4) alone: ``fk_jac_batch``'s pose, the same operations, without the Jacobian."""
-    T = np.empty((4, 4))
-    tmp = np.empty((4, 4))
-    L = np.empty((4, 4))
-    D = np.zeros((4, 4))
+    T, tmp, L, D = _chain_buffers()
     for c in range(q.shape[0]):
         _fk_chain(a, alpha, d0, th0, offs, pris, boom, q[c], delta[c], phi[c], T, tmp, L, D)
         T_out[c, :, :] = T
@@ -162,10 +165,7 @@ def fk_batch(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, T_out):
 def fk_batch_pre(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, pre, per, T_out):
     """T_out[c] = pre[c // per] · fk_batch's T[c]: the poses already in another frame
     (the sim's task frame; the product a plain loop, not BLAS: equal to ``pre @ T`` to rounding)."""
-    T = np.empty((4, 4))
-    tmp = np.empty((4, 4))
-    L = np.empty((4, 4))
-    D = np.zeros((4, 4))
+    T, tmp, L, D = _chain_buffers()
     for c in range(q.shape[0]):
         _fk_chain(a, alpha, d0, th0, offs, pris, boom, q[c], delta[c], phi[c], T, tmp, L, D)
         _mul44(pre[c // per], T, T_out[c])
