@@ -10,7 +10,7 @@ import typer
 from ..errors import ConfigError
 from .app import command, console, emit_json, split_names
 from .explain import _base_model, _model_from_file
-from .options import EffectsFileOpt, EffectsOpt, JsonOpt, RhoOpt, RobotOpt, TipMassOpt
+from .options import EffectsFileOpt, EffectsOpt, JsonOpt, OverwriteOpt, RhoOpt, RobotOpt, TipMassOpt
 
 if TYPE_CHECKING:  # imported where used: `longreach --help` stays cheap
     from rich.table import Table
@@ -40,7 +40,7 @@ def design_cmd(
                                       "data set)"),
     n: int = typer.Option(..., "--n", help="how many new readings to plan"),
     out: Path = typer.Option(..., "--out", help="plan file to write (.csv or .parquet: length_m, load_n, pitch_deg)"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out"),
+    overwrite: bool = OverwriteOpt,
     between: Optional[str] = typer.Option(None, "--between", help="separate these effects (comma-separated); "
                                           "default: every model within ΔBIC 10 of the best"),
     model: Optional[Path] = typer.Option(None, "--model", help="start from this calibration TOML"),

@@ -9,7 +9,7 @@ import typer
 
 from ..errors import ConfigError
 from .app import command, console, emit_json, split_names
-from .options import EffectsFileOpt, JsonOpt, RobotOpt
+from .options import EffectsFileOpt, JsonOpt, OverwriteOpt, RobotOpt
 
 
 def _floats(text: Optional[str], option: str) -> list[float]:
@@ -39,7 +39,7 @@ def design_grid_cmd(
                                 "(fit-plant --out for each candidate effect set)"),
     n: int = typer.Option(..., "--n", help="how many grid conditions to plan"),
     out: Path = typer.Option(..., "--out", help="plan to write: a grid spec TOML ([grid] conditions) for run-grid"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out"),
+    overwrite: bool = OverwriteOpt,
     pitch_deg: Optional[str] = typer.Option(None, "--pitch-deg", help="pitches to plan at (default: --levels "
                                             "values over the robot's θ2 range from 0°)"),
     lengths_m: Optional[str] = typer.Option(None, "--lengths-m", help="d3 lengths (default: --levels values over "

@@ -11,7 +11,7 @@ import typer
 from ..resources import resource
 
 from .app import DEFAULT_ROBOT, app, command, console, emit_json, err_console  # noqa: F401
-from .options import EffectsFileOpt, TrustEffectsOpt, use_effects
+from .options import EffectsFileOpt, OverwriteOpt, TrustEffectsOpt, use_effects
 
 DEFAULT_GRID = resource("experiments/grid_375.toml")  # shipped with the package
 EXIT_STOPPED = 1  # --on-fault stop ended the run early (bad input stays 2)
@@ -176,7 +176,7 @@ def boom_test_cmd(
                                    "feedforward=0.25, the authors' *_25ff log; kp_task=1.0)"),
     effects_file: Optional[list[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    overwrite: bool = OverwriteOpt,
     json_out: bool = typer.Option(False, "--json", help="print one JSON object"),
 ):
     """The blossoming experiment: commanded (spool) vs real (encoder wheel) boom during square cycles."""
