@@ -74,6 +74,8 @@ def import_trials(
     checks.number("--min-points", min_points, ge=1)
     checks.input_files("FILES", files, "trajectory log")
     checks.output_dir("--out", out)
+    if overwrite and out.is_dir() and any(out.iterdir()) and trials_io.is_run_dir(out):
+        trials_io.check_replaceable(out)  # before the reading: a user's file inside the RUN is never deleted
     m = load_mapping(mapping)
     res = import_files(files, m, fmt=fmt, min_points=min_points, split=False if no_split else None)
     prov = provenance([mapping, *files], mapping=str(mapping), format=fmt, split=not no_split)
@@ -164,6 +166,9 @@ def _tube_plots(plot: Path, report, samples: pd.DataFrame, plot_condition: Optio
     return out
 
 
+MAX_SQUARE_M = 10.0  # a goal square larger than this is no task of a long-reach arm (its side was given in mm)
+
+
 @command("tube-report")
 def tube_report(
     run: Path = typer.Argument(..., help="RUN directory (from import-trials or run-grid)"),
@@ -196,11 +201,19 @@ def tube_report(
     checks.choice("--plane", plane, ["xy", "xz", "yz"])
     checks.choice("--align", align, ["none", "fit", "fit-reference"])
     checks.positive("--square-m", square_m, "m")
+    checks.number("--square-m", square_m, le=MAX_SQUARE_M, unit="m", why="a side in mm? give metres")
+    if reference is not None and square_m is not None:  # which one would be the goal? say, do not pick
+        raise checks.OptionError("--reference and --square-m both give the reference path; give one")
+    for name, value in (("--plot-condition", plot_condition), ("--plot-pitch-deg", plot_pitch_deg)):
+        if value is not None and plot is None:  # a figure asked for and silently not drawn
+            raise checks.OptionError(f"{name} chooses what --plot draws; give --plot FOLDER too")
     checks.number("--min-points", min_points, ge=1)
     checks.number("--plot-pitch-deg", plot_pitch_deg, unit="°")
     checks.input_file("--reference", reference, "goal file")
     if center_m is not None:
         _floats(center_m, 3, "--center-m")
+        if square_m is None:
+            raise checks.OptionError("--center-m places the --square-m square; give --square-m SIDE too")
     if plot_condition is not None:
         _floats(plot_condition, 3, "--plot-condition")
     checks.output_file("--out", out or (run / "tubes.parquet"), overwrite, suffixes=(".parquet", ".pq"),

@@ -33,7 +33,7 @@ def route_cmd(
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file (default: the paper's robot)"),
     model: Optional[Path] = typer.Option(None, "--model", help="calibration the controller believes"),
     robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", show_default="shipped giraf.toml", help="robot description TOML"),
-    seed: int = typer.Option(0, "--seed", help="seed of the simulated run"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seed of the simulated run"),
     extrapolate: bool = typer.Option(False, "--extrapolate", help="allow hooks outside the map's grid"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the executed trajectories as a RUN dataset"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out RUN that route (or "
@@ -82,6 +82,10 @@ def _check_inputs(hooks, primitive, error_map, max_error_mm, truth, model, robot
     if out is not None:
         # a RUN of the toolkit's is replaced only with --overwrite; anything else never
         claim_output(out, overwrite=overwrite, option="--out", directory=True)
+        if overwrite and out.is_dir() and any(out.iterdir()):
+            from ..experiments.trials import check_replaceable
+
+            check_replaceable(out)  # nor anything of the user's inside it
 
 
 def _route(hooks, primitive, error_map, max_error_mm, backend, truth, model, robot_file, seed, extrapolate):

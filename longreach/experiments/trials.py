@@ -244,6 +244,7 @@ def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: p
                             "replaced (choose another --out)")
         if not overwrite:
             raise DataError(f"{run_dir}: already exists and is not empty (choose another --out or pass --overwrite)")
+        check_replaceable(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = make_temp_dir(f".{run_dir.name}.", run_dir.parent)
     try:
@@ -275,6 +276,32 @@ def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: p
 
 RUN_ENTRIES = {TRIALS_FILE, SAMPLES_DIR, REFERENCES_DIR, "run.toml", "tubes.parquet", "error_map.parquet",
                MARKER, LOCK}
+
+
+def foreign_entries(run_dir: str | os.PathLike) -> list[Path]:
+    """What a RUN folder holds beside the RUN's own entries: a user's notes, figures, a copy …
+    (the toolkit's temporary files aside). ``--overwrite`` replaces the folder whole, so these
+    would go with it."""
+    run_dir = Path(run_dir)
+    out = []
+    for p in sorted(run_dir.iterdir()):
+        if p.name.startswith(".") and p.name.endswith(".tmp"):
+            continue
+        if p.name not in RUN_ENTRIES:
+            out.append(p)
+        elif p.is_dir():  # samples/, references/: parquet files (and the writer's temporary files) only
+            out += [q for q in sorted(p.iterdir()) if q.suffix != ".parquet" and not q.name.endswith(".tmp")]
+    return out
+
+
+def check_replaceable(run_dir: str | os.PathLike) -> None:
+    """An existing RUN may be replaced (``--overwrite``) only when it holds nothing but its own
+    entries: a file of the user's inside it is never deleted with it."""
+    foreign = foreign_entries(run_dir)
+    if foreign:
+        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        raise DataError(f"{run_dir}: holds {foreign[0].relative_to(run_dir)}{more}, not a file of a RUN; --overwrite "
+                        "never deletes files longreach did not write: move them out, or choose another --out")
 
 
 def _legacy_run(run_dir: Path) -> bool:
