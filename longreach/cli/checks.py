@@ -135,3 +135,27 @@ def output_file(option: str, path: Optional[Path], overwrite: bool, suffixes: Se
     if path.exists() and not overwrite and not (default and is_own(path)):
         raise OptionError(f"{option} {path}: exists; pass --overwrite to replace it, or choose another path")
     return path
+
+
+def own_or_new(option: str, path: Optional[Path], what: str, own_header: bytes | None = None) -> Optional[Path]:
+    """An output the toolkit writes again on every run (a fitted truth and its history, a
+    written effect): absent, or a file longreach wrote itself (``is_own``, or a file that
+    starts with ``own_header``). A user's file of that name is never replaced, and a folder
+    or a path under a file is refused here, before any work."""
+    if path is None:
+        return None
+    if path.is_dir():
+        raise OptionError(f"{option} {path}: is a folder; give a file path")
+    anc = _file_ancestor(path)
+    if anc is not None:
+        raise OptionError(f"{option} {path}: {anc} is a file, so nothing can be written under it")
+    if path.exists() and not is_own(path):
+        mine = False
+        if own_header is not None and path.is_file():
+            with open(path, "rb") as fh:
+                mine = fh.read(len(own_header)) == own_header
+        if not mine:
+            article = "an" if what[:1] in "aeiou" else "a"
+            raise OptionError(f"{option} {path}: exists and is not {article} {what} longreach wrote; it is never replaced "
+                              f"(choose another {option})")
+    return path

@@ -71,7 +71,7 @@ def compare_grid_cmd(
     model: Optional[Path] = typer.Option(None, "--model", help="simulated RUN directory, or a truth TOML simulated "
                                          "on the measured run's conditions (default: the built-in truth)"),
     reps: int = typer.Option(2, "--reps", help="repetitions per condition when simulating a truth"),
-    seed: int = typer.Option(0, "--seed", help="run seed when simulating a truth"),
+    seed: int = typer.Option(0, "--seed", min=0, help="run seed when simulating a truth"),
     spec: Optional[Path] = typer.Option(None, "--spec", help="grid spec for the path, timing and controller "
                                         "(default experiments/grid_375.toml)"),
     effects_file: Optional[Path] = typer.Option(None, "--effects-file", help="Python file of user plant effects"),
@@ -162,7 +162,7 @@ def fit_plant_cmd(
     hold_out: Optional[float] = typer.Option(None, "--hold-out-pitch", help="cross-validate: fit without this "
                                              "pitch, then predict it"),
     reps: int = typer.Option(1, "--reps", help="simulated repetitions per condition (common random numbers)"),
-    seed: int = typer.Option(0, "--seed", help="simulation seed"),
+    seed: int = typer.Option(0, "--seed", min=0, help="simulation seed"),
     max_evals: int = typer.Option(12, "--max-iter", help="most least-squares iterations"),
     scan: int = typer.Option(5, "--scan", help="grid points per parameter of the coarse pass before the "
                              "least squares (0: none)"),
@@ -183,6 +183,12 @@ def fit_plant_cmd(
         raise ConfigError("--reps and --max-iter must be >= 1")
     if out.suffix != ".toml":
         raise ConfigError(f"--out {out}: the truth file must end in .toml")
+    from ..analysis.history import history_path
+    from . import checks
+
+    # before the fit (minutes): a fitted truth replaces only a truth fit-plant wrote, never a user's file
+    checks.own_or_new("--out", out, "truth file")
+    checks.own_or_new("--out", history_path(out), "history file")
     data = _load_runs(runs)
     t0 = _truth(truth, effects_file)
     target = pf.Target.from_data(data)
@@ -196,6 +202,8 @@ def fit_plant_cmd(
     keys = split_names(params) or list(pf.DEFAULT_PARAMS)
     for k in keys:
         pf._param(k)
+    if any(k.startswith("controller.") for k in keys):  # the fitted [controller] goes beside it: OUT_grid.toml
+        checks.own_or_new("--out", out.with_name(out.stem + "_grid.toml"), "grid spec")
     cands = _candidates(effects)
     held = None
     with cluster(scheduler):

@@ -230,6 +230,9 @@ def _check_diagnose_options(data, model, plot, save, folds, tip_mass_kg, rho_kg_
     if write_effect is not None and (write_effect.suffix != ".py" or not write_effect.stem.isidentifier()):
         raise ConfigError(f"--write-effect {write_effect}: give a .py file whose name is a Python identifier "
                           "(it names the effect), e.g. missing_term.py")
+    # a file diagnose wrote before is replaced; a user's file of that name never is
+    checks.own_or_new("--write-effect", write_effect, "effect file",
+                      own_header=b'"""A user effect written by longreach diagnose --write-effect')
 
 
 def _write_effect(diag, path: Path) -> str:
@@ -295,7 +298,7 @@ def loop_cmd(
     robot: Optional[Path] = RobotOpt,
     design: Optional[Path] = typer.Option(None, "--design", help="pose design (as simulate poses --design)"),
     noise_mm: float = typer.Option(0.5, "--noise-mm", help="mocap noise of the poses"),
-    seed: int = typer.Option(0, "--seed", help="run seed of both grids"),
+    seed: int = typer.Option(0, "--seed", min=0, help="run seed of both grids"),
     max_pitch_deg: float = typer.Option(30.0, "--max-pitch-deg", help="where the effect matters: pitch at most"),
     min_length_m: float = typer.Option(1.5, "--min-length-m", help="where the effect matters: d3 at least"),
     workers: int = typer.Option(1, "--workers", help="local worker processes for run-grid"),
