@@ -65,7 +65,7 @@ def cluster(address: str | None):
             client = Client(lc)
         else:
             client = Client(where, timeout=10)
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: an unknown scheme (http://…)
         if lc is not None:
             lc.close()
         raise ConfigError(f"cannot reach the Dask scheduler at {address}: {exc}") from None

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import json
+import logging
 import math
 import sys
 from pathlib import Path
@@ -207,6 +208,20 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what 
           version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
                                        help="print the version and exit")) -> None:
     """Calibrate, run, evaluate and explain long-reach deployable-boom manipulators."""
-    import logging
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s",
+                        handlers=[_StderrHandler()])
 
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+class _StderrHandler(logging.StreamHandler):
+    """A logging handler writing to whatever ``sys.stderr`` is *now*. ``basicConfig``'s own
+    keeps the stream of the first command; a second command in the same process (a test's
+    CliRunner, a notebook) then logged into a closed stream: a '--- Logging error ---'
+    traceback on stderr instead of the one warning line."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):  # StreamHandler.__init__ sets it; the property always answers sys.stderr
+        pass

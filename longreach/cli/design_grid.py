@@ -53,7 +53,7 @@ def design_grid_cmd(
                                             "condition for the predictions"),
     noise_rel: Optional[float] = typer.Option(None, "--noise-rel", help="trial-to-trial σ of ln point95 "
                                               "(default: from the run's repeated conditions)"),
-    seed: int = typer.Option(0, "--seed", help="seed of the predictions (one for every rival: common random numbers)"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seed of the predictions (one for every rival: common random numbers)"),
     robot: Optional[Path] = RobotOpt,
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     json_out: bool = JsonOpt,

@@ -67,7 +67,7 @@ def run_grid_cmd(
     model: Optional[Path] = typer.Option(None, "--model", help="calibration the controller believes "
                                          "(default: the robot description's boom)"),
     robot_file: Path = typer.Option(DEFAULT_ROBOT, "--robot", show_default="shipped giraf.toml", help="robot description TOML"),
-    seed: int = typer.Option(0, "--seed", help="run seed; each trial's seed derives from it and the trial id"),
+    seed: int = typer.Option(0, "--seed", min=0, help="run seed; each trial's seed derives from it and the trial id"),
     resume: bool = typer.Option(False, "--resume", help="finish an interrupted run: only missing trials run"),
     workers: int = typer.Option(1, "--workers", help="local worker processes"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address tcp://HOST:PORT"),
@@ -168,7 +168,7 @@ def boom_test_cmd(
     length_m: float = typer.Option(0.9, "--length-m", help="boom coordinate d3 at the square's centre"),
     speed_mm_s: float = typer.Option(33.0, "--speed-mm-s", help="task speed"),
     laps: int = typer.Option(6, "--laps", help="square cycles"),
-    seed: int = typer.Option(0, "--seed"),
+    seed: int = typer.Option(0, "--seed", min=0),
     plot: Optional[Path] = typer.Option(None, "--plot", help="directory for the commanded vs real boom figure"),
     out: Optional[Path] = typer.Option(None, "--out", help="write the boom log (parquet: t_s, d3_pos, d3_real…)"),
     option: list[str] = typer.Option([], "--option", help="backend option KEY=VALUE, repeatable (as for run-grid)"),
@@ -191,6 +191,9 @@ def boom_test_cmd(
     checks.number("--pitch-deg", pitch_deg, unit="°")
     checks.positive("--length-m", length_m, "m")
     checks.positive("--speed-mm-s", speed_mm_s, "mm/s")
+    from ..experiments.speed import check_slowest
+
+    check_slowest(speed_mm_s, "--speed-mm-s")
     checks.number("--laps", laps, ge=1)
     truth = _check_truth(backend, truth)
     checks.input_file("--model", model, "calibration file")

@@ -95,6 +95,10 @@ def _poses_to_measure(plan: Optional[Path], design: Optional[Path], robot: "Robo
     return load_design(design, robot), design
 
 
+MAX_RECORD_S = 600.0  # a pose is a static reading: minutes of mocap at most
+MAX_SETTLE_S = 3600.0
+
+
 @command("measure-poses")
 def measure_poses_cmd(
     out: Path = typer.Option(..., "--out", help="where to write the poses (.csv or .parquet; the pose schema)"),
@@ -106,7 +110,7 @@ def measure_poses_cmd(
                                         "exactly its poses, checked (no pose twice, within the joint limits)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="sim: truth file (what the plant really is)"),
     robot_file: Optional[Path] = RobotOpt,
-    seed: int = typer.Option(0, "--seed", help="sim: noise seed"),
+    seed: int = typer.Option(0, "--seed", min=0, help="sim: noise seed"),
     option: list[str] = typer.Option([], "--option", help="backend option KEY=VALUE, repeatable (as for run-grid: "
                                      "sim [plant] fields; hardware emulate=true …)"),
     record_s: float = typer.Option(3.0, "--record-s", help="motion capture averaged this long at each pose"),
@@ -134,8 +138,9 @@ def measure_poses_cmd(
     if on_fault not in ("continue", "stop"):
         raise ConfigError(f"--on-fault must be 'continue' or 'stop', not '{on_fault}'")
     checks.output_file("--out", out, overwrite)
-    checks.number("--record-s", record_s, unit="s")  # finite here; MeasureSettings wants > 0
-    checks.number("--settle-timeout-s", settle_timeout_s, unit="s")
+    # finite and bounded here (1e300 s recorded for ever); MeasureSettings wants > 0
+    checks.number("--record-s", record_s, le=MAX_RECORD_S, unit="s", why="of mocap averaged at each pose")
+    checks.number("--settle-timeout-s", settle_timeout_s, le=MAX_SETTLE_S, unit="s", why="waited at each pose")
     checks.input_file("--design", design, "pose design")
     checks.input_file("--plan", plan, "pose plan")
     if plan is not None and design is not None:

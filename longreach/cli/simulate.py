@@ -63,7 +63,7 @@ def _check_out(out: Path, overwrite: bool = False) -> None:
     checks.output_file("--out", out, overwrite)
 
 
-SeedOpt = typer.Option(0, "--seed", help="random seed: the same seed gives the same file")
+SeedOpt = typer.Option(0, "--seed", min=0, help="random seed: the same seed gives the same file")
 
 
 def _inputs(truth: Optional[Path], truth_opt: Optional[Path], at: Optional[Path], design: Optional[Path], out: Path,

@@ -57,6 +57,7 @@ def fit_vibration(
     """Fit a damped sinusoid to each record (f_n, ζ with 95% CIs, chosen window, R²) and the f_n(L) model."""
     from ..calibration.vibration import (fit_length_models, fit_record, frequency_table, parse_window, read_record,
                                          save_frequency_model, write_frequencies)
+    from ..calibration.deflection import MAX_BOOM_M
     from ..io import provenance
     from ..robot import Robot
 
@@ -66,6 +67,7 @@ def fit_vibration(
     _check_outputs(out, save, plot, overwrite)
     checks.model_options(tip_mass_kg, rho_kg_m)
     checks.positive("--length-m", length_m, "m")
+    checks.number("--length-m", length_m, le=MAX_BOOM_M, unit="m", why="longer than any boom: a length in mm? give metres")
     checks.number("--length-offset-m", length_offset_m, unit="m")
     checks.input_files("RECORDS", records, "vibration record")
     rob = Robot.load(robot)

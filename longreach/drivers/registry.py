@@ -130,6 +130,8 @@ def parse_options(items) -> dict:
         if not sep or not key.strip():
             raise ConfigError(f"--option '{item}' must look like KEY=VALUE (sim: a [plant] field of the truth "
                               f"file; hardware: e.g. emulate=true, can_channel=can1)")
+        if key.strip() in out:  # two values for one option: which one the run used would be a guess
+            raise ConfigError(f"--option {key.strip()} is given twice; give it once")
         v = value.strip()
         if v.lower() in ("true", "false"):
             out[key.strip()] = v.lower() == "true"

@@ -162,7 +162,7 @@ def _dask(ctx, chunks, address, on_motion=None):
         raise ConfigError("--scheduler needs dask.distributed: pip install 'longreach[cluster]'") from None
     try:
         client = Client(address, timeout=10)
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: not an address (no port, unknown scheme)
         raise ConfigError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     tag = f"{os.getpid()}-{time.time_ns()}"
     topic = f"longreach-progress-{tag}"
@@ -199,7 +199,7 @@ def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
     try:
         with Client(scheduler, timeout=10) as client:
             return max(1, sum(client.nthreads().values()))
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: 'nowhere', 'http://…' are no addresses
         raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
 
 
