@@ -74,7 +74,13 @@ def parse_board(text: str) -> tuple[int, int]:
         raise ConfigError(f"--board '{text}': give inner corners as COLSxROWS, e.g. 8x5") from None
     if cols < 2 or rows < 2:
         raise ConfigError(f"--board '{text}': a chessboard needs at least 2x2 inner corners")
+    if cols > MAX_BOARD or rows > MAX_BOARD:  # 100000x100000 asked for 112 GiB of corner points
+        raise ConfigError(f"--board '{text}': more than {MAX_BOARD} inner corners a side; count the inner corners "
+                          "of the printed board (COLSxROWS, e.g. 8x5)")
     return cols, rows
+
+
+MAX_BOARD = 100  # inner corners a side: no chessboard a camera resolves has more
 
 
 def board_points(board: tuple[int, int], square_m: float) -> np.ndarray:

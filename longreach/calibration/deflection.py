@@ -82,7 +82,13 @@ def read_deflection(path: str | os.PathLike) -> DeflectionData:
     path = Path(path)
     df = read_table(path)
     if "pitch_rad" in df and "pitch_deg" not in df:
-        df["pitch_deg"] = np.degrees(pd.to_numeric(df["pitch_rad"], errors="coerce"))
+        rad = pd.to_numeric(df["pitch_rad"], errors="coerce").to_numpy(float)
+        big = np.flatnonzero(np.abs(rad) > np.pi)
+        if big.size:  # 45 under pitch_rad is 2578°: a column of degrees
+            i = int(big[0])
+            raise DataError(f"{path}: column 'pitch_rad', row {i + 2}: {rad[i]:g} rad is more than half a turn; the "
+                            "values look like degrees: name the column pitch_deg")
+        df["pitch_deg"] = np.degrees(rad)
     df["pitch_deg"] = df["pitch_deg"] if "pitch_deg" in df else 0.0
     df["load_n"] = df["load_n"] if "load_n" in df else 0.0
     check_deflection_table(df, path, first_row=2)
@@ -120,6 +126,11 @@ def check_magnitudes(df: pd.DataFrame, path) -> None:
         i = int(big[0])
         raise DataError(f"{path}: column 'length_m', row {i + 2}: {L[i]:g} m is longer than any boom "
                         f"({MAX_BOOM_M:g} m); the values look like mm: convert to metres or name the column length_mm")
+    p = pd.to_numeric(df["pitch_deg"], errors="coerce").to_numpy(float)
+    turn = np.flatnonzero(np.abs(p) > 180.0)
+    if turn.size:  # a pitch is an angle of the boom from horizontal: ±180° holds every one
+        i = int(turn[0])
+        raise DataError(f"{path}: column 'pitch_deg', row {i + 2}: {p[i]:g}° is not a pitch angle (|θ2| ≤ 180°)")
     over = np.flatnonzero(np.abs(d) > L)
     if over.size:
         i = int(over[0])

@@ -60,6 +60,9 @@ def read_converted(path: Path, rate_hz: float) -> tuple[np.ndarray, np.ndarray, 
         r, c = np.argwhere(bad.to_numpy())[0]
         raise DataError(f"{path}: row {r + 1}, column {c + 1}: '{df.iat[r, c]}' is not a number")
     xyz = vals.to_numpy(float)
+    inf = np.flatnonzero(np.isinf(xyz).any(axis=1))
+    if inf.size:  # an occlusion is an empty or NaN cell; an infinite coordinate is a broken file
+        raise DataError(f"{path}: row {int(inf[0]) + 1}: an infinite coordinate (an occluded sample is empty or NaN)")
     t = np.arange(len(xyz)) / rate_hz
     ok = np.isfinite(xyz).all(axis=1)
     return t[ok], xyz[ok], int((~ok).sum())
@@ -210,15 +213,26 @@ def read_motive(path: Path, mapping: Mapping) -> tuple[np.ndarray, np.ndarray, i
     return t[ok] - t[ok][0], xyz, n_bad
 
 
+MAX_POSITION_M = 20.0  # no tip of a long-reach arm is this far from the task frame: larger is mm
+
+
 def read_log(path: Path, mapping: Mapping, fmt: str | None = None) -> tuple[np.ndarray, np.ndarray, int, str]:
     fmt = fmt or detect_format(path)
     if fmt not in FORMATS:
         raise DataError(f"format '{fmt}' must be one of {', '.join(FORMATS)}")
-    if fmt == "converted":
-        t, xyz, n = read_converted(path, mapping.rate_hz)
-    elif fmt == "natnet":
-        t, xyz, n = read_natnet(path, mapping)
-    else:
-        t, xyz, n = read_motive(path, mapping)
+    try:
+        if fmt == "converted":
+            t, xyz, n = read_converted(path, mapping.rate_hz)
+        elif fmt == "natnet":
+            t, xyz, n = read_natnet(path, mapping)
+        else:
+            t, xyz, n = read_motive(path, mapping)
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not UTF-8 text (a byte 0x{exc.object[exc.start]:02x}); "
+                        "a trajectory log is a text CSV") from None
+    far = np.flatnonzero(np.abs(xyz).max(axis=1) > MAX_POSITION_M) if len(xyz) else []
+    if len(far):  # positions in mm under a format that says metres: every error would be 1000x
+        raise DataError(f"{path}: sample {int(far[0]) + 1} lies {np.abs(xyz[far[0]]).max():g} m from the task frame's "
+                        f"origin (more than {MAX_POSITION_M:g} m); the positions look like mm: convert them to metres")
     return t, xyz, n, fmt
 

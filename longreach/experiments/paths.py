@@ -10,6 +10,8 @@ import pandas as pd
 
 from ..errors import DataError
 
+MAX_POSITION_M = 20.0  # no point a long-reach arm's tip reaches is this far: a larger coordinate is in mm
+
 
 def square_path(side_m: float, center_m, plane: str = "xy", n_points: int = 200) -> np.ndarray:
     """An ordered closed square of side ``side_m`` centred on ``center_m``.
@@ -43,6 +45,11 @@ def check_reference(points, source: str = "reference") -> np.ndarray:
         raise DataError(f"{source}: a reference path needs at least 3 points; got {len(pts)}")
     if not np.isfinite(pts).all():
         raise DataError(f"{source}: the reference has NaN/inf values (row {int(np.flatnonzero(~np.isfinite(pts).all(1))[0]) + 1})")
+    far = np.flatnonzero(np.abs(pts).max(axis=1) > MAX_POSITION_M)
+    if far.size:
+        raise DataError(f"{source}: row {int(far[0]) + 1} of the reference lies {np.abs(pts[far[0]]).max():g} m from "
+                        f"the task frame's origin (more than {MAX_POSITION_M:g} m); the values look like mm: "
+                        "convert to metres")
     return pts
 
 
@@ -60,7 +67,10 @@ def load_reference(path) -> np.ndarray:
         if path.suffix.lower() in PARQUET_SUFFIXES:
             df = pd.read_parquet(path)
             cols = [c for c in ("x_m", "y_m", "z_m") if c in df.columns]
-            arr = df[cols].to_numpy(float) if len(cols) == 3 else df.to_numpy(float)
+            if len(cols) != 3:  # any three columns are not a path: a deflection table would 'fit'
+                raise DataError(f"{path}: a reference path needs columns x_m, y_m, z_m; it has "
+                                f"{', '.join(map(str, df.columns))}")
+            arr = df[cols].to_numpy(float)
         else:
             if path.stat().st_size == 0:
                 raise DataError(f"{path}: the reference file is empty (a goal path is N rows of x,y,z in metres)")
@@ -70,12 +80,33 @@ def load_reference(path) -> np.ndarray:
                 warnings.simplefilter("ignore")
                 arr = np.genfromtxt(path, delimiter=",", dtype=float)
             if arr.ndim == 2 and len(arr) and np.isnan(arr[0]).all():
+                _check_header(path)
                 arr = arr[1:]  # a header line
             if arr.ndim == 1:
                 arr = arr.reshape(1, -1)
     except (ValueError, OSError) as exc:
         raise DataError(f"{path}: cannot be read as a reference path: {str(exc).splitlines()[0]}") from None
     return check_reference(arr, str(path))
+
+
+REFERENCE_HEADERS = (("x", "y", "z"), ("x_m", "y_m", "z_m"))
+
+
+def _check_header(path) -> None:
+    """A goal file's header must name the coordinates in metres (x,y,z or x_m,y_m,z_m): a table
+    of three other columns (length_m, load_n, deflection_m …) is not a path."""
+    from ..io.tables import canonical_column
+
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        header = [c.strip() for c in fh.readline().strip().split(",")]
+    try:  # 'x (m)', 'X_m' … are the same names; 'x (mm)' is not metres
+        names = tuple(name if factor == 1.0 else f"{name} (×{factor:g})"
+                      for name, factor in (canonical_column(c, str(path)) for c in header))
+    except DataError:
+        names = tuple(header)
+    if names not in REFERENCE_HEADERS:
+        raise DataError(f"{path}: a reference path is N rows of x,y,z in metres; the header names "
+                        f"{', '.join(header)} (give x,y,z or x_m,y_m,z_m, or no header)")
 
 
 def path_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

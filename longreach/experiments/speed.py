@@ -156,6 +156,19 @@ def check_path_speed(arm, q: np.ndarray, task_frame: np.ndarray, points: np.ndar
                           f"path allows is {limit:.0f} mm/s")
 
 
+MIN_SPEED_MM_S = 1.0  # slower, a 10 cm square takes over 6 min a lap: a speed in m/s written as mm/s
+
+
+def check_slowest(speed_mm_s: float, where: str) -> None:
+    """Refuse a task speed below :data:`MIN_SPEED_MM_S` before anything runs: 0.05 (m/s meant)
+    as mm/s ran a simulated lap of 2 h, and the command seemed to hang."""
+    from ..errors import ConfigError
+
+    if speed_mm_s < MIN_SPEED_MM_S:
+        raise ConfigError(f"{where} {speed_mm_s:g} mm/s is slower than {MIN_SPEED_MM_S:g} mm/s (a lap of hours); "
+                          "a speed in m/s? give mm/s")
+
+
 def check_grid_speeds(spec, robot_file=None, model_file=None) -> None:
     """Refuse a grid whose fastest speed needs a joint beyond its velocity limit at any
     of its configurations (checked before any trial runs, with what the controller believes)."""
@@ -164,6 +177,7 @@ def check_grid_speeds(spec, robot_file=None, model_file=None) -> None:
     from ..robot import Robot
     from .grid import Trial, controller_model, plans_for
 
+    check_slowest(min(spec.axes["speed_mm_s"]), f"{spec.source}: [grid] speed_mm_s")
     robot = Robot.load(robot_file)
     arm = FastArm(Arm(robot, controller_model(robot, str(model_file) if model_file else None)))
     fastest = max(spec.axes["speed_mm_s"])

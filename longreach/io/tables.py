@@ -108,6 +108,7 @@ def read_table(path: str | os.PathLike, header: bool = True) -> pd.DataFrame:
         raise DataError(f"{path}: the file has a header but no rows")
     if not header:
         return df
+    _refuse_repeated_headers(df, path)
     renamed = {}
     for col in df.columns:
         name, factor = canonical_column(col, str(path))
@@ -117,6 +118,21 @@ def read_table(path: str | os.PathLike, header: bool = True) -> pd.DataFrame:
         if factor != 1.0:
             df[col] = _numeric(df[col], path, col) * factor
     return df.rename(columns=renamed)
+
+
+def _refuse_repeated_headers(df: pd.DataFrame, path: Path) -> None:
+    """pandas reads a CSV header ``length_m,length_m`` as ``length_m, length_m.1``: the
+    second column would be dropped unseen; which one is the data is the user's to say."""
+    mangled = [c for c in df.columns if isinstance(c, str) and (m := re.fullmatch(r"(.+)\.\d+", c))
+               and m.group(1) in df.columns]
+    if not mangled or path.suffix.lower() in PARQUET_SUFFIXES:
+        return
+    raw = [str(c).strip() for c in pd.read_csv(path, header=None, nrows=1, dtype=str).iloc[0]]
+    seen = set()
+    for name in raw:
+        if name in seen:
+            raise DataError(f"{path}: column '{name}' appears twice in the header; keep one")
+        seen.add(name)
 
 
 def _numeric(series: pd.Series, path, col) -> pd.Series:
