@@ -38,12 +38,11 @@ from .joint import BoomPI, JointVelocityControl
 from ..kinematics.rotation import matrix_from_quat, quat_from_matrix, slerp
 from .pose import KinematicFusion, PoseFilter, fuse_tags
 from .reference import BatchPath
-from .task import ControlGains, resolved_rates
-from .twist import base_twist
+from .task import ControlGains
+from .tick import DONE, FAILED, HOLD, NON_FINITE, RESET, RUN, control_batch, table_args
 
 log = logging.getLogger(__name__)
 
-RESET, HOLD, RUN, DONE, FAILED = range(5)
 GROUND_TRUTHS = ("mocap", "camera")
 
 
@@ -179,7 +178,9 @@ class _TrialLoop:
         self.q_bt = quat_from_matrix(T_task[:, :3, :3])  # task-frame orientation in the base frame (estimated)
         self.bt_seen = np.zeros(B, bool)
         self.R_bt = matrix_from_quat(self.q_bt)
-        self._no_extra = np.zeros((B, 3))
+        self._no_extra, self._no_over, self._zeros = np.zeros((B, 3)), np.zeros(B, bool), np.zeros(B)
+        self._kernel_arm = table_args(arm)  # the controller's model as the compiled tick takes it
+        self._v_lo, self._v_hi = -0.5 * robot.velocity, 0.5 * robot.velocity  # the approach's speed limit
         self.phase = np.full(B, RESET)
         self.t_run0 = np.full(B, np.inf)
         self.reason = [""] * B
@@ -285,59 +286,36 @@ class _TrialLoop:
         phase[stuck] = FAILED
 
     def control(self, se, q, q_kin, tau) -> np.ndarray:
-        """The joint velocity command (B, n): the approach in joint space, then the visual servo."""
-        phase, robot = self.phase, self.robot
-        v_cmd = np.zeros((self.B, self.n))
-        reset = phase == RESET
-        if reset.any():
-            v_cmd[reset] = np.clip(2.0 * (self.q_start - q), -0.5 * robot.velocity, 0.5 * robot.velocity)[reset]
-        servo = ((phase == HOLD) | (phase == RUN)) & self.filt.valid
-        p_ref, v_ref = self.path.at(np.where(phase == RUN, tau, 0.0))
-        v_ref = np.where((phase == RUN)[:, None], v_ref, 0.0)  # hold still on the start point
-        if servo.any():
-            v_cmd = self._servo(se, q, q_kin, servo, p_ref, v_ref, v_cmd)
-        bad = ~np.all(np.isfinite(v_cmd), axis=1)
-        for b in np.flatnonzero(bad):
-            self.reason[b] = "non-finite joint velocity command"
-            phase[b] = FAILED
-        v_cmd[(phase == DONE) | (phase == FAILED)] = 0.0
-        return v_cmd
-
-    def _servo(self, se, q, q_kin, servo, p_ref, v_ref, v_cmd) -> np.ndarray:
-        """Eq. 13 on the camera's (or the fused) tip pose, resolved into joint rates."""
-        phase, gains, fusion, arm, boom = self.phase, self.gains, self.fusion, self.arm, self.boom
-        T_ee = self.filt.matrix()
-        J_now = None
+        """The joint velocity command (B, n): the approach in joint space, then the visual servo
+        (eq. 13 on the camera's or the fused tip pose, resolved into joint rates): one compiled
+        kernel (``tick.control_batch``) for the whole batch."""
+        phase, gains, fusion, arm, B = self.phase, self.gains, self.fusion, self.arm, self.B
+        run = phase == RUN
+        p_ref, v_ref = self.path.at(np.where(run, tau, 0.0))
+        v_ref = np.where(run[:, None], v_ref, 0.0)  # hold still on the start point
+        p_over, over, extra = self._no_extra, self._no_over, self._no_extra
         if fusion is not None:
-            T_now, J_now = arm.fk_and_jacobian(np.ascontiguousarray(q_kin))
-            p_hat = fusion.estimate((self.R_bt.swapaxes(-1, -2) @ T_now[:, :3, 3, None])[..., 0])
-            T_ee = T_ee.copy()
-            T_ee[:, :3, 3] = np.where(fusion.valid[:, None], p_hat, T_ee[:, :3, 3])
-        err = np.linalg.norm(p_ref - T_ee[:, :3, 3], axis=1)
-        run = (phase == RUN) & servo
-        self.max_err = np.where(run, np.maximum(self.max_err, err), self.max_err)
-        self.sum_err2 += np.where(run, err**2, 0.0)
-        self.n_err += run
-        div = servo & (err > self.timing.max_error_m)
-        for b in np.flatnonzero(div):
-            self.reason[b] = f"tracking error {err[b] * 1e3:.0f} mm exceeded {self.timing.max_error_m * 1e3:.0f} mm"
-        phase[div] = FAILED
-        servo &= ~div
-        extra = self._no_extra
-        if fusion is not None and gains.vibration_damping > 0:
-            # ride with the boom's first mode instead of fighting it: moving the base toward
-            # the tip's dynamic deflection feeds the mode energy out (paper eq. 13 alone, on
-            # the camera, pushes against it a camera latency late and undamps it)
-            extra = np.ascontiguousarray(gains.vibration_damping * fusion.dynamic, dtype=float)
-        tw = np.empty((self.B, 6))  # eq. 13 (task.task_twist) + extra, in the base frame: one kernel
-        base_twist(np.ascontiguousarray(T_ee[:, :3, 3]), np.ascontiguousarray(T_ee[:, :3, :3]), p_ref, v_ref,
-                   self.R_te_ref, self.R_bt, extra, gains.feedforward, gains.kp_task, gains.max_task_speed_m_s,
-                   gains.kr_task, tw)
-        qd_ref = resolved_rates(arm, q_kin, tw[:, :3], tw[:, 3:], gains, J=J_now, rows=servo)  # 0 off the servo
-        v = self.joint.step(qd_ref, q, self.dt)
-        v[:, boom] = self.pi.step(qd_ref[:, boom], None if se.boom_wheel_m_s is None else
-                                  np.asarray(se.boom_wheel_m_s, float).reshape(self.B), self.dt)
-        v_cmd[servo] = v[servo]
+            T_now, _ = arm.fk_and_jacobian(np.ascontiguousarray(q_kin))
+            p_over = np.ascontiguousarray(fusion.estimate((self.R_bt.swapaxes(-1, -2) @ T_now[:, :3, 3, None])[..., 0]))
+            over = fusion.valid
+            if gains.vibration_damping > 0:
+                # ride with the boom's first mode instead of fighting it: moving the base toward
+                # the tip's dynamic deflection feeds the mode energy out (paper eq. 13 alone, on
+                # the camera, pushes against it a camera latency late and undamps it)
+                extra = np.ascontiguousarray(gains.vibration_damping * fusion.dynamic, dtype=float)
+        wheel_v = None if se.boom_wheel_m_s is None else np.asarray(se.boom_wheel_m_s, float).reshape(B)
+        v_cmd, err, flag = np.empty((B, self.n)), np.empty(B), np.empty(B, np.int64)
+        control_batch(*self._kernel_arm, phase, q, np.ascontiguousarray(q_kin), self.q_start, self._v_lo, self._v_hi,
+                      self.filt.p, self.filt.q, p_over, over, p_ref, v_ref, self.R_te_ref,
+                      np.ascontiguousarray(self.R_bt), extra, gains.feedforward, gains.kp_task,
+                      gains.max_task_speed_m_s, gains.kr_task, gains.damping, gains.threshold,
+                      self.timing.max_error_m, self.max_err, self.sum_err2, self.n_err, self.robot.lower,
+                      self.robot.upper, self.dt, self.joint.k_pos, self.joint.mask, self.joint.target,
+                      self.pi.enabled and wheel_v is not None, self._zeros if wheel_v is None else wheel_v,
+                      self.pi.integral, self.pi.kp, self.pi.ki, self.pi.integral_max_m, err, flag, v_cmd)
+        for b in np.flatnonzero(flag):
+            self.reason[b] = ("non-finite joint velocity command" if flag[b] == NON_FINITE else
+                              f"tracking error {err[b] * 1e3:.0f} mm exceeded {self.timing.max_error_m * 1e3:.0f} mm")
         return v_cmd
 
     def record(self, se, q, wheel) -> None:

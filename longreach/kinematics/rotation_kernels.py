@@ -91,3 +91,23 @@ def fuse_tags_batch(poses, p_out, q_out, n_out):
                 acc = v if k == 0 else acc + v
             q_out[b, i] = acc
         _normalise(q_out[b])
+
+
+@_jit
+def matrix_from_quat_row(q, R):
+    """R (3, 3) ← ``rotation.matrix_from_quat`` of one unit quaternion q (4,) (x, y, z, w), the
+    same expressions element by element; a non-finite component counts as the identity's
+    (as ``PoseFilter.matrix`` does before it converts)."""
+    x = q[0] if math.isfinite(q[0]) else 0.0
+    y = q[1] if math.isfinite(q[1]) else 0.0
+    z = q[2] if math.isfinite(q[2]) else 0.0
+    w = q[3] if math.isfinite(q[3]) else 1.0
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
