@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ..errors import ConfigError
-from ..kinematics.fast import _jit
+from ..kinematics.fast import _inline, _jit
 from ..kinematics.rotation import rot_log
 
 
@@ -55,7 +55,7 @@ class ControlGains:
         return ControlGains(**vals)
 
 
-@_jit
+@_inline
 def _chol_solve(L, b, x, m):
     """Solve L Lᵀ x = b (L lower-triangular, m × m) in place into x."""
     for i in range(m):
@@ -70,7 +70,7 @@ def _chol_solve(L, b, x, m):
         x[i] = acc / L[i, i]
 
 
-@_jit
+@_inline
 def _cholesky(A, L, m):
     for j in range(m):
         acc = A[j, j]
@@ -86,15 +86,34 @@ def _cholesky(A, L, m):
             L[i, j] = 0.0
 
 
+@_inline
+def _inv_frobenius2(L, z, m):
+    """‖L⁻¹‖_F² of a lower-triangular L (m × m): the columns of L⁻¹ by forward substitution."""
+    total = 0.0
+    for k in range(m):
+        for i in range(m):
+            if i < k:
+                z[i] = 0.0
+                continue
+            acc = 1.0 if i == k else 0.0
+            for j in range(k, i):
+                acc -= L[i, j] * z[j]
+            z[i] = acc / L[i, i]
+            total += z[i] * z[i]
+    return total
+
+
 @_jit
 def damped_solve_batch(J, v, damping, threshold, out):
     """out[c] = J[c]ᵀ (J[c] J[c]ᵀ + λ²I)⁻¹ v[c] for every configuration c.
 
     The damping law of ``kinematics.damped_pinv``: λ² = damping²·(1 − (σ_min/threshold)²)
     below the threshold, 0 above; σ_min² = λ_min(JJᵀ) by inverse iteration on the Cholesky
-    factor (no allocation per configuration: this runs for every trial at every tick).
+    factor, run only where a cheap lower bound of λ_min does not already put σ_min above the
+    threshold (no allocation per configuration: this runs for every trial at every tick).
     """
     N, m, n = J.shape
+    thr2 = threshold * threshold
     A = np.empty((m, m))
     L = np.empty((m, m))
     x = np.empty(m)
@@ -108,30 +127,34 @@ def damped_solve_batch(J, v, damping, threshold, out):
                 A[i, j] = acc
                 A[j, i] = acc
         _cholesky(A, L, m)
-        for i in range(m):
-            x[i] = 1.0 + 0.37 * i - 0.11 * i * i  # fixed start: deterministic
-        lam_min = 0.0
-        for it in range(12):
-            nrm = 0.0
+        # λ_min(A) ≥ 1/‖L⁻¹‖_F² (‖A⁻¹‖₂ ≤ ‖L⁻¹‖_F²): 1 % above threshold², far beyond rounding,
+        # there is no damping whatever the inverse iteration would estimate (its estimate
+        # bounds λ_min from above), so it is skipped: the same solve to the bit
+        if _inv_frobenius2(L, y, m) * thr2 * 1.01 >= 1.0:
             for i in range(m):
-                nrm += x[i] * x[i]
-            nrm = math.sqrt(nrm)
-            for i in range(m):
-                x[i] /= nrm
-            _chol_solve(L, x, y, m)
-            dot = 0.0
-            for i in range(m):
-                dot += x[i] * y[i]
-            lam_min = 1.0 / dot if dot > 0 else 0.0
-            for i in range(m):
-                x[i] = y[i]
-        smin = math.sqrt(lam_min) if lam_min > 0 else 0.0
-        ratio = smin / threshold
-        if ratio < 1.0:
-            lam2 = damping * damping * (1.0 - ratio * ratio)
-            for i in range(m):
-                A[i, i] += lam2
-            _cholesky(A, L, m)
+                x[i] = 1.0 + 0.37 * i - 0.11 * i * i  # fixed start: deterministic
+            lam_min = 0.0
+            for it in range(12):
+                nrm = 0.0
+                for i in range(m):
+                    nrm += x[i] * x[i]
+                nrm = math.sqrt(nrm)
+                for i in range(m):
+                    x[i] /= nrm
+                _chol_solve(L, x, y, m)
+                dot = 0.0
+                for i in range(m):
+                    dot += x[i] * y[i]
+                lam_min = 1.0 / dot if dot > 0 else 0.0
+                for i in range(m):
+                    x[i] = y[i]
+            smin = math.sqrt(lam_min) if lam_min > 0 else 0.0
+            ratio = smin / threshold
+            if ratio < 1.0:
+                lam2 = damping * damping * (1.0 - ratio * ratio)
+                for i in range(m):
+                    A[i, i] += lam2
+                _cholesky(A, L, m)
         _chol_solve(L, v[c], y, m)
         for k in range(n):
             acc = 0.0

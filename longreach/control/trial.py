@@ -400,7 +400,9 @@ def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames,
              truth) -> list[TrialResult]:
     jcols = _joint_columns(robot)
     boom = robot.boom_joint
-    B = len(plans)
+    n = len(jcols)
+    cols = ["t_s", "x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m", *jcols,
+            f"{robot.joint_names[boom]}_ref_m", "boom_wheel_m"]
     if rec:
         ts = np.concatenate([r[0] for r in rec], axis=1)
         xm = np.concatenate([r[1] for r in rec], axis=1)
@@ -413,18 +415,18 @@ def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames,
     out = []
     for b, plan in enumerate(plans):
         if rec:
-            m = keep[b]
-            data = {"t_s": ts[b, m], "x_m": xm[b, m, 0], "y_m": xm[b, m, 1], "z_m": xm[b, m, 2],
-                    "x_ref_m": pr[b, m, 0], "y_ref_m": pr[b, m, 1], "z_ref_m": pr[b, m, 2]}
-            for j, c in enumerate(jcols):
-                data[c] = qs[b, m, j]
-            data[f"{robot.joint_names[boom]}_ref_m"] = dref[b, m]
-            data["boom_wheel_m"] = wheel[b, m]
-            data["source"] = truth  # per sample: evaluation checks each row against the trial's truth
-            df = pd.DataFrame(data)
+            m = np.flatnonzero(keep[b])
+            # the float columns as one (rows, columns) block: one pandas block, no copy per column
+            blk = np.empty((len(cols), len(m)))
+            blk[0] = ts[b, m]
+            blk[1:4] = xm[b, m].T
+            blk[4:7] = pr[b, m].T
+            blk[7:7 + n] = qs[b, m].T
+            blk[7 + n] = dref[b, m]
+            blk[8 + n] = wheel[b, m]
+            df = pd.DataFrame(blk.T, columns=cols, copy=False)
+            df["source"] = truth  # per sample: evaluation checks each row against the trial's truth
         else:  # no sample (the trial failed before its lap): the same columns, no rows
-            cols = ["t_s", "x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m", *jcols,
-                    f"{robot.joint_names[boom]}_ref_m", "boom_wheel_m"]
             df = pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
             df["source"] = pd.Series(dtype=object)
         ok = phase[b] == DONE

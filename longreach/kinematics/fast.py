@@ -19,7 +19,13 @@ def _jit(fn):
     return njit(cache=True, fastmath=False, nogil=True)(fn) if njit else fn
 
 
-@_jit
+def _inline(fn):
+    """A small kernel compiled into each caller (no call and no array reference counting
+    per configuration: the per-configuration helpers of the batch kernels)."""
+    return njit(inline="always", cache=True, fastmath=False, nogil=True)(fn) if njit else fn
+
+
+@_inline
 def _mul44(A, B, out):
     for i in range(4):
         for j in range(4):
@@ -29,7 +35,7 @@ def _mul44(A, B, out):
             out[i, j] = s
 
 
-@_jit
+@_inline
 def _link(a, alpha, d, theta, out):
     ct, st = np.cos(theta), np.sin(theta)
     ca, sa = np.cos(alpha), np.sin(alpha)
@@ -118,7 +124,7 @@ def fk_jac_batch(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, ddq, dpq, T
                 J_out[c, 5, j] += wz
 
 
-@_jit
+@_inline
 def _fk_chain(a, alpha, d0, th0, offs, pris, boom, qc, delta_c, phi_c, T, tmp, L, D):
     """T (4, 4) ← the deflected chain's pose at one configuration ``qc`` (n,)."""
     n = qc.shape[0]

@@ -109,6 +109,10 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
     """
     B, n = qm.shape
     nw = w2_tab.shape[0]
+    lag = np.empty(n)  # each servo's first-order lag per step, and the boom's (constants of the tick)
+    for j in range(n):
+        lag[j] = 1.0 - math.exp(-h / tau[j]) if tau[j] > 0.0 else 1.0
+    lag_b = 1.0 - math.exp(-h / tau_b)
     for b in range(B):
         s_p = math.sin(qm[b, pitch_j])
         # gravity holds a horizontal boom on one flank of the gear: the play left open
@@ -117,11 +121,7 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
             acc_p = 0.0
             ds = 0.0
             for j in range(n):
-                if tau[j] > 0.0:
-                    a = 1.0 - math.exp(-h / tau[j])
-                else:
-                    a = 1.0
-                v_new = vm[b, j] + a * (vcmd[b, j] - vm[b, j])
+                v_new = vm[b, j] + lag[j] * (vcmd[b, j] - vm[b, j])
                 if j == pitch_j:
                     acc_p = (v_new - vm[b, j]) / h
                 step = 0.5 * (vm[b, j] + v_new) * h
@@ -136,7 +136,7 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
             dsig = _slack_step(ds, sig[b], r[b], beta, bexp, slack)
             sig[b] += dsig
             u[b] += ds - dsig
-            r[b] += (1.0 - math.exp(-h / tau_b)) * (u[b] - r[b])
+            r[b] += lag_b * (u[b] - r[b])
             # first bending mode about the quasi-static deflection
             L = r[b] - loff
             if L < 1e-3:
