@@ -332,7 +332,8 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
     counts.report()  # the totals are known before the first trial ends
     sink = trials_io.compaction_sink(out) if fresh else None  # the compacted samples file, along the way
     try:
-        stopped = _write_as_they_finish(gen, out, counts, ctx.on_fault, prov, sink)
+        whole = len(todo) if sink is not None and len(todo) == len(all_trials) else None
+        stopped = _write_as_they_finish(gen, out, counts, ctx.on_fault, prov, sink, whole)
     except BaseException as exc:
         if sink is not None:
             sink.discard()
@@ -353,21 +354,26 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
                          wall, stopped, ignored)
 
 
-def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov: dict, sink=None) -> dict | None:
+def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov: dict, sink=None,
+                          whole: int | None = None) -> dict | None:
     """Write each finished batch (one writer thread, in the order they finish; each trial's write
-    atomic); ``on_fault="stop"``: end at the first failed trial ({trial_id, reason})."""
+    atomic); ``on_fault="stop"``: end at the first failed trial ({trial_id, reason}). ``whole``:
+    the number of trials that make the run whole (a fresh run with its ``sink``): the batch
+    that completes it goes straight into the compacted samples file."""
     import concurrent.futures as cf
 
-    def write(results):
-        trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov, sink=sink)
+    def write(results, last):
+        trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov, sink=sink,
+                               last=last)
         counts.written([row for row, _ in results])
 
     writer = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="run-grid-writer")
-    pending, stopped = [], None
+    pending, stopped, queued = [], None, 0
     try:
         for _, results in gen:
             if results:
-                pending.append(writer.submit(write, results))
+                queued += len(results)
+                pending.append(writer.submit(write, results, whole is not None and queued == whole))
             while pending and pending[0].done():  # surface write errors early
                 pending.pop(0).result()
             bad = [row for row, _ in results if row["status"] == "failed"]

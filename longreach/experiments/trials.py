@@ -139,10 +139,47 @@ def _check_samples(samples: pd.DataFrame | None, trial_id: str) -> pd.DataFrame:
 
 def _samples_table(samples: pd.DataFrame, row: dict, prov: dict | None) -> pa.Table:
     table = pa.Table.from_pandas(samples, preserve_index=False, nthreads=1)  # no thread pool per trial
+    return _with_metadata(table, row, prov)
+
+
+def _with_metadata(table: pa.Table, row: dict, prov: dict | None) -> pa.Table:
     meta = dict(table.schema.metadata or {})
     meta[b"longreach"] = json.dumps({"provenance": prov or {}, "units": UNITS}).encode()
     meta[b"longreach_trial"] = json.dumps(_jsonable_row(row)).encode()
     return table.replace_schema_metadata(meta)
+
+
+def _samples_tables(samples_list: list, rows: list[dict], prov: dict | None) -> list[pa.Table]:
+    """Each trial's samples table (``_samples_table(_check_samples(…))``), the trials whose
+    samples have the first one's columns and dtypes converted together: one pandas → arrow
+    conversion for a batch (a slice of it per trial, the same schema and numbers), not one
+    per trial (a lockstep chunk brings hundreds)."""
+    tables: list = [None] * len(rows)
+    same, first = [], None
+    for i, (samples, row) in enumerate(zip(samples_list, rows)):
+        if samples is not None and len(samples) and "trial_id" not in samples.columns:
+            kind = tuple(zip(samples.columns, samples.dtypes))
+            first = kind if first is None else first
+            if kind == first and all(c in samples.columns for c in SAMPLE_COLUMNS[1:]):
+                same.append(i)
+                continue
+        tables[i] = _samples_table(_check_samples(samples, row["trial_id"]), row, prov)
+    if len(same) == 1:
+        i = same[0]
+        tables[i] = _samples_table(_check_samples(samples_list[i], rows[i]["trial_id"]), rows[i], prov)
+    elif same:
+        counts = [len(samples_list[i]) for i in same]
+        big = pd.concat([samples_list[i] for i in same], ignore_index=True)
+        probe = pd.DataFrame({"x": [0.0]})
+        probe["trial_id"] = rows[same[0]]["trial_id"]  # the dtype _check_samples gives the column
+        ids = np.repeat(np.array([rows[i]["trial_id"] for i in same], dtype=object), counts)
+        big.insert(0, "trial_id", pd.array(ids, dtype=probe["trial_id"].dtype))
+        whole = pa.Table.from_pandas(big, preserve_index=False, nthreads=1)
+        offset = 0
+        for i, n in zip(same, counts):
+            tables[i] = _with_metadata(whole.slice(offset, n), rows[i], prov)
+            offset += n
+    return tables
 
 
 def _jsonable_row(row: dict) -> dict:
@@ -172,7 +209,8 @@ def write_trial(run_dir: str | os.PathLike, trial_row: dict, samples_df: pd.Data
 
 
 def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_list: list,
-                 provenance: dict | None = None, sink: samples_files.Sink | None = None) -> list[dict]:
+                 provenance: dict | None = None, sink: samples_files.Sink | None = None,
+                 last: bool = False) -> list[dict]:
     """Write many trials at once: every samples file, then the index rewritten once.
 
     Each trial is as atomic and crash-safe as with :func:`write_trial`: its samples
@@ -183,28 +221,26 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     skips them and loses nothing). Every row and samples table is checked before
     anything is written: bad input writes nothing. Returns the normalised rows.
     ``sink`` (:func:`compaction_sink`) also gets the batch, for the run's compacted file.
+    ``last=True`` (with a ``sink``): this batch completes the run, so the sink's compacted
+    file is put in place with it instead of one file per trial of the batch (then the
+    index): still each trial on disk whole or not at all — the file is renamed into place
+    whole, and an index lost after it is rebuilt from its metadata (``repair_index``).
     """
     run_dir = Path(run_dir)
     trial_rows = list(trial_rows)
     samples_list = list(samples_list)
     if len(trial_rows) != len(samples_list):
         raise DataError(f"write_trials: {len(trial_rows)} trial rows but {len(samples_list)} samples tables")
-    rows, tables = [], []
-    for trial_row, samples_df in zip(trial_rows, samples_list):
-        row = normalise_trial_row(trial_row)
-        samples = _check_samples(samples_df, row["trial_id"])
-        row["n_samples"] = int(len(samples))
-        rows.append(row)
-        tables.append(_samples_table(samples, row, provenance))
+    rows = [normalise_trial_row(trial_row) for trial_row in trial_rows]
+    for row, samples in zip(rows, samples_list):
+        row["n_samples"] = 0 if samples is None else int(len(samples))  # in each file's own row too
+    tables = _samples_tables(samples_list, rows, provenance)
     ids = [r["trial_id"] for r in rows]
     if len(set(ids)) != len(ids):
         dup = next(t for t in ids if ids.count(t) > 1)
         raise DataError(f"write_trials: trial '{dup}' appears twice in one batch")
     if not rows:
         return []
-    for row, table in zip(rows, tables):
-        with atomic_path(run_dir / SAMPLES_DIR / f"{row['trial_id']}.parquet") as tmp:
-            pq.write_table(table, tmp)
     trials = _read_index(run_dir)
     new = pd.DataFrame(rows)
     if trials is not None and len(trials):
@@ -212,8 +248,16 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
         trials = pd.concat([trials, new], ignore_index=True)
     else:
         trials = new
+    in_sink = False
+    if sink is not None and last:  # the run's last batch: straight into the compacted file
+        sink.add([_jsonable_row(r) for r in rows], tables)
+        in_sink = sink.finish(list(trials["trial_id"].astype(str))) > 0
+    if not in_sink:
+        for row, table in zip(rows, tables):
+            with atomic_path(run_dir / SAMPLES_DIR / f"{row['trial_id']}.parquet") as tmp:
+                pq.write_table(table, tmp)
     write_parquet(trials, run_dir / TRIALS_FILE, provenance=provenance, units=UNITS)
-    if sink is not None:
+    if sink is not None and not last:
         sink.add([_jsonable_row(r) for r in rows], tables)
     return rows
 

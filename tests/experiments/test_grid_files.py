@@ -356,3 +356,31 @@ def test_resume_names_a_samples_file_that_is_not_parquet(tmp_path, trial_id):
     (out / trials_io.SAMPLES_DIR / f"{trial_id}.parquet").write_bytes(b"PAR1 cut short")  # not the atomic writer's
     with pytest.raises(DataError, match=rf"{trial_id}.parquet: cannot be read as parquet"):
         run_grid(tiny_spec(), out, seed=1, resume=True)
+
+
+def test_a_batch_of_trials_writes_the_files_each_trial_would_write_alone(tmp_path):
+    # a lockstep chunk's trials are converted to arrow together: every samples file is the same,
+    # byte for byte, as writing the trials one at a time (odd ones out take their own path)
+    rng = np.random.default_rng(0)
+
+    def samples(n, extra=None):
+        df = pd.DataFrame({c: rng.normal(size=n) for c in ("t_s", "x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m")})
+        df["source"] = "mocap"
+        return df if extra is None else df.assign(**extra)
+
+    rows = [{"trial_id": f"t{i}", "pitch_deg": 0.0, "length_m": 0.6, "speed_mm_s": 50.0, "repetition": i,
+             "seed": i, "backend": "sim", "status": "ok", "reason": "", "reference_id": "square"} for i in range(7)]
+    frames = [samples(40), samples(3), samples(0), samples(25, {"note_m": 1.0}),  # a column more: its own path
+              samples(11).assign(trial_id="t4"), None, samples(17)]
+    rows[5]["status"], rows[5]["reason"] = "failed", "did not reach the start configuration"
+    trials_io.write_trials(tmp_path / "batch", rows, frames, provenance={"seed": 1})
+    for row, df in zip(rows, frames):
+        trials_io.write_trials(tmp_path / "alone", [row], [df], provenance={"seed": 1})
+    for row in rows:
+        name = f"{trials_io.SAMPLES_DIR}/{row['trial_id']}.parquet"
+        assert (tmp_path / "batch" / name).read_bytes() == (tmp_path / "alone" / name).read_bytes(), name
+    t, s = trials_io.read_run(tmp_path / "batch")
+    assert sorted(t["n_samples"]) == [0, 0, 3, 11, 17, 25, 40] and len(s) == 96
+    with pytest.raises(DataError, match="t4: samples carry a different trial_id"):
+        trials_io.write_trials(tmp_path / "bad", rows[:5], frames[:4] + [samples(2).assign(trial_id="t9")])
+    assert not (tmp_path / "bad").exists()
