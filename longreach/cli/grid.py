@@ -148,11 +148,18 @@ def _run_with_bar(gs, out, json_out: bool, **kwargs):
     # the bar follows robot motion (smooth between finished trials, a fair ETA), the text the trials
     cols = [TextColumn("[bold]run-grid"), BarColumn(), TextColumn("{task.fields[trials]} trials"),
             TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
-    with Progress(*cols, console=console, transient=False) as bar:
+    # drawn from the callback (at most 10 times a second), not by a refresh thread: local workers
+    # then fork from a process of one thread (gridexec.start_method), already imported
+    with Progress(*cols, console=console, transient=False, auto_refresh=False) as bar:
         task = bar.add_task("trials", total=None, trials="0/?")
+        drawn = [0.0]
 
         def progress(done, total, motion, motion_total):
             bar.update(task, completed=motion, total=motion_total or None, trials=f"{done}/{total}")
+            now = time.monotonic()
+            if now - drawn[0] >= 0.1 or done == total:
+                drawn[0] = now
+                bar.refresh()
 
         return run_grid(gs, out, progress=progress, **kwargs)
 

@@ -88,20 +88,37 @@ def _listening(get, on_motion):
             thread.join(timeout=2.0)
 
 
+def start_method() -> str:
+    """How the local workers start: ``fork`` on Linux while this process runs one thread (a
+    worker then begins with numpy, pandas and longreach already imported: no 0.7–2.4 s of
+    imports each), else ``spawn`` (a fresh interpreter; forking a process with threads can
+    copy a lock another thread held). The numbers are the same either way (tested)."""
+    import multiprocessing as mp
+    import sys
+
+    forced = os.environ.get("LONGREACH_START_METHOD", "")
+    if forced in ("fork", "spawn"):
+        return forced
+    if sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods() and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
 def _processes(ctx, chunks, workers, on_motion=None):
     import concurrent.futures as cf
     import multiprocessing as mp
 
-    spawn = mp.get_context("spawn")
+    start = mp.get_context(start_method())
     manager = events = None
     with _ctrl_c_deferred() as interrupted:
         if on_motion is not None:  # the workers' progress events (the manager, too, leaves Ctrl-C to us)
-            manager = spawn.Manager()
+            manager = start.Manager()
             events = manager.Queue()
-        # the workers are spawned here with SIGINT blocked: they start with it blocked (the mask
-        # survives exec) until _quiet_worker ignores it, so a Ctrl-C while they import cannot
-        # kill them with a traceback, nor interrupt a spawn before the child got its data
-        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=spawn, initializer=_quiet_worker)
+        # the workers start here with SIGINT blocked: they start with it blocked (the mask
+        # survives fork and exec) until _quiet_worker ignores it, so a Ctrl-C while they start
+        # cannot kill them with a traceback, nor interrupt a start before the child got its
+        # data; a forked pool starts all its workers at the first submit, before its own thread
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=start, initializer=_quiet_worker)
         futs = {pool.submit(run_chunk, ctx, ch, events): i for i, ch in enumerate(chunks)}
     seen = set()
     try:

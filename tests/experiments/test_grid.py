@@ -118,9 +118,17 @@ def test_serial_processes_and_dask_give_identical_datasets(tmp_path):
     spec = GridSpec.load(tiny(tmp_path))
     serial = run_grid(spec, tmp_path / "serial", seed=3)
     assert serial.n_run == 8 and serial.n_ok == 8
-    procs = run_grid(spec, tmp_path / "procs", seed=3, workers=2)
-    assert procs.n_ok == 8
-    assert_same(tmp_path / "serial", tmp_path / "procs")
+    from longreach.experiments import gridexec
+
+    for method in ("fork", "spawn"):  # workers that start imported, or fresh interpreters
+        os.environ["LONGREACH_START_METHOD"] = method
+        try:
+            assert gridexec.start_method() == method
+            procs = run_grid(spec, tmp_path / method, seed=3, workers=2)
+        finally:
+            del os.environ["LONGREACH_START_METHOD"]
+        assert procs.n_ok == 8
+        assert_same(tmp_path / "serial", tmp_path / method)
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
