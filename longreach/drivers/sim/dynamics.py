@@ -114,6 +114,16 @@ _builtin("blossoming_length", "The share of the spool's motion that goes into sl
          "length: β·(L/0.9 m)^n (0.9 m: the blossoming logs' boom; the guide's friction the spool pushes against "
          "grows with the boom's root load).",
          {"exponent": ("1", 0.0, -2.0, 3.0, -1.0, 2.0, "blossom_length_exp")}, off={"exponent": 0.0})
+_builtin("slack_play", "How sharply the slack is taken up after a reversal: a share 2β·q^n of the spool's motion goes "
+         "into slack, q the slack left to take up (n = 1 the Duhem law; n < 1 a play: the loose coil is wound in or "
+         "out almost freely until it is nearly tight).",
+         {"exponent": ("1", 1.0, 0.1, 3.0, 0.3, 1.5, "blossom_shape")}, off={"exponent": 1.0})
+_builtin("spool_slip", "The spool's feed beyond the slack: boom travel per spool travel (the coil's effective radius "
+         "over the nominal one the command assumes), less a share of every extension that slips for good (the tape "
+         "pushed out slides on the coil; pulled in, under tension, it does not): the boom creeps back cycle by cycle.",
+         {"gain": ("1", 1.0, 0.5, 1.5, 0.85, 1.15, "blossom_gain"),
+          "extension_slip": ("1", 0.0, 0.0, 0.5, 0.0, 0.15, "blossom_slip")},
+         off={"gain": 1.0, "extension_slip": 0.0})
 _builtin("camera_latency", "Time from the camera's exposure to the pose reaching the controller.",
          {"latency_s": ("s", 0.07, 0.0, 0.25, 0.02, 0.2, "camera_latency_s")}, off={"latency_s": 0.0})
 _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (the motor drives' current "

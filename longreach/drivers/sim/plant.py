@@ -11,8 +11,10 @@ Physics (truth = ``Truth``):
 
 * servos: first-order velocity lag per joint, τ = ``servo_tau_s``;
 * blossoming: spool increments ds go partly into slack σ (Duhem hysteresis,
-  dσ = β·ds·(1 − sign(ds)·σ/σ_h)); the boom follows the rest, u += ds − dσ, through a
-  first-order lag τ_b (hysteresis fitted to the authors' noPID log: β = 0.5, σ_h = 0.11 m);
+  dσ = β·ds·(1 − sign(ds)·σ/σ_h), or sharper, 2β·q^n ds with q the slack left to take
+  up); the boom follows the rest, u += (ds − dσ)·g, less a share κ of each extension that
+  slips for good (the creep), through a first-order lag τ_b (defaults β = 0.5,
+  σ_h = 0.11 m, n = 1, g = 1, κ = 0: the hand-tuned law; ``fit-blossoming`` fits them);
 * quasi-static deflection δ_s, φ_s of the truth's static model at the real boom length
   and pitch; the bending mode z̈ = −2ζω ż − ω_e²(z − δ_s) + Γ·d3·θ̈2 + w(t) about it,
   ω from the truth's vibration model, ζ(L) from the plant table, toward vertical
@@ -43,17 +45,35 @@ BLOCK_S = 10.0  # noise is drawn per trial in blocks of this much plant time
 
 
 @_jit
-def _slack_step(ds, sig, r, beta, bexp, slack):
+def _slack_step(ds, sig, r, beta, bexp, slack, shape):
     """Blossoming: the part of the spool's increment ds that goes into (or out of) slack; its
-    share scales with the deployed length as (L/0.9 m)^bexp (0.9 m: the logs' boom)."""
+    share scales with the deployed length as (L/0.9 m)^bexp (0.9 m: the logs' boom).
+
+    The share is 2β·q^n with q = (1 − sign(ds)·σ/σ_h)/2 the slack still to take up in this
+    direction (1 just after a reversal, 0 when the coil is through): n = 1 is the Duhem law
+    β·(1 − sign(ds)σ/σ_h); n < 1 a sharper play (the loose coil is taken up almost freely
+    until it is nearly tight)."""
     be = beta
     if bexp != 0.0:
         be = beta * ((r if r > 0.05 else 0.05) / 0.9) ** bexp
         if be > 0.95:
             be = 0.95
+    if shape != 1.0:
+        q = 0.5 * (1.0 - sig / slack) if ds > 0.0 else 0.5 * (1.0 + sig / slack)
+        return 2.0 * be * ds * (q if q > 0.0 else 0.0) ** shape
     if ds > 0.0:
         return be * ds * (1.0 - sig / slack)
     return be * ds * (1.0 + sig / slack)
+
+
+@_jit
+def _spool_feed(ds, dsig, gain, slip):
+    """What the spool feeds the boom beyond the slack: (ds − dσ)·g, less the share ``slip`` of an
+    extension (the tape pushed out slides on the coil; pulled in, under tension, it does not)."""
+    m = (ds - dsig) * gain
+    if ds > 0.0:
+        m *= 1.0 - slip
+    return m
 
 
 @_jit
@@ -99,7 +119,7 @@ def _mode_step(z, zd, delta_s, w2e, sig_d, f, h):
 @_jit
 def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                w2_L0, w2_dL, w2_tab, zeta_L, zeta_v, particip, destab_k, destab_z, g,
-               play, preload, comp, zeta_s, rho, mass, zexp, bexp,
+               play, preload, comp, zeta_s, rho, mass, zexp, bexp, bshape, bgain, bslip,
                vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, sample_slot, out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
@@ -133,9 +153,12 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                     po[b] = gap if o > gap else (-gap if o < -gap else o)
                 qm[b, j] += step
                 vm[b, j] = v_new
-            dsig = _slack_step(ds, sig[b], r[b], beta, bexp, slack)
+            dsig = _slack_step(ds, sig[b], r[b], beta, bexp, slack, bshape)
             sig[b] += dsig
-            u[b] += ds - dsig
+            if bgain != 1.0 or bslip != 0.0:
+                u[b] += _spool_feed(ds, dsig, bgain, bslip)
+            else:
+                u[b] += ds - dsig
             r[b] += (1.0 - math.exp(-h / tau_b)) * (u[b] - r[b])
             # first bending mode about the quasi-static deflection
             L = r[b] - loff
@@ -347,7 +370,7 @@ class Plant:
                    self._zeta[0], self._zeta[1], p.participation, p.destab_stiffness, p.destab_damping,
                    self.truth.static.g, p.pitch_play_rad, p.play_preload, p.shoulder_compliance_rad_Nm,
                    p.shoulder_zeta, self.truth.static.rho, self.truth.static.end_mass, p.zeta_length_exp,
-                   p.blossom_length_exp,
+                   p.blossom_length_exp, p.blossom_shape, p.blossom_gain, p.blossom_slip,
                    self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
                    self.r, self.z, self.zd, self.po, self.eps, self.epsd, slots, out)
         self.step_count += self.nsub

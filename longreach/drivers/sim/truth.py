@@ -43,6 +43,9 @@ class PlantParams:
     blossom_tau_s: float = 0.1
     blossom_slack0: float = 1.0
     blossom_length_exp: float = 0.0
+    blossom_shape: float = 1.0   # slack take-up exponent n (1: Duhem; < 1: a sharper play)
+    blossom_gain: float = 1.0    # boom travel per spool travel beyond the slack (effective/nominal radius)
+    blossom_slip: float = 0.0    # share of each extension lost for good (the creep)
     wheel_resolution_m: float = 1e-4
     wheel_velocity_tau_s: float = 0.03
     camera_rate_hz: float = 30.0
@@ -103,6 +106,8 @@ class PlantParams:
             raise ConfigError(f"{where}: blossom_beta must be in [0, 1) (the spool's share lost to slack)")
         if not self.blossom_slack_m > 0:
             raise ConfigError(f"{where}: blossom_slack_m must be > 0 (use blossom_beta = 0 for no blossoming)")
+        if not (self.blossom_shape > 0 and self.blossom_gain > 0 and 0 <= self.blossom_slip < 1):
+            raise ConfigError(f"{where}: blossom_shape and blossom_gain must be > 0, blossom_slip in [0, 1)")
         if len(self.servo_tau_s) < 1 or min(self.servo_tau_s) < 0:
             raise ConfigError(f"{where}: servo_tau_s must be a list of lags >= 0, one per joint")
         if min(self.shoulder_compliance_rad_Nm, self.pitch_play_rad, self.shoulder_zeta) < 0 or \
@@ -137,7 +142,8 @@ class Truth:
         vib = BoomModel(kind="vibration", params={"cantilever": {"EI": 1e12}}, rho=self.vibration.rho,
                         end_mass=self.vibration.end_mass, g=self.vibration.g)
         return replace(self, static=static, vibration=vib,
-                       plant=self.plant.updated(blossom_beta=0.0, blossom_tau_s=1e-4, disturbance_m_s2=0.0,
+                       plant=self.plant.updated(blossom_beta=0.0, blossom_tau_s=1e-4, blossom_gain=1.0,
+                                                   blossom_slip=0.0, disturbance_m_s2=0.0,
                                                    destab_stiffness=0.0))
 
     def with_design(self, g_m_s2: float | None = None, end_mass_kg: float | None = None,
