@@ -11,17 +11,28 @@ way on the authors' logs and on a simulated ``boom-test`` log (``blossoming_metr
   the peak-to-peak of the real boom over the peak-to-peak of the command; the median over
   cycles (a full cycle contains the whole range of a delayed copy, so the lag does not
   bias it);
-* **lag**: the delay k (0 … 3 s) that maximises the correlation of the command over the
-  cycle window (t0, t1) with the real boom over (t0 + k, t1 + k), both resampled to 100 Hz,
-  each with its mean and linear trend removed, refined by a parabola through the peak.
+* **lag**: the delay k (0 … 3 s) that maximises the correlation coefficient of the command
+  over the cycle window (t0, t1) with the real boom over (t0 + k, t1 + k), both resampled to
+  100 Hz, each with its mean and linear trend removed, refined by a parabola through the peak.
 
-The plant's law (``drivers/sim/plant.py``, the same here in ``simulate_boom``): the spool
-increments ds go partly into slack σ, dσ = β·ds·(1 − sign(ds)·σ/σ_h); the boom follows
-the rest, u += ds − dσ, through a first-order lag τ_b, r += (1 − e^(−h/τ_b))·(u − r).
+The plant's law (``drivers/sim/plant.py``, the same here in ``simulate_boom``), the physics
+of a tape boom rolled on a spool between the motor and the exit rollers:
+
+* **slack** σ (m, |σ| ≤ σ_h): the loose coil between spool and rollers. Of each spool
+  increment ds the share 2β·q^n goes into slack, q = (1 − sign(ds)·σ/σ_h)/2 the slack
+  still to take up in that direction (1 just after a reversal, 0 when the coil is
+  tight): dσ = 2β·q^n·ds. n = 1 is the Duhem law dσ = β·ds·(1 − sign(ds)σ/σ_h) the plant
+  had; n < 1 a sharper play. With β ≤ 1/2 the boom never moves against the spool.
+* **feed**: the boom gets the rest times the spool's gain g (the coil's effective radius
+  over the nominal one the command assumes), less a share κ of every extension that
+  slips for good (pushed out, the tape slides on the coil; pulled in, under tension, it
+  does not): du = (ds − dσ)·g·(1 − κ·[ds > 0]). κ is the creep from cycle to cycle.
+* **lag**: the boom follows u through a first-order lag τ_b, r += (1 − e^(−h/τ_b))·(u − r).
+
 ``fit_blossoming`` drives that law with the logged commands (600 Hz, linear in time
-between samples) and fits β, σ_h, τ_b (shared by all logs) and each log's initial slack
-(a nuisance: the state the session left the spool in) to the real boom over the cycle
-windows by least squares.
+between samples) and fits β, σ_h, τ_b, n, g, κ (shared by all logs) and each log's
+initial slack (a nuisance: the state the session left the spool in) to the real boom over
+the cycle windows by least squares.
 """
 
 from __future__ import annotations
@@ -40,9 +51,15 @@ REVERSAL_M = 0.03   # a turning point: the command came back this far from its r
 SIM_HZ = 600.0      # the plant's substep rate
 CORR_HZ = 100.0     # the lag's resampling rate
 MAX_LAG_S = 3.0
-PARAMS = ("beta", "slack_m", "lag_s")
-FIELDS = {"beta": "blossom_beta", "slack_m": "blossom_slack_m", "lag_s": "blossom_tau_s"}
-BOUNDS = {"beta": (0.0, 0.95), "slack_m": (0.005, 0.5), "lag_s": (1e-3, 3.0)}
+PARAMS = ("beta", "slack_m", "lag_s", "shape", "gain", "slip")
+FIELDS = {"beta": "blossom_beta", "slack_m": "blossom_slack_m", "lag_s": "blossom_tau_s",
+          "shape": "blossom_shape", "gain": "blossom_gain", "slip": "blossom_slip"}
+UNITS = {"beta": "1", "slack_m": "m", "lag_s": "s", "shape": "1", "gain": "1", "slip": "1"}
+# β ≤ 1/2: the share into slack never exceeds the spool's motion (beyond it the boom would run
+# against the spool at every reversal, which no coil does)
+BOUNDS = {"beta": (0.0, 0.5), "slack_m": (0.005, 0.5), "lag_s": (1e-3, 3.0), "shape": (0.1, 3.0),
+          "gain": (0.5, 1.5), "slip": (0.0, 0.5)}
+START = {"beta": 0.45, "slack_m": 0.11, "lag_s": 0.1, "shape": 1.0, "gain": 1.0, "slip": 0.02}
 
 
 @dataclass
@@ -123,14 +140,19 @@ def _detrend(x):
 
 
 def cross_lag(t, a, b, window, max_lag_s: float = MAX_LAG_S) -> float:
-    """The delay of ``b`` behind ``a`` (s): the shift k that maximises the correlation of ``a``
-    over ``window`` (t0, t1) with ``b`` over (t0 + k, t1 + k), each with its mean and trend removed."""
+    """The delay of ``b`` behind ``a`` (s): the shift k that maximises the correlation coefficient of
+    ``a`` over ``window`` (t0, t1) with ``b`` over (t0 + k, t1 + k), each with its mean and trend removed."""
     tu, au = _uniform(t, a, CORR_HZ)
     _, bu = _uniform(t, b, CORR_HZ)
     i0, i1 = np.searchsorted(tu, window[0]), np.searchsorted(tu, window[1])
     kmax = max(0, min(int(max_lag_s * CORR_HZ), len(tu) - i1))
     aw = _detrend(au[i0:i1])
-    c = np.array([np.dot(aw, _detrend(bu[i0 + k: i1 + k])) for k in range(kmax + 1)])
+    # normalised by the shifted window's own norm: a bare dot product prefers shifts into a
+    # stretch of larger swing (0.13 s on a boom that follows its spool exactly)
+    c = np.empty(kmax + 1)
+    for k in range(kmax + 1):
+        bk = _detrend(bu[i0 + k: i1 + k])
+        c[k] = np.dot(aw, bk) / max(float(np.sqrt(np.dot(bk, bk))), 1e-300)
     k = int(np.argmax(c))
     frac = 0.0
     if 0 < k < kmax:
@@ -159,7 +181,7 @@ def blossoming_metrics(t, cmd, real, where: str = "boom log") -> dict:
 
 
 @_jit
-def _boom_kernel(s, beta, slack, tau, sig0, h, out):
+def _boom_kernel(s, beta, slack, tau, shape, gain, slip, sig0, h, out):
     """The plant's blossoming law on a spool trajectory ``s`` sampled every ``h`` s: the real boom (from s[0])."""
     sig = sig0 * slack
     u = s[0]
@@ -168,29 +190,37 @@ def _boom_kernel(s, beta, slack, tau, sig0, h, out):
     out[0] = r
     for i in range(1, len(s)):
         ds = s[i] - s[i - 1]
-        if ds > 0.0:
-            dsig = beta * ds * (1.0 - sig / slack)
-        else:
-            dsig = beta * ds * (1.0 + sig / slack)
+        q = 0.5 * (1.0 - sig / slack) if ds > 0.0 else 0.5 * (1.0 + sig / slack)
+        dsig = 2.0 * beta * ds * (q if q > 0.0 else 0.0) ** shape
         sig += dsig
-        u += ds - dsig
+        feed = (ds - dsig) * gain
+        if ds > 0.0:
+            feed *= 1.0 - slip
+        u += feed
         r += a * (u - r)
         out[i] = r
 
 
-def simulate_boom(t, cmd, beta: float, slack_m: float, lag_s: float, slack0: float = 1.0) -> np.ndarray:
+def simulate_boom(t, cmd, beta: float, slack_m: float, lag_s: float, slack0: float = 1.0, shape: float = 1.0,
+                  gain: float = 1.0, slip: float = 0.0) -> np.ndarray:
     """The real boom the plant's law gives for the logged commands (at the log's times, from cmd[0])."""
     t = np.asarray(t, float)
     tu = np.arange(t[0], t[-1] + 0.5 / SIM_HZ, 1.0 / SIM_HZ)
     su = np.interp(tu, t, np.asarray(cmd, float))
     out = np.empty_like(su)
-    _boom_kernel(su, float(beta), float(slack_m), float(lag_s), float(slack0), 1.0 / SIM_HZ, out)
+    _boom_kernel(su, float(beta), float(slack_m), float(lag_s), float(shape), float(gain), float(slip),
+                 float(slack0), 1.0 / SIM_HZ, out)
     return np.interp(t, tu, out)
+
+
+def _law(x, k):
+    """simulate_boom's keywords from the fit vector ``x`` (the PARAMS, then each log's initial slack)."""
+    return dict(zip(PARAMS, x[: len(PARAMS)]), slack0=x[len(PARAMS) + k])
 
 
 @dataclass
 class BlossomFit:
-    values: dict                 # beta, slack_m, lag_s
+    values: dict                 # beta, slack_m, lag_s, shape, gain, slip (PARAMS)
     ci95: dict
     slack0: dict                 # per log: the initial slack (fraction of σ_h), a nuisance
     rms_m: dict                  # per log: RMS of the real boom's residual over the cycle window
@@ -199,6 +229,7 @@ class BlossomFit:
     logs: list = field(default_factory=list)
     structure: dict = field(default_factory=dict)   # per log: residual RMS, sample noise, forms (blossoming_adequacy)
     adequacy: dict = field(default_factory=dict)    # the verdict: explains the logs to their noise, or what is missing
+    held: list = field(default_factory=list)        # parameters held at a given value (not fitted)
 
     def plant_fields(self) -> dict:
         """The fitted values as ``[plant]`` fields of a truth file."""
@@ -207,7 +238,7 @@ class BlossomFit:
     def to_dict(self) -> dict:
         return {"values": self.values, "ci95": self.ci95, "plant": self.plant_fields(), "slack0": self.slack0,
                 "rms_m": self.rms_m, "measured": self.measured, "simulated": self.simulated, "logs": self.logs,
-                "structure": self.structure, "adequacy": self.adequacy}
+                "structure": self.structure, "adequacy": self.adequacy, "held": self.held}
 
 
 def _window(log: BoomLog):
@@ -217,36 +248,54 @@ def _window(log: BoomLog):
 
 
 def _residuals(x, logs, windows):
-    beta, slack, tau = x[:3]
     res = []
     for k, (log, w) in enumerate(zip(logs, windows)):
-        r = simulate_boom(log.t_s, log.cmd_m, beta, slack, tau, x[3 + k])[w]
+        r = simulate_boom(log.t_s, log.cmd_m, **_law(x, k))[w]
         y = log.real_m[w]
         res.append((r - r.mean()) - (y - y.mean()))
     return np.concatenate(res)
 
 
-def fit_blossoming(logs: list[BoomLog], start: dict | None = None) -> BlossomFit:
-    """Least-squares fit of β, σ_h, τ_b (shared) and each log's initial slack to the real boom."""
+def fit_blossoming(logs: list[BoomLog], start: dict | None = None, hold: dict | None = None) -> BlossomFit:
+    """Least-squares fit of β, σ_h, τ_b, n, g, κ (shared) and each log's initial slack to the real boom;
+    ``hold`` keeps some of them at given values (their interval is the value itself)."""
     from scipy.optimize import least_squares
 
     if not logs:
         raise DataError("fit-blossoming needs at least one boom log")
+    hold = {k: float(v) for k, v in (hold or {}).items()}
+    for k, v in hold.items():
+        if k not in PARAMS:
+            raise DataError(f"fit-blossoming: cannot hold '{k}' (the law's parameters: {', '.join(PARAMS)})")
+        if not BOUNDS[k][0] <= v <= BOUNDS[k][1]:
+            raise DataError(f"fit-blossoming: {k} = {v:g} {UNITS[k]} is outside its bounds "
+                            f"[{BOUNDS[k][0]:g}, {BOUNDS[k][1]:g}]")
     measured, windows = {}, []
     for log in logs:
         measured[log.name], w = _window(log)
         windows.append(w)
-    st = {"beta": 0.5, "slack_m": 0.11, "lag_s": 0.1, **(start or {})}
-    lo = [BOUNDS[k][0] for k in PARAMS] + [-1.0] * len(logs)
-    hi = [BOUNDS[k][1] for k in PARAMS] + [1.0] * len(logs)
+    free = [p for p in PARAMS if p not in hold]
+    nf = len(free)
+
+    def full(xf):
+        it = iter(xf[:nf])
+        return np.array([hold[p] if p in hold else next(it) for p in PARAMS] + list(xf[nf:]))
+
+    st = {**START, **(start or {})}
+    lo = [BOUNDS[k][0] for k in free] + [-1.0] * len(logs)
+    hi = [BOUNDS[k][1] for k in free] + [1.0] * len(logs)
     best = None
     for tau0 in (st["lag_s"], 0.3, 0.8):   # the lag trades against the slack: start from a few
-        x0 = np.clip([st["beta"], st["slack_m"], tau0] + [0.0] * len(logs), np.add(lo, 1e-6), np.subtract(hi, 1e-6))
-        sol = least_squares(_residuals, x0, bounds=(lo, hi), args=(logs, windows), x_scale="jac", diff_step=1e-4)
+        x0 = [tau0 if k == "lag_s" else st[k] for k in free] + [0.0] * len(logs)
+        x0 = np.clip(x0, np.add(lo, 1e-6), np.subtract(hi, 1e-6))
+        sol = least_squares(lambda xf: _residuals(full(xf), logs, windows), x0, bounds=(lo, hi), x_scale="jac",
+                            diff_step=1e-4)
         if best is None or sol.cost < best.cost:
             best = sol
-    x, J = best.x, best.jac
-    n, k = len(best.fun), len(x)
+        if "lag_s" in hold:
+            break
+    J = best.jac
+    n, k = len(best.fun), len(best.x)
     s2 = 2 * best.cost / max(n - k, 1)
     # neighbouring samples are far from independent: inflate by (1 + ρ1)/(1 − ρ1) of the residuals (AR(1))
     f = best.fun
@@ -256,10 +305,13 @@ def fit_blossoming(logs: list[BoomLog], start: dict | None = None) -> BlossomFit
         se = np.sqrt(np.clip(np.diag(cov), 0, None))
     except np.linalg.LinAlgError:
         se = np.full(k, np.inf)
+    x = full(best.x)
     values = {p: float(x[i]) for i, p in enumerate(PARAMS)}
-    ci95 = {p: [max(BOUNDS[p][0], values[p] - 1.96 * se[i]), min(BOUNDS[p][1], values[p] + 1.96 * se[i])]
-            for i, p in enumerate(PARAMS)}
-    fit = BlossomFit(values, ci95, {}, {}, measured, {}, [log.name for log in logs])
+    ci95 = {p: [values[p], values[p]] for p in hold}
+    for i, p in enumerate(free):
+        ci95[p] = [max(BOUNDS[p][0], values[p] - 1.96 * se[i]), min(BOUNDS[p][1], values[p] + 1.96 * se[i])]
+    ci95 = {p: ci95[p] for p in PARAMS}
+    fit = BlossomFit(values, ci95, {}, {}, measured, {}, [log.name for log in logs], held=sorted(hold))
     _assess(fit, x, logs, windows)
     return fit
 
@@ -271,13 +323,13 @@ def _assess(fit: BlossomFit, x, logs, windows) -> None:
     res = _residuals(x, logs, windows)
     off = 0
     for i, (log, w) in enumerate(zip(logs, windows)):
-        r = simulate_boom(log.t_s, log.cmd_m, *x[:3], x[3 + i])
+        r = simulate_boom(log.t_s, log.cmd_m, **_law(x, i))
         fit.simulated[log.name] = blossoming_metrics(log.t_s, log.cmd_m, r, where=log.name)
         nw = int(w.sum())
         e = res[off: off + nw]
         off += nw
         fit.rms_m[log.name] = float(np.sqrt(np.mean(e ** 2)))
-        fit.slack0[log.name] = float(x[3 + i])
+        fit.slack0[log.name] = float(x[len(PARAMS) + i])
         tp = cycle_turning_points(log.cmd_m, log.t_s)
         starts = [log.t_s[j] for j, kind in tp if kind == tp[0][1]]
         fit.structure[log.name] = log_structure(log.t_s[w], log.cmd_m[w], e, starts)

@@ -300,26 +300,42 @@ def fit_blossoming_cmd(
     logs: List[Path] = typer.Argument(..., help="deployer_blossoming logs (timestamp, d3_pos, d3_real) or "
                                       "boom-test --out logs; the blossoming parameters are shared by all"),
     out: Optional[Path] = typer.Option(None, "--out", help="truth TOML to write: the fitted [plant] fields "
-                                       "blossom_beta, blossom_slack_m, blossom_tau_s (run-grid --truth, fit-plant "
-                                       "--truth take it)"),
+                                       "blossom_beta, blossom_slack_m, blossom_tau_s, blossom_shape, blossom_gain, "
+                                       "blossom_slip (run-grid --truth, fit-plant --truth take it)"),
     truth: Optional[Path] = typer.Option(None, "--truth", help="base truth file whose other tables --out keeps"),
+    hold: List[str] = typer.Option([], "--hold", help="keep a parameter at a value instead of fitting it, "
+                                   "NAME=NUMBER, repeatable (beta, slack_m, lag_s, shape, gain, slip; e.g. "
+                                   "shape=1 gain=1 slip=0 is the Duhem law alone)"),
     overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
-    """Fit the spool's blossoming (slack β, σ_h and lag τ_b) to the real boom of the logs: swing ratio and lag."""
+    """Fit the spool's blossoming (slack β, σ_h, its sharpness n, the lag τ_b, the spool's gain g and the
+    extension slip κ) to the real boom of the logs: swing ratio and lag."""
+    import math
+
     from rich.table import Table
 
     from rich.console import Console
 
-    from ..calibration.blossoming import PARAMS, fit_blossoming, read_boom_log, save_blossoming_truth
+    from ..calibration.blossoming import PARAMS, UNITS, fit_blossoming, read_boom_log, save_blossoming_truth
     from . import checks
 
+    held = {}
+    for item in hold:
+        key, sep, value = item.partition("=")
+        try:
+            v = float(value)
+        except ValueError:
+            v = float("nan")
+        if not sep or key.strip() not in PARAMS or not math.isfinite(v):
+            raise ConfigError(f"--hold '{item}' must look like NAME=NUMBER with NAME one of {', '.join(PARAMS)}")
+        held[key.strip()] = v
     checks.input_files("LOGS", logs, "boom log")
     checks.input_file("--truth", truth, "truth file")
     checks.output_file("--out", out, overwrite, suffixes=(".toml",))
     if truth is not None:
         _truth(truth, None)  # a bad base truth is refused before anything is fitted
-    fit = fit_blossoming([read_boom_log(p) for p in logs])
+    fit = fit_blossoming([read_boom_log(p) for p in logs], hold=held)
     if out is not None:
         save_blossoming_truth(out, fit, base_file=truth)
     payload = {"out": str(out) if out else None, **fit.to_dict()}
@@ -327,12 +343,12 @@ def fit_blossoming_cmd(
         emit_json(payload)
         return
     t = Table(title="blossoming fitted on the logs (95 % interval from the local sensitivity)")
-    for col in ("parameter", "truth plant field", "value", "95 % interval"):
+    for col in ("parameter", "unit", "truth plant field", "value", "95 % interval"):
         t.add_column(col, no_wrap=True)
     fields = fit.plant_fields()
     for p, f in zip(PARAMS, fields):
         lo, hi = fit.ci95[p]
-        t.add_row(p, f, f"{fit.values[p]:.4g}", f"[{lo:.4g}, {hi:.4g}]")
+        t.add_row(p, UNITS[p], f, f"{fit.values[p]:.4g}", "held" if p in fit.held else f"[{lo:.4g}, {hi:.4g}]")
     console.print(t)
     m = Table(title="swing ratio and lag over the square cycles: log / fitted law on the log's commands")
     for col in ("log", "cycles", "spool (mm)", "real (mm)", "ratio", "lag (s)", "RMS (mm)"):

@@ -1,9 +1,10 @@
 """fit-blossoming: swing ratio and lag of a boom log, and the fit of the spool's slack law.
 
 Known answers: a command with a delayed, scaled copy (ratio and lag by construction);
-synthetic logs from the slack law integrated in closed form here (σ relaxes
-exponentially in the spool coordinate on each monotone stretch, the boom's lag solved
-exactly between samples), independent of the plant's stepped kernel; the authors' logs.
+synthetic logs from the slack law integrated in closed form here (the slack left to take
+up decays as a power law — exponentially for n = 1 — in the spool coordinate on each
+monotone stretch, the boom's lag solved exactly between samples), independent of the
+plant's stepped kernel; the authors' logs.
 """
 
 from __future__ import annotations
@@ -30,17 +31,31 @@ def _command(rng, n_cycles=8, period=11.5, swing=0.25, hz=62.0):
     return t, 0.39 + ramp + wave
 
 
-def _slack_law(t, s, beta, slack, tau, sig0):
-    """The law in closed form: σ → ±σ_h exponentially in |Δs| per monotone step; boom lag exact per step."""
+def _slack_law(t, s, beta, slack, tau, sig0, shape=1.0, gain=1.0, slip=0.0):
+    """The law in closed form per monotone step between samples.
+
+    The slack still to take up, q = (1 − sign(ds)σ/σ_h)/2, obeys dq/d|s| = −(β/σ_h)·q^n:
+    q = q0·e^(−β|Δs|/σ_h) for n = 1, q^(1−n) = q0^(1−n) − (1 − n)(β/σ_h)|Δs| otherwise (a play:
+    for n < 1 it reaches 0, the coil tight, after a finite travel). The boom gets
+    (Δs − Δσ)·g, less κ of an extension; its lag is solved exactly for a linear ramp of u.
+    """
     sig, u, r = sig0 * slack, s[0], s[0]
     out = np.empty_like(s)
     out[0] = r
     for i in range(1, len(s)):
         ds = s[i] - s[i - 1]
-        target = slack if ds > 0 else -slack
-        new = target + (sig - target) * math.exp(-beta * abs(ds) / slack)
+        d = 1.0 if ds > 0 else -1.0
+        q0 = max(0.0, 0.5 * (1.0 - d * sig / slack))
+        k = beta * abs(ds) / slack
+        if shape == 1.0:
+            q = q0 * math.exp(-k)
+        elif shape < 1.0:
+            q = max(0.0, q0 ** (1.0 - shape) - (1.0 - shape) * k) ** (1.0 / (1.0 - shape))
+        else:
+            q = (q0 ** (1.0 - shape) + (shape - 1.0) * k) ** (-1.0 / (shape - 1.0)) if q0 > 0 else 0.0
+        new = d * slack * (1.0 - 2.0 * q)
         u_old = u
-        u += ds - (new - sig)
+        u += (ds - (new - sig)) * gain * ((1.0 - slip) if ds > 0 else 1.0)
         sig = new
         # u moves linearly over the interval (the spool ramps between samples): exact first-order response
         dt = t[i] - t[i - 1]
@@ -68,24 +83,50 @@ def test_turning_points_ignore_monotone_ramps_and_small_wiggles():
     assert [k for _, k in tp] == [1, -1]
 
 
+TRUE = {"beta": 0.45, "slack_m": 0.09, "lag_s": 0.4, "shape": 0.6, "gain": 0.95, "slip": 0.05}
+
+
 def test_fit_recovers_a_known_slack_law():
+    """A play-like slack (n = 0.6), a spool gain and an extension slip (the creep), 1 mm of wheel
+    noise: every parameter recovered inside its 95 % interval, and the verdict says the law
+    explains the logs to their noise."""
     rng = np.random.default_rng(3)
     logs, clean = [], {}
     for k, sig0 in enumerate((-1.0, -0.5)):
         t, s = _command(rng)
-        real = _slack_law(t, s, beta=0.6, slack=0.09, tau=0.5, sig0=sig0) + 1.7
+        real = _slack_law(t, s, TRUE["beta"], TRUE["slack_m"], TRUE["lag_s"], sig0, TRUE["shape"], TRUE["gain"],
+                          TRUE["slip"]) + 1.7
         clean[f"synthetic{k}"] = blossoming_metrics(t, s, real)  # the known answer (no noise)
         logs.append(BoomLog(f"synthetic{k}", t - t[0], s, real + rng.normal(0, 1e-3, len(t))))
     fit = fit_blossoming(logs)
-    assert fit.values["beta"] == pytest.approx(0.6, rel=0.05)
-    assert fit.values["slack_m"] == pytest.approx(0.09, rel=0.05)
-    assert fit.values["lag_s"] == pytest.approx(0.5, rel=0.05)
-    for key, true in (("beta", 0.6), ("slack_m", 0.09), ("lag_s", 0.5)):
+    for key, true in TRUE.items():
         lo, hi = fit.ci95[key]
-        assert lo <= true <= hi, key
+        assert lo <= true <= hi, (key, fit.values[key], fit.ci95[key])
+        assert fit.values[key] == pytest.approx(true, rel=0.1, abs=0.005), key
+        assert hi - lo < 0.5 * max(true, 0.1), (key, fit.ci95[key])   # an interval that says something
     for name in fit.logs:
         assert fit.simulated[name]["ratio"] == pytest.approx(clean[name]["ratio"], rel=0.03)
         assert fit.simulated[name]["lag_s"] == pytest.approx(clean[name]["lag_s"], rel=0.05)
+    assert fit.adequacy["adequate"], fit.adequacy["statement"]
+    assert fit.adequacy["noise_m"] == pytest.approx(1e-3, rel=0.15)
+
+
+def test_the_hand_tuned_duhem_law_is_the_special_case():
+    """The old law (n = 1, g = 1, κ = 0) fitted with every parameter free: the new ones come back at
+    their neutral values; held, a parameter keeps its value and a zero-width interval."""
+    rng = np.random.default_rng(4)
+    t, s = _command(rng)
+    real = _slack_law(t, s, 0.4, 0.11, 0.2, -1.0) + rng.normal(0, 1e-3, len(t))
+    fit = fit_blossoming([BoomLog("duhem", t - t[0], s, real)])
+    assert fit.values["shape"] == pytest.approx(1.0, abs=0.1)
+    assert fit.values["gain"] == pytest.approx(1.0, abs=0.03)
+    assert fit.values["slip"] == pytest.approx(0.0, abs=0.01)
+    assert fit.values["beta"] == pytest.approx(0.4, rel=0.1)
+    held = fit_blossoming([BoomLog("duhem", t - t[0], s, real)], hold={"shape": 1.0, "gain": 1.0, "slip": 0.0})
+    assert held.ci95["shape"] == [1.0, 1.0] and held.held == ["gain", "shape", "slip"]
+    assert held.values["beta"] == pytest.approx(0.4, rel=0.05)
+    assert held.values["slack_m"] == pytest.approx(0.11, rel=0.05)
+    assert held.values["lag_s"] == pytest.approx(0.2, rel=0.05)
 
 
 def test_the_authors_logs(giraf):
@@ -102,9 +143,14 @@ def test_the_authors_logs(giraf):
         a, b = fit.measured[name], fit.simulated[name]
         assert abs(b["ratio"] / a["ratio"] - 1) <= 0.15, (name, a, b)
         assert abs(b["lag_s"] / a["lag_s"] - 1) <= 0.15, (name, a, b)
-        assert fit.rms_m[name] < 0.02
-    # most of the 0.8 s is the slack, not the boom's own lag: τ_b well below the measured lag
-    assert fit.values["lag_s"] < 0.6
+        assert fit.rms_m[name] < 0.01
+    # the physics the logs show: the boom never runs against the spool (β ≤ 1/2), a play sharper
+    # than the Duhem law (n < 1), and an extension slip that makes the boom creep back
+    assert fit.values["beta"] <= 0.5 and fit.values["shape"] < 0.9
+    assert 0.02 < fit.values["slip"] < 0.1
+    # the creep was half of the old law's residual: no trend left, the per-cycle shape remains
+    assert fit.adequacy["forms"]["drift"] < 0.05
+    assert "cycle" in fit.adequacy["missing"]
 
 
 def test_cli_writes_a_truth_the_simulator_takes(tmp_path):

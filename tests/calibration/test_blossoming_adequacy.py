@@ -4,8 +4,8 @@ Known answers: synthetic logs from the slack law in closed form (``test_blossomi
 independent of the plant's stepped kernel) with 1 mm white wheel noise → adequate; the
 same logs with a planted mechanism outside the law (the spool's eccentricity: a once-per-turn
 error in the spool coordinate; a slip that creeps 0.8 mm per cycle) → inadequate, naming the
-form of what is missing; the authors' logs → inadequate (their real boom drifts across the
-session, which no slack law reproduces).
+form of what is missing; the authors' logs → inadequate (a per-cycle shape is left; the
+drift across the session, half of the Duhem law's residual, is the extension slip now).
 """
 
 from __future__ import annotations
@@ -42,10 +42,10 @@ def _logs(planted=None, seed=3):
     logs = []
     for k, sig0 in enumerate((-1.0, -0.5)):
         t, s = _command(rng)
-        real = _slack_law(t, s, beta=0.6, slack=0.09, tau=0.5, sig0=sig0) + 1.7
+        real = _slack_law(t, s, beta=0.45, slack=0.09, tau=0.5, sig0=sig0) + 1.7
         if planted == "eccentric":   # a spool of 70 mm diameter, 4 mm off-centre in its effect on the boom
             real = real + 0.004 * np.sin(2 * np.pi * s / (math.pi * 0.07))
-        elif planted == "creep":     # the boom slips outward 0.8 mm per 11.5 s cycle
+        elif planted == "creep":     # the boom slips outward 0.8 mm per 11.5 s cycle (the law's slip is inward)
             real = real + 0.0008 * t / 11.5
         logs.append(BoomLog(f"synthetic{k}", t - t[0], s, real + rng.normal(0, NOISE_M, len(t))))
     return logs
@@ -75,16 +75,20 @@ def test_a_planted_mechanism_outside_the_law_is_inadequate_and_named(planted, fo
     assert not v["adequate"]
     assert v["statement"].startswith("inadequate: residual structure")
     assert v["missing"][0] == form, v
-    assert v["forms"][form] > 0.3
+    # the law's gain and sharpness take a little of an outward creep (its slip is inward only):
+    # 29 % of the residual is left as drift (40 % with the Duhem law alone)
+    assert v["forms"][form] > 0.25
 
 
 def test_the_authors_logs_get_a_verdict(giraf):
     logs = [read_boom_log(p) for p in sorted((giraf / "deployer_blossoming").glob("*.csv"))]
     v = fit_blossoming(logs).adequacy
-    # 11–13 mm of residual against a wheel that reads to a fraction of a mm: not noise
+    # 6–8 mm of residual against a wheel that reads to a fraction of a mm: not noise
     assert not v["adequate"]
     assert v["rms_m"] > 20 * v["noise_m"]
-    assert "drift" in v["missing"]
+    # the slip took the creep (the Duhem law left 52 % of its residual as drift); a per-cycle shape is left
+    assert v["missing"] == ["cycle"]
+    assert v["forms"]["drift"] < 0.05
 
 
 def test_cli_prints_the_verdict(tmp_path):
