@@ -1,5 +1,6 @@
 """The slack law in the plant: the same law ``fit-blossoming`` fits, the hand-tuned law when its
-new parameters are neutral, and lockstep batches bit-identical to single trials with it on."""
+new parameters are neutral, the slack's width with length (``slack_length``), and lockstep
+batches bit-identical to single trials with all of it on."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def _plant_law(s, h, beta, slack_m, lag_s, shape, gain, slip, slack0):
     out[0] = r
     for i in range(1, len(s)):
         ds = s[i] - s[i - 1]
-        dsig = _slack_step(ds, sig, r, beta, 0.0, slack_m, shape)
+        dsig = _slack_step(ds, sig, r, beta, 0.0, slack_m, shape, 0.0)
         sig += dsig
         u += _spool_feed(ds, dsig, gain, slip)
         r += (1.0 - math.exp(-h / lag_s)) * (u - r)
@@ -54,6 +55,23 @@ def test_the_slip_makes_the_boom_creep_back_and_the_gain_scales_its_travel():
     # the lag (1 ms) leaves the boom v·τ = 25 µm behind a moving spool
     assert r[6000] - r[0] == pytest.approx(0.9 * 0.95 * 0.25, abs=5e-5)
     assert r[-1] - r[0] == pytest.approx(-0.05 * 0.9 * 0.25, abs=5e-5)
+
+
+@pytest.mark.parametrize("r, sig, ds", [(0.65, 0.01, 1e-4), (0.65, -0.02, -1e-4), (1.8, 0.1, -2e-4), (1.3, 0.05, 1e-4)])
+def test_the_slack_width_scales_with_the_tape_paid_out(r, sig, ds):
+    """slack_length: at a boom coordinate L the law is the plain one with σ_h·(L/1.3 m)^n."""
+    n = 2.0
+    scaled = 0.12 * (r / 1.3) ** n
+    assert _slack_step(ds, sig, r, 0.5, 0.0, 0.12, 0.68, n) == pytest.approx(
+        _slack_step(ds, sig, r, 0.5, 0.0, scaled, 0.68, 0.0), rel=1e-12)
+
+
+def test_a_narrowing_slack_never_runs_the_boom_against_the_spool():
+    """Winding in shrinks σ_h(L) below |σ|: the share into slack stays within the spool's motion."""
+    for sig in (0.05, 0.2, -0.2):
+        for ds in (1e-4, -1e-4):
+            dsig = _slack_step(ds, sig, 0.6, 0.5, 0.0, 0.12, 0.68, 3.0)
+            assert 0.0 <= dsig / ds <= 1.0 + 1e-12
 
 
 def _truth(tmp_path, name, text):
@@ -86,6 +104,8 @@ def test_lockstep_batch_is_bit_identical_with_the_fitted_law_on(tmp_path):
         [plant.effects.spool_slip]
         gain = {LAW['gain']}
         extension_slip = {LAW['slip']}
+        [plant.effects.slack_length]
+        exponent = 2.0
     """)
     assert truth.plant.blossom_shape == LAW["shape"] and truth.plant.blossom_slip == LAW["slip"]
     together = simulate_conditions(truth, COND, repetitions=1)

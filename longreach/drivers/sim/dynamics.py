@@ -124,6 +124,9 @@ _builtin("spool_slip", "The spool's feed beyond the slack: boom travel per spool
          {"gain": ("1", 1.0, 0.5, 1.5, 0.85, 1.15, "blossom_gain"),
           "extension_slip": ("1", 0.0, 0.0, 0.5, 0.0, 0.15, "blossom_slip")},
          off={"gain": 1.0, "extension_slip": 0.0})
+_builtin("slack_length", "The slack's width grows with the tape paid out: σ_h·(L/1.3 m)^n (the coil on the spool "
+         "shrinks and has more room to loosen; 1.3 m: the blossoming logs' cycles, which span too little length to fit n).",
+         {"exponent": ("1", 0.0, -2.0, 4.0, 0.0, 3.0, "blossom_slack_exp")}, off={"exponent": 0.0})
 _builtin("camera_latency", "Time from the camera's exposure to the pose reaching the controller.",
          {"latency_s": ("s", 0.07, 0.0, 0.25, 0.02, 0.2, "camera_latency_s")}, off={"latency_s": 0.0})
 _builtin("servo_lag", "First-order velocity lag of the pitch and spool servos (the motor drives' current "

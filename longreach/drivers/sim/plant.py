@@ -45,19 +45,26 @@ BLOCK_S = 10.0  # noise is drawn per trial in blocks of this much plant time
 
 
 @_jit
-def _slack_step(ds, sig, r, beta, bexp, slack, shape):
+def _slack_step(ds, sig, r, beta, bexp, slack, shape, sexp):
     """Blossoming: the part of the spool's increment ds that goes into (or out of) slack; its
     share scales with the deployed length as (L/0.9 m)^bexp (0.9 m: the logs' boom).
 
     The share is 2β·q^n with q = (1 − sign(ds)·σ/σ_h)/2 the slack still to take up in this
     direction (1 just after a reversal, 0 when the coil is through): n = 1 is the Duhem law
     β·(1 − sign(ds)σ/σ_h); n < 1 a sharper play (the loose coil is taken up almost freely
-    until it is nearly tight)."""
+    until it is nearly tight). With ``sexp`` ≠ 0 the slack's half-width grows with the tape paid
+    out, σ_h·(L/1.3 m)^sexp (the coil shrinks and has more room to loosen; 1.3 m: the logs'
+    cycles), and q is held in [0, 1] (a narrowing slack never runs the boom against the spool)."""
     be = beta
     if bexp != 0.0:
         be = beta * ((r if r > 0.05 else 0.05) / 0.9) ** bexp
         if be > 0.95:
             be = 0.95
+    if sexp != 0.0:
+        sl = slack * ((r if r > 0.05 else 0.05) / 1.3) ** sexp
+        q = 0.5 * (1.0 - sig / sl) if ds > 0.0 else 0.5 * (1.0 + sig / sl)
+        q = 0.0 if q < 0.0 else (1.0 if q > 1.0 else q)
+        return 2.0 * be * ds * q ** shape
     if shape != 1.0:
         q = 0.5 * (1.0 - sig / slack) if ds > 0.0 else 0.5 * (1.0 + sig / slack)
         return 2.0 * be * ds * (q if q > 0.0 else 0.0) ** shape
@@ -119,7 +126,7 @@ def _mode_step(z, zd, delta_s, w2e, sig_d, f, h):
 @_jit
 def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                w2_L0, w2_dL, w2_tab, zeta_L, zeta_v, particip, destab_k, destab_z, g,
-               play, preload, comp, zeta_s, rho, mass, zexp, bexp, bshape, bgain, bslip,
+               play, preload, comp, zeta_s, rho, mass, zexp, bexp, bshape, bgain, bslip, bsexp,
                vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, sample_slot, out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
@@ -153,7 +160,7 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                     po[b] = gap if o > gap else (-gap if o < -gap else o)
                 qm[b, j] += step
                 vm[b, j] = v_new
-            dsig = _slack_step(ds, sig[b], r[b], beta, bexp, slack, bshape)
+            dsig = _slack_step(ds, sig[b], r[b], beta, bexp, slack, bshape, bsexp)
             sig[b] += dsig
             if bgain != 1.0 or bslip != 0.0:
                 u[b] += _spool_feed(ds, dsig, bgain, bslip)
@@ -308,6 +315,8 @@ class Plant:
         self.r = d3.copy()
         self.u = d3.copy()
         self.sig = np.full(B, self.p.blossom_slack0 * self.p.blossom_slack_m)
+        if self.p.blossom_slack_exp != 0.0:  # the slack's width at the boom's length (slack_length)
+            self.sig = self.sig * (np.maximum(d3, 0.05) / 1.3) ** self.p.blossom_slack_exp
         ds, ps = self._static(q[:, self.pitch], d3)
         self.z = ds.copy()
         self.zd = np.zeros(B)
@@ -370,7 +379,7 @@ class Plant:
                    self._zeta[0], self._zeta[1], p.participation, p.destab_stiffness, p.destab_damping,
                    self.truth.static.g, p.pitch_play_rad, p.play_preload, p.shoulder_compliance_rad_Nm,
                    p.shoulder_zeta, self.truth.static.rho, self.truth.static.end_mass, p.zeta_length_exp,
-                   p.blossom_length_exp, p.blossom_shape, p.blossom_gain, p.blossom_slip,
+                   p.blossom_length_exp, p.blossom_shape, p.blossom_gain, p.blossom_slip, p.blossom_slack_exp,
                    self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
                    self.r, self.z, self.zd, self.po, self.eps, self.epsd, slots, out)
         self.step_count += self.nsub

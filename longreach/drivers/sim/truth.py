@@ -46,6 +46,7 @@ class PlantParams:
     blossom_shape: float = 1.0   # slack take-up exponent n (1: Duhem; < 1: a sharper play)
     blossom_gain: float = 1.0    # boom travel per spool travel beyond the slack (effective/nominal radius)
     blossom_slip: float = 0.0    # share of each extension lost for good (the creep)
+    blossom_slack_exp: float = 0.0  # slack half-width σ_h·(L/1.3 m)^exp (more room as the coil shrinks)
     wheel_resolution_m: float = 1e-4
     wheel_velocity_tau_s: float = 0.03
     camera_rate_hz: float = 30.0
