@@ -12,9 +12,10 @@ Physics (truth = ``Truth``):
 * servos: first-order velocity lag per joint, τ = ``servo_tau_s``;
 * blossoming: spool increments ds go partly into slack σ (Duhem hysteresis,
   dσ = β·ds·(1 − sign(ds)·σ/σ_h), or sharper, 2β·q^n ds with q the slack left to take
-  up); the boom follows the rest, u += (ds − dσ)·g, less a share κ of each extension that
-  slips for good (the creep), through a first-order lag τ_b (defaults β = 0.5,
-  σ_h = 0.11 m, n = 1, g = 1, κ = 0: the hand-tuned law; ``fit-blossoming`` fits them);
+  up; σ_h may grow with the boom's length, ``slack_length``); the boom follows the rest,
+  u += (ds − dσ)·g, less a share κ of each extension that slips for good (the creep),
+  through a first-order lag τ_b (defaults β = 0.5, σ_h = 0.11 m, n = 1, g = 1, κ = 0:
+  the hand-tuned law; ``fit-blossoming`` fits them);
 * quasi-static deflection δ_s, φ_s of the truth's static model at the real boom length
   and pitch; the bending mode z̈ = −2ζω ż − ω_e²(z − δ_s) + Γ·d3·θ̈2 + w(t) about it,
   ω from the truth's vibration model, ζ(L) from the plant table, toward vertical
