@@ -126,6 +126,14 @@ _builtin("shoulder_spring", "Compliant shoulder: the boom rotates on a torsional
          "the motor's acceleration excites; the tip moves L·ε.",
          {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.03, 0.0, 0.02, "shoulder_compliance_rad_Nm"),
           "zeta": ("1", 0.1, 0.005, 1.0, 0.01, 0.5, "shoulder_zeta")}, off={"compliance_rad_Nm": 0.0})
+_builtin("yaw_spring", "Compliant yaw axis (the base's yaw servo and gear): the boom turns about the vertical "
+         "axis on a torsional spring, ω² = 1/(C·(ρL³/3 + ML²)·cos²θ2) (no gravity torque about that axis), "
+         "excited by the yaw motor's acceleration; the tip moves L·cosθ2·ε sideways.",
+         {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.06, 0.003, 0.04, "yaw_compliance_rad_Nm"),
+          "zeta": ("1", 0.1, 0.005, 1.0, 0.01, 0.5, "yaw_zeta")}, off={"compliance_rad_Nm": 0.0})
+_builtin("yaw_backlash", "Play in the yaw gear train: the boom stays put while the yaw motor crosses the gap; "
+         "no gravity torque about the vertical axis closes it, at any pitch.",
+         {"play_rad": ("rad", 0.0, 0.0, 0.05, 0.0, 0.02, "yaw_play_rad")}, off={"play_rad": 0.0})
 _builtin("shoulder_backlash", "Play in the pitch gear train: the boom stays put while the motor crosses the "
          "gap; gravity closes the gap by preload·|cosθ2| (a horizontal boom rests on one flank).",
          {"play_rad": ("rad", 0.0, 0.0, 0.05, 0.0, 0.02, "pitch_play_rad"),

@@ -75,6 +75,22 @@ def _shoulder_step(eps, epsd, r, acc_p, s_p, comp, zeta_s, rho, mass, g, h):
 
 
 @_jit
+def _yaw_step(eps, epsd, r, acc_y, c_p, comp, zeta_y, rho, mass, h):
+    """Compliant yaw axis: the boom turns about the vertical axis on a torsional spring (no
+    gravity torque about that axis), inertia (ρL³/3 + ML²)·cos²θ2, driven by the yaw motor's
+    acceleration. Semi-implicit Euler while ω h ≪ 1, else the quasi-static deflection."""
+    Ls = r if r > 0.05 else 0.05
+    inertia = (rho * Ls * Ls * Ls / 3.0 + mass * Ls * Ls) * c_p * c_p
+    if inertia < 1e-9:
+        inertia = 1e-9  # a vertical boom: yaw turns it about its own axis, nothing to ring
+    wy2 = 1.0 / (comp * inertia)
+    if wy2 * h * h > 0.04:
+        return -acc_y / wy2, 0.0
+    epsd = epsd + h * (-wy2 * eps - 2.0 * zeta_y * math.sqrt(wy2) * epsd - acc_y)
+    return eps + h * epsd, epsd
+
+
+@_jit
 def _mode_step(z, zd, delta_s, w2e, sig_d, f, h):
     """One step h of the bending mode e'' + 2σe' + ω_e²e = f about the static deflection:
     exact while under-damped (stiff or soft, no numerical damping), else semi-implicit Euler
@@ -99,22 +115,26 @@ def _mode_step(z, zd, delta_s, w2e, sig_d, f, h):
 @_jit
 def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                w2_L0, w2_dL, w2_tab, zeta_L, zeta_v, particip, destab_k, destab_z, g,
-               play, preload, comp, zeta_s, rho, mass, zexp, bexp,
-               vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, sample_slot, out):
+               play, preload, comp, zeta_s, rho, mass, zexp, bexp, yaw_j, comp_y, zeta_y, play_y,
+               vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, poy, epsy, epsyd, sample_slot,
+               out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
     ``sample_slot[k]`` ≥ 0 stores the state after substep k in ``out[b, slot]``:
-    (true joint vector with the real boom d3 and the real pitch behind the shoulder's play
-    and spring, total δ, total φ).
+    (true joint vector with the real boom d3, the real pitch behind the shoulder's play
+    and spring and the real yaw behind the yaw axis's play and spring, total δ, total φ).
     """
     B, n = qm.shape
     nw = w2_tab.shape[0]
     for b in range(B):
         s_p = math.sin(qm[b, pitch_j])
+        c_p = math.cos(qm[b, pitch_j])
         # gravity holds a horizontal boom on one flank of the gear: the play left open
         gap = 0.5 * play * (1.0 - preload * abs(math.cos(qm[b, pitch_j])))
+        gap_y = 0.5 * play_y  # no gravity torque about the vertical axis closes the yaw gear's play
         for k in range(nsub):
             acc_p = 0.0
+            acc_y = 0.0
             ds = 0.0
             for j in range(n):
                 if tau[j] > 0.0:
@@ -124,6 +144,8 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                 v_new = vm[b, j] + a * (vcmd[b, j] - vm[b, j])
                 if j == pitch_j:
                     acc_p = (v_new - vm[b, j]) / h
+                elif j == yaw_j:
+                    acc_y = (v_new - vm[b, j]) / h
                 step = 0.5 * (vm[b, j] + v_new) * h
                 if j == boom_j:
                     ds = step
@@ -131,6 +153,9 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                     # backlash: the motor crosses the gap before the boom follows
                     o = po[b] + step
                     po[b] = gap if o > gap else (-gap if o < -gap else o)
+                if j == yaw_j and play_y > 0.0:
+                    o = poy[b] + step
+                    poy[b] = gap_y if o > gap_y else (-gap_y if o < -gap_y else o)
                 qm[b, j] += step
                 vm[b, j] = v_new
             dsig = _slack_step(ds, sig[b], r[b], beta, bexp, slack)
@@ -154,6 +179,8 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                 zeta *= (L if L > 0.05 else 0.05) ** (-zexp)
             if comp > 0.0:
                 eps[b], epsd[b] = _shoulder_step(eps[b], epsd[b], r[b], acc_p, s_p, comp, zeta_s, rho, mass, g, h)
+            if comp_y > 0.0:
+                epsy[b], epsyd[b] = _yaw_step(epsy[b], epsyd[b], r[b], acc_y, c_p, comp_y, zeta_y, rho, mass, h)
             sp = s_p if s_p > 0.0 else 0.0
             arm = r[b] if r[b] > 0.05 else 0.05
             w2e = w2 - destab_k * g * s_p / arm
@@ -168,6 +195,8 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                 out[b, slot, boom_j] = r[b]
                 if play > 0.0 or comp > 0.0:
                     out[b, slot, pitch_j] = qm[b, pitch_j] - po[b] + eps[b]
+                if comp_y > 0.0 or play_y > 0.0:
+                    out[b, slot, yaw_j] = qm[b, yaw_j] - poy[b] + epsy[b]
                 out[b, slot, n] = z[b]
                 out[b, slot, n + 1] = phi_s[b] + 1.5 * (z[b] - delta_s[b]) / L
 
@@ -231,6 +260,7 @@ class Plant:
         self.h = self.period_s / self.nsub
         self.boom = robot.boom_joint
         self.pitch = int(robot.extra.get("pitch_joint", self.boom - 1))
+        self.yaw = int(robot.extra.get("yaw_joint", self.pitch - 1))
         self._arr = robot_arrays(robot)
         self._tables: dict[float, DeflectionTable] = {}
         self.load_n = 0.0
@@ -291,6 +321,9 @@ class Plant:
         self.po = np.zeros(B)  # backlash: motor minus boom pitch, inside ±gap
         self.eps = np.zeros(B)  # shoulder spring: boom pitch minus gear output, and its rate
         self.epsd = np.zeros(B)
+        self.poy = np.zeros(B)  # yaw backlash: motor minus boom yaw, inside ±gap
+        self.epsy = np.zeros(B)  # yaw spring: boom yaw minus gear output, and its rate
+        self.epsyd = np.zeros(B)
         self.t = 0.0
         self.step_count = 0  # plant substeps since reset
         self.tick_count = 0
@@ -347,9 +380,9 @@ class Plant:
                    self._zeta[0], self._zeta[1], p.participation, p.destab_stiffness, p.destab_damping,
                    self.truth.static.g, p.pitch_play_rad, p.play_preload, p.shoulder_compliance_rad_Nm,
                    p.shoulder_zeta, self.truth.static.rho, self.truth.static.end_mass, p.zeta_length_exp,
-                   p.blossom_length_exp,
+                   p.blossom_length_exp, self.yaw, p.yaw_compliance_rad_Nm, p.yaw_zeta, p.yaw_play_rad,
                    self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
-                   self.r, self.z, self.zd, self.po, self.eps, self.epsd, slots, out)
+                   self.r, self.z, self.zd, self.po, self.eps, self.epsd, self.poy, self.epsy, self.epsyd, slots, out)
         self.step_count += self.nsub
         self.tick_count += 1
         self.t = self.tick_count * self.period_s

@@ -62,6 +62,9 @@ class PlantParams:
     pitch_play_rad: float = 0.0
     play_preload: float = 0.0
     zeta_length_exp: float = 0.0
+    yaw_compliance_rad_Nm: float = 0.0
+    yaw_zeta: float = 0.1
+    yaw_play_rad: float = 0.0
 
     def updated(self, where: str = "plant options", **changes) -> "PlantParams":
         names = {f.name: f for f in fields(self)}
@@ -105,9 +108,10 @@ class PlantParams:
             raise ConfigError(f"{where}: blossom_slack_m must be > 0 (use blossom_beta = 0 for no blossoming)")
         if len(self.servo_tau_s) < 1 or min(self.servo_tau_s) < 0:
             raise ConfigError(f"{where}: servo_tau_s must be a list of lags >= 0, one per joint")
-        if min(self.shoulder_compliance_rad_Nm, self.pitch_play_rad, self.shoulder_zeta) < 0 or \
+        if min(self.shoulder_compliance_rad_Nm, self.pitch_play_rad, self.shoulder_zeta, self.yaw_compliance_rad_Nm,
+               self.yaw_zeta, self.yaw_play_rad) < 0 or \
                 not 0 <= self.play_preload <= 1:
-            raise ConfigError(f"{where}: shoulder_compliance_rad_Nm, shoulder_zeta and pitch_play_rad must be >= 0, "
+            raise ConfigError(f"{where}: shoulder and yaw compliances and zetas and pitch_play_rad must be >= 0, "
                               "play_preload in [0, 1]")
         if self.camera_latency_s < 0:
             raise ConfigError(f"{where}: camera_latency_s must be >= 0")

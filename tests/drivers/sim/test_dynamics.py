@@ -100,6 +100,9 @@ def test_lockstep_batch_is_bit_identical_with_every_effect_on(tmp_path):
         exponent = 1.5
         [plant.effects.motor_ripple]
         a_m_s2 = 0.3
+        [plant.effects.yaw_spring]
+        compliance_rad_Nm = 0.02
+        zeta = 0.05
     """))
     truth = load_truth(f)
     assert truth.user_effects == (("motor_ripple", {"a_m_s2": 0.3, "f_hz": 2.0}),)
@@ -169,6 +172,47 @@ def test_gravity_softens_the_shoulder_spring_toward_vertical_only():
     assert freqs[math.pi / 2] < 0.9 * freqs[0.0]   # sqrt(1 − C·g·m1) = 0.88 here
 
 
+def test_the_yaw_spring_rings_at_its_closed_form_on_a_level_boom_and_not_on_a_vertical_one():
+    """The yaw axis's mode in the kernel against ω² = 1/(C·(ρL³/3 + ML²)·cos²θ2), the boom's
+    inertia about the vertical axis (no gravity torque about it); the tip moves L·cosθ2·ε."""
+    from longreach.drivers.sim.plant import Plant
+    from longreach.drivers.sim.robot import DEFAULT_Q
+    from longreach.robot import Robot
+
+    robot = Robot.load(None)
+    C, L = 0.02, 1.5
+    tr = load_truth(None).with_plant(yaw_compliance_rad_Nm=C, yaw_zeta=0.005, disturbance_m_s2=0.0)
+    rho, M = tr.static.rho, tr.static.end_mass
+    out = {}
+    for pitch_deg in (0.0, 45.0):
+        c = math.cos(math.radians(pitch_deg))
+        plant = Plant(robot, tr, batch=1)
+        q = np.array(DEFAULT_Q, float)
+        q[plant.pitch], q[plant.boom] = math.radians(pitch_deg), L
+        plant.reset(q[None], np.eye(4)[None], [0])
+        v = np.zeros(robot.n_joints)
+        eps = []
+        for i in range(700):
+            v[plant.yaw] = 0.3 if i < 20 else 0.0   # a 0.2 s yaw pulse, then the motor holds
+            plant.step(v)
+            eps.append(float(plant.epsy[0]))
+        eps = np.asarray(eps[100:])
+        zc = np.flatnonzero(np.diff(np.sign(eps)) != 0)
+        out[pitch_deg] = (1.0 / (2 * np.mean(np.diff(zc)) * plant.period_s), float(np.abs(eps).max()))
+        want = math.sqrt(1 / (C * (rho * L**3 / 3 + M * L**2) * c * c)) / (2 * math.pi)
+        assert out[pitch_deg][0] == pytest.approx(want, rel=0.03)
+    assert out[45.0][0] == pytest.approx(out[0.0][0] * math.sqrt(2), rel=0.03)
+    plant = Plant(robot, tr, batch=1)   # vertical: yaw turns the boom about its own axis
+    q = np.array(DEFAULT_Q, float)
+    q[plant.pitch], q[plant.boom] = math.pi / 2, L
+    plant.reset(q[None], np.eye(4)[None], [0])
+    v = np.zeros(robot.n_joints)
+    v[plant.yaw] = 0.3
+    for _ in range(50):
+        plant.step(v)
+    assert abs(plant.epsy[0]) < 1e-6 * out[0.0][1]
+
+
 def _ringing(truth, boom_speed, ticks=300):
     """The bending mode's deflection (z) per tick with the spool running at ``boom_speed`` m/s."""
     from longreach.drivers.sim.plant import Plant
@@ -200,3 +244,29 @@ def test_tracking_excitation_scales_the_disturbance_with_the_drives_speed():
     a = _ringing(noisy, 0.08)[150:] - det[150:]
     b = _ringing(excited, 0.08)[150:] - det[150:]
     assert np.sqrt(np.mean(b ** 2)) / np.sqrt(np.mean(a ** 2)) == pytest.approx(4.2, rel=0.08)
+
+
+def test_yaw_backlash_lets_the_motor_cross_its_gap_at_any_pitch():
+    """Play in the yaw gear: the boom's yaw trails the motor's by half the play once the motor has
+    turned one way, at 0° as at 60° (no gravity torque about the vertical axis closes it)."""
+    from longreach.drivers.sim.plant import Plant
+    from longreach.drivers.sim.robot import DEFAULT_Q
+    from longreach.robot import Robot
+
+    robot = Robot.load(None)
+    play = 0.01
+    tr = load_truth(None).with_plant(yaw_play_rad=play, disturbance_m_s2=0.0)
+    for pitch in (0.0, math.radians(60)):
+        plant = Plant(robot, tr, batch=1)
+        q = np.array(DEFAULT_Q, float)
+        q[plant.pitch] = pitch
+        plant.reset(q[None], np.eye(4)[None], [0])
+        v = np.zeros(robot.n_joints)
+        v[plant.yaw] = 0.2
+        for _ in range(20):
+            plant.step(v)
+        assert plant.poy[0] == pytest.approx(0.5 * play)
+        v[plant.yaw] = -0.2
+        for _ in range(20):
+            plant.step(v)
+        assert plant.poy[0] == pytest.approx(-0.5 * play)
