@@ -349,7 +349,9 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     """Simulate ``truth`` (file, ``Truth`` or None) on the (pitch, length, speed) rows of ``conditions``.
 
     In memory, serially, through the same runner chunks as ``run-grid`` (so the numbers are
-    those ``run-grid --truth`` would write for these trials with this seed).
+    those ``run-grid --truth`` would write for these trials with this seed). Conditions with
+    a ``board_wrist_deg`` ("a,b,c", from an import mapping's case: how that experiment's board
+    faced the camera) are simulated with that wrist instead of the spec's ``[path] wrist_deg``.
     """
     import copy
 
@@ -358,27 +360,37 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     spec = GridSpec.load(DEFAULT_GRID) if spec is None else (GridSpec.load(spec) if not isinstance(spec, GridSpec)
                                                                else spec)
     tr = load_truth(truth)
-    cond = conditions[KEYS].astype(float).drop_duplicates()
-    raw = copy.deepcopy(spec.raw)
-    raw["grid"]["pitch_deg"] = sorted(cond["pitch_deg"].unique().tolist())
-    raw["grid"]["length_m"] = sorted(cond["length_m"].unique().tolist())
-    raw["grid"]["speed_mm_s"] = sorted(cond["speed_mm_s"].unique().tolist())
-    raw["grid"]["repetitions"] = int(repetitions)
-    gs = GridSpec.from_dict(raw, spec.source)
-    want = {tuple(np.round(r, 9)) for r in cond.to_numpy(float)}
-    todo = [t for t in gs.trials(seed) if (round(t.pitch_deg, 9), round(t.length_m, 9), round(t.speed_mm_s, 9)) in want]
-    ctx = RunContext(spec=raw, spec_source=spec.source, backend="sim",
-                     robot_file=str(robot_file) if robot_file else None,
-                     model_file=str(model_file) if model_file else None, backend_options=(("truth", tr),))
+    cols = KEYS + (["board_wrist_deg"] if "board_wrist_deg" in conditions else [])
+    cond_all = conditions[cols].drop_duplicates(subset=KEYS)
+    boards = cond_all["board_wrist_deg"].fillna("").astype(str) if "board_wrist_deg" in cond_all else \
+        pd.Series("", index=cond_all.index)
     from .simcluster import run_chunks  # here, or on the Dask cluster fit-plant --scheduler opened
 
     rows, samples = [], []
-    for done in run_chunks(ctx, gs.chunks(todo)):
-        for row, s in done:
-            rows.append(row)
-            s = s[["t_s", "x_m", "y_m", "z_m"]].copy()
-            s.insert(0, "trial_id", row["trial_id"])
-            samples.append(s)
+    for board in sorted(boards.unique()):
+        cond = cond_all.loc[boards == board, KEYS].astype(float)
+        raw = copy.deepcopy(spec.raw)
+        if board:
+            raw.setdefault("path", {})["wrist_deg"] = [float(w) for w in board.split(",")]
+        raw["grid"]["pitch_deg"] = sorted(cond["pitch_deg"].unique().tolist())
+        raw["grid"]["length_m"] = sorted(cond["length_m"].unique().tolist())
+        raw["grid"]["speed_mm_s"] = sorted(cond["speed_mm_s"].unique().tolist())
+        raw["grid"]["repetitions"] = int(repetitions)
+        gs = GridSpec.from_dict(raw, spec.source)
+        want = {tuple(np.round(r, 9)) for r in cond.to_numpy(float)}
+        todo = [t for t in gs.trials(seed)
+                if (round(t.pitch_deg, 9), round(t.length_m, 9), round(t.speed_mm_s, 9)) in want]
+        ctx = RunContext(spec=raw, spec_source=spec.source, backend="sim",
+                         robot_file=str(robot_file) if robot_file else None,
+                         model_file=str(model_file) if model_file else None, backend_options=(("truth", tr),))
+        for done in run_chunks(ctx, gs.chunks(todo)):
+            for row, s in done:
+                if board:
+                    row = {**row, "board_wrist_deg": board}   # the run says how its board faced the camera
+                rows.append(row)
+                s = s[["t_s", "x_m", "y_m", "z_m"]].copy()
+                s.insert(0, "trial_id", row["trial_id"])
+                samples.append(s)
     trials = pd.DataFrame(rows)
     return GridData(trials, pd.concat(samples, ignore_index=True), {REFERENCE_ID: gs.reference_points()},
                     str(getattr(tr, "source", "") or "default truth"), "timestamps")

@@ -106,6 +106,10 @@ class Target:
         cells = base.merge(fe[KEYS + list(FIT_FEATURES)], on=KEYS, how="left") if len(fe) else \
             base.assign(**{f: np.nan for f in FIT_FEATURES})
         cells = cells[np.isfinite(cells["point95_m"]) & (cells["point95_m"] > 0)].reset_index(drop=True)
+        if "board_wrist_deg" in data.trials:  # how each experiment's board faced the camera (import mapping)
+            board = data.trials[KEYS + ["board_wrist_deg"]].drop_duplicates(subset=KEYS).copy()
+            board[KEYS] = board[KEYS].astype(float)
+            cells = cells.astype({k: float for k in KEYS}).merge(board, on=KEYS, how="left")
         if cells.empty:
             raise DataError(f"{data.source}: no condition with a task error to fit")
         return cls(data, cells)

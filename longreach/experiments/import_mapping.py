@@ -6,6 +6,7 @@ See :mod:`longreach.experiments.importers` for the mapping's layout.
 from __future__ import annotations
 
 import logging
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -95,6 +96,7 @@ def load_mapping(path) -> Mapping:
         for c in cases:
             if not isinstance(c.get("match", {}), dict):
                 raise ConfigError(f"{src}: a case of pattern '{p['pattern']}' has a 'match' that is not a table")
+            _check_case_geometry(c, str(p["pattern"]), src)
             unknown = set(c.get("match", {})) - set(fields)
             if unknown:
                 raise ConfigError(f"{src}: a case of pattern '{p['pattern']}' matches unknown field(s) "
@@ -125,6 +127,22 @@ def load_mapping(path) -> Mapping:
 
 def _show_match(match: dict) -> str:
     return "{ " + ", ".join(f"{k} = '{v}'" for k, v in match.items()) + " }" if match else "{ } (every name)"
+
+
+def _check_case_geometry(case: dict, pattern: str, src: str) -> None:
+    """A case's experiment geometry: ``task_rotation_deg`` (the in-plane turn about task z that
+    puts the boom on task +x, the toolkit's convention) and ``board_wrist_deg`` (the wrist with
+    which the simulator's camera faces this experiment's board)."""
+    where = f"{src}: a case of pattern '{pattern}'"
+    if "task_rotation_deg" in case:
+        v = case["task_rotation_deg"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{where}: task_rotation_deg must be a number (degrees about task z)")
+    if "board_wrist_deg" in case:
+        w = case["board_wrist_deg"]
+        if (not isinstance(w, list) or len(w) != 3
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in w)):
+            raise ConfigError(f"{where}: board_wrist_deg must be three numbers (the wrist joints, deg)")
 
 
 def _check_disjoint(cases: list[dict], pattern: str, index: int, src: str) -> None:
@@ -189,6 +207,9 @@ def parse_name(mapping: Mapping, file: Path) -> dict:
                                 f"{mapping.path} covers it; add a [[patterns.cases]] for it")
             out.update({k: case[k] for k in CONSTANT_KEYS if k in case})
             reference = case.get("reference", reference)
+            geometry = {k: case[k] for k in ("task_rotation_deg", "board_wrist_deg") if k in case}
+        else:
+            geometry = {}
         for name, value in fields.items():
             if name == "pitch_deg":
                 out["pitch_deg"] = _number(value)
@@ -217,6 +238,9 @@ def parse_name(mapping: Mapping, file: Path) -> dict:
             out[k] = near
         out["reference"] = reference
         out["fields"] = fields
+        out["task_rotation_deg"] = float(geometry.get("task_rotation_deg", 0.0))
+        out["board_wrist_deg"] = [float(x) for x in geometry["board_wrist_deg"]] if "board_wrist_deg" in geometry \
+            else None
         return out
     raise DataError(f"{file}: the name '{stem}' matches no pattern of the mapping {mapping.path} "
                     f"(patterns: {'; '.join(tried)}); rename the file or add a pattern")

@@ -61,6 +61,7 @@ repetition with status ``partial`` and the fraction of the path they cover.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -121,6 +122,12 @@ def split_laps(xyz: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.n
 
 # --------------------------------------------------------------------------- import
 
+def _rot_z(deg: float) -> np.ndarray:
+    """Rotation about task z by ``deg`` (a mapping case's task_rotation_deg)."""
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 @dataclass
 class ImportResult:
     trials: pd.DataFrame
@@ -159,6 +166,11 @@ def import_files(files: list, mapping: Mapping, fmt: str | None = None,
         if len(xyz) < min_points:
             raise DataError(f"{f}: only {len(xyz)} usable sample(s) (at least {min_points} needed for a trial)")
         ref = resolve_reference(mapping, cond["reference"], f)
+        if cond["task_rotation_deg"]:
+            Rz = _rot_z(cond["task_rotation_deg"])
+            xyz = xyz @ Rz.T
+            if ref is not None:
+                ref = (f"{ref[0]}_rot{cond['task_rotation_deg']:g}", ref[1] @ Rz.T)
         ref_id = ""
         if ref is not None:
             ref_id, pts = ref
@@ -188,6 +200,8 @@ def import_files(files: list, mapping: Mapping, fmt: str | None = None,
                 # the speed actually achieved around the path (full laps only)
                 "lap_speed_mm_s": perimeter / dur * 1000.0 if (not partial and dur > 0 and split and ref) else np.nan,
                 "n_nan_dropped": int(n_nan) if j == 0 else 0,
+                "task_rotation_deg": cond["task_rotation_deg"],
+                "board_wrist_deg": ",".join(f"{w:g}" for w in cond["board_wrist_deg"]) if cond["board_wrist_deg"] else "",
             })
             sample_parts.append(pd.DataFrame({"trial_id": tid, "t_s": t[s:e], "x_m": xyz[s:e, 0],
                                               "y_m": xyz[s:e, 1], "z_m": xyz[s:e, 2]}))

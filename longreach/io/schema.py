@@ -307,6 +307,8 @@ class CaseTable(_Table):
     length_m: Positive | None = None
     speed_mm_s: Positive | None = None
     reference: Reference | None = None
+    task_rotation_deg: float | None = None   # the in-plane turn that puts the boom on task +x
+    board_wrist_deg: Vec3 | None = None      # the wrist with which the simulator faces this board
 
 
 class PatternTable(_Table):

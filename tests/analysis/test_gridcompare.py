@@ -164,3 +164,65 @@ def test_split_finding_names_errors_on_different_task_axes():
     out = _split_findings(pd.DataFrame(rows))
     assert len(out) == 1 and out[0].startswith("at pitch 90° the measured error lies more along task x (x/y RMS ×3.00)")
     assert "the model's more along task y (×0.50)" in out[0]
+
+
+def _world_up_in_task(raw_log):
+    """The mocap world's up (OptiTrack: +y) in the authors' tag frame: p_task = C·inv(T_table)·p_world,
+    the data README's conversion (C and T_table's mean rotation from the raw NatNet log)."""
+    from scipy.spatial.transform import Rotation
+
+    d = pd.read_csv(raw_log)
+    table = d[d["rigid_body_id"] == 10][["qx", "qy", "qz", "qw"]].to_numpy()
+    R = Rotation.from_quat(table).mean().as_matrix()
+    C = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+    return C @ R.T @ np.array([0.0, 1.0, 0.0])
+
+
+def test_the_boards_geometry_read_from_the_raw_logs_is_the_mappings(giraf):
+    """0° (0722): world up is task −z, the board lay flat under the camera (its square runs on yaw
+    and boom); 90° (0723): up is task +y, the vertical boom runs along the authors' +y. The
+    mapping's task_rotation_deg turns that onto +x (the toolkit's boom axis), and its
+    board_wrist_deg makes the simulator's camera look straight down at 0°."""
+    from longreach.drivers.sim.robot import DEFAULT_Q
+    from longreach.experiments.import_mapping import load_mapping, parse_name
+    from longreach.experiments.importers import _rot_z
+    from longreach.kinematics.fk import fk_frames
+    from longreach.robot import Robot
+
+    raw = giraf / "grid" / "raw_optitrack"
+    mapping = load_mapping(MAPPING)
+    up0 = _world_up_in_task(raw / "0722_length_48in_speed_6X.csv")
+    up90 = _world_up_in_task(raw / "0723_length_48in_speed_6X_vert.csv")
+    assert up0 @ np.array([0, 0, -1.0]) > 0.99 and up90 @ np.array([0, 1.0, 0]) > 0.99
+    c90 = parse_name(mapping, raw / "0723_length_48in_speed_6X_vert.csv")
+    assert (_rot_z(c90["task_rotation_deg"]) @ up90) @ np.array([1.0, 0, 0]) > 0.99
+    c0 = parse_name(mapping, raw / "0722_length_48in_speed_6X.csv")
+    assert c0["task_rotation_deg"] == 0.0 and c90["board_wrist_deg"] is None
+    robot = Robot.load(None)
+    for wrist, cam_z in ((c0["board_wrist_deg"], [0, 0, -1.0]), (np.degrees(DEFAULT_Q[3:]), [0, -1.0, 0])):
+        q = np.array(DEFAULT_Q, float)[None]
+        q[0, 3:] = np.radians(wrist)
+        F = fk_frames(robot, q)
+        assert F[0, -1, :3, 2] @ np.array(cam_z) > 0.999   # flat board below / the default board beside
+        assert F[0, robot.boom_joint, :3, 2] @ np.array([1.0, 0, 0]) > 0.999   # the level boom along base x
+
+
+def test_turning_the_90_degree_frame_keeps_the_task_errors(giraf, tmp_path):
+    from longreach.analysis.gridcompare import condition_errors
+    from longreach.experiments.import_mapping import load_mapping
+    from longreach.experiments.importers import import_files
+
+    f = giraf / "grid" / "processed" / "0723_length_72in_speed_10X_vert_CONVERTED.csv"
+    out = {}
+    for name, text in (("turned", MAPPING.read_text()),
+                       ("authors", MAPPING.read_text().replace("task_rotation_deg = -90.0", ""))):
+        (tmp_path / f"{name}.toml").write_text(text.replace("../../shared", str(giraf.parents[1])))
+        res = import_files([f], load_mapping(tmp_path / f"{name}.toml"))
+        out[name] = res
+    a, b = out["turned"], out["authors"]
+    xa, xb = a.samples[["x_m", "y_m", "z_m"]].to_numpy(), b.samples[["x_m", "y_m", "z_m"]].to_numpy()
+    assert np.allclose(xa, np.c_[xb[:, 1], -xb[:, 0], xb[:, 2]])   # (x, y) → (y, −x): a −90° turn
+    ea, _ = condition_errors(GridData(a.trials, a.samples, a.references, "t", "inferred"))
+    eb, _ = condition_errors(GridData(b.trials, b.samples, b.references, "a", "inferred"))
+    assert ea["point95_m"].iloc[0] == pytest.approx(eb["point95_m"].iloc[0], rel=1e-12)
+    assert ea["point95_m"].iloc[0] == pytest.approx(0.09073, abs=5e-5)   # the data README's number

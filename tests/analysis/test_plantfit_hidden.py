@@ -41,3 +41,27 @@ def test_a_planted_effect_outside_the_registry_is_reported_inadequate(tmp_path):
     assert not verdict["adequate"], verdict
     assert verdict["log_ratio_rms"] > 2 * verdict["noise_log_rms"]
     assert any("still inadequate" in w for w in fit.warnings)
+
+
+def test_a_planted_yaw_spring_is_recovered_on_a_flat_board():
+    """The authors' 0° board lay flat (the square runs on yaw and boom, docs/sim.md Round 3): a yaw
+    spring planted in a truth, "measured" on a flat board, is recovered inside its interval."""
+    import numpy as np
+    import pytest
+
+    C = 0.02
+    hidden = load_truth(None).with_plant(yaw_compliance_rad_Nm=C)
+    cond = pd.DataFrame([(0.0, L, v, "0,-90,0") for L in (1.2, 1.8) for v in (50.0, 80.0)],
+                        columns=["pitch_deg", "length_m", "speed_mm_s", "board_wrist_deg"])
+    measured = simulate_conditions(hidden, cond, repetitions=3, seed=7)
+    assert set(measured.trials["board_wrist_deg"]) == {"0,-90,0"}   # the run says how its board lay
+    target = Target.from_data(measured)
+    fit = fit_plant(target, None, ["yaw_spring.compliance_rad_Nm"], repetitions=3, seed=0, max_evals=6, scan=9)
+    c = fit.values["yaw_spring.compliance_rad_Nm"]
+    lo, hi = fit.ci95["yaw_spring.compliance_rad_Nm"]
+    assert c == pytest.approx(C, rel=0.3) and lo < C < hi and hi - lo < 2 * C
+    # on the pitch-plane board the same spring is invisible: the yaw axis does not move the square
+    side = simulate_conditions(hidden, cond.drop(columns="board_wrist_deg").iloc[[3]], repetitions=1, seed=7)
+    plain = simulate_conditions(None, cond.drop(columns="board_wrist_deg").iloc[[3]], repetitions=1, seed=7)
+    a, b = side.samples[["x_m", "y_m"]].to_numpy(), plain.samples[["x_m", "y_m"]].to_numpy()
+    assert np.abs(a - b).max() < 1e-3
