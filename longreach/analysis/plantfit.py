@@ -76,7 +76,7 @@ def current_values(truth, keys, spec=None) -> dict:
     out = {}
     for key in keys:
         if ctl.is_controller(key):
-            out[key] = ctl.current(spec, key)
+            out[key] = ctl.current(spec, key, truth)
             continue
         name, _, pname = key.partition(".")
         out[key] = get(name).values(truth.plant)[pname]
@@ -444,7 +444,9 @@ def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dic
     eff = plant.setdefault("effects", {})
     for key, v in fit.values.items():
         name, _, pname = key.partition(".")
-        if name == "controller":   # a setting of the experiment: the grid spec's [controller] (save_truth says so)
+        if name == "controller":   # a setting of the experiment: it travels with the truth (run-grid uses it
+            # unless a spec's [controller] sets it) and goes to the grid spec's [controller] (save_truth)
+            data.setdefault("experiment", {}).setdefault("controller", {})[pname] = float(v)
             continue
         eff.setdefault(name, {})[pname] = float(v)
         # a field the base file sets directly would fight the effect table: the fitted value wins

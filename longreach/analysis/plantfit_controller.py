@@ -48,12 +48,13 @@ def load_spec(spec):
     return spec if isinstance(spec, GridSpec) else GridSpec.load(spec)
 
 
-def current(spec, key: str) -> float:
-    """The value ``spec``'s [controller] table (or the controller's default, the parameter's
-    default: ``ControlGains``' own, tested) gives ``key``."""
+def current(spec, key: str, truth=None) -> float:
+    """The value ``spec``'s [controller] table gives ``key``, else the truth's [experiment] controller
+    (the setting it was fitted with), else the controller's default (the parameter's default:
+    ``ControlGains``' own, tested)."""
     name = key[len(PREFIX):]
     p = param(key)
-    table = load_spec(spec).controller or {}
+    table = {**(getattr(truth, "controller", None) or {}), **(load_spec(spec).controller or {})}
     return float(table.get(name, p.default))
 
 

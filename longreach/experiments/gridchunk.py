@@ -109,7 +109,17 @@ def _chunk_setup(ctx: RunContext, trials: list[Trial]):
     arm = FastArm(Arm(robot, cls.design_model(controller_model(robot, ctx.model_file), design)))
     if design:
         options["design"] = design
-    return spec, robot, cls, options, arm, ControlGains().updated(**spec.controller)
+    return spec, robot, cls, options, arm, ControlGains().updated(**{**_truth_controller(options), **spec.controller})
+
+
+def _truth_controller(options: dict) -> dict:
+    """The controller settings a sim truth was fitted with ([experiment] controller), for the keys the
+    spec's [controller] does not set: a fitted twin runs with the experiment it was fitted on."""
+    if options.get("truth") is None:
+        return {}
+    from ..drivers.sim.truth import load_truth
+
+    return load_truth(options["truth"]).controller
 
 
 def iter_chunk(ctx: RunContext, trials: list[Trial], on_motion=None):

@@ -247,7 +247,7 @@ def _plant_table():
 def _model_file():
     return create_model("ModelFile", __base__=_Table, static=(Optional[ModelTable], None),
                         vibration=(Optional[ModelTable], None), plant=(Optional[_plant_table()], None),
-                        fit=(dict[str, Any], {}))
+                        fit=(dict[str, Any], {}), experiment=(dict[str, Any], {}))
 
 
 # ---- grid spec ---------------------------------------------------------------------------

@@ -45,6 +45,7 @@ def test_fit_recovers_a_planted_feedforward_gain():
     assert fit.spec.controller["feedforward"] == pytest.approx(ff)
     # the truth file keeps plant effects only: the gain is a setting of the experiment, not of the plant
     assert "controller" not in truth_table(fit)["plant"]["effects"]
+    assert truth_table(fit)["experiment"]["controller"]["feedforward"] == fit.values["controller.feedforward"]
     assert np.all(np.abs(fit.cells["log_ratio"]) < 0.2)
 
 
@@ -76,3 +77,25 @@ def test_cli_writes_the_fitted_controller_as_a_grid_spec(tmp_path):
     ff = load_toml(grid)["controller"]["feedforward"]
     assert GridSpec.load(grid).controller["feedforward"] == ff and 0.0 <= ff <= 1.2
     load_truth(out)   # the truth file stays a plant-only truth the simulator takes
+
+
+def test_a_truths_experiment_controller_travels_with_it(tmp_path):
+    """A twin fitted with a feed-forward gain names it in [experiment]; every grid it runs uses it
+    (bit-identical to a spec that sets it) unless the spec's [controller] sets that key itself."""
+    f = tmp_path / "twin.toml"
+    f.write_text("[experiment.controller]\nfeedforward = 0.6\n")
+    twin = load_truth(f)
+    assert twin.controller == {"feedforward": 0.6}
+    assert ctl.current(None, "controller.feedforward", twin) == 0.6
+    xyz = lambda d: d.samples[["x_m", "y_m", "z_m"]].to_numpy()   # noqa: E731
+    named = simulate_conditions(twin, COND, repetitions=1)
+    spec = simulate_conditions(None, COND, repetitions=1, spec=ctl.spec_with(None, {"controller.feedforward": 0.6}))
+    plain = simulate_conditions(None, COND, repetitions=1)
+    assert np.array_equal(xyz(named), xyz(spec)) and not np.array_equal(xyz(named), xyz(plain))
+    full = simulate_conditions(twin, COND, repetitions=1, spec=ctl.spec_with(None, {"controller.feedforward": 1.0}))
+    assert np.array_equal(xyz(full), xyz(plain))   # the spec's own setting wins
+    for bad, words in (("[experiment]\nkp = 1.0\n", "only hold a controller"),
+                       ("[experiment.controller]\nfeedforward = 'half'\n", "table of numbers")):
+        f.write_text(bad)
+        with pytest.raises(ConfigError, match=words):
+            load_truth(f)

@@ -130,6 +130,13 @@ class Truth:
     plant: PlantParams = field(default_factory=PlantParams)
     source: str = ""
     user_effects: tuple = ()  # ((plant effect name, {param: value}), …) from [plant.effects] (dynamics.py)
+    # the experiment the truth was fitted on: [experiment] controller = {feedforward = …} (ControlGains
+    # fields), used by every grid it runs unless the grid spec's [controller] sets the same key
+    experiment: dict = field(default_factory=dict)
+
+    @property
+    def controller(self) -> dict:
+        return dict(self.experiment.get("controller", {}))
 
     def with_plant(self, **changes) -> "Truth":
         return replace(self, plant=self.plant.updated(**changes))
@@ -197,4 +204,18 @@ def _load_file(path: Path, default: Truth | None) -> Truth:
     vibration = models["vibration"] or (default.vibration if default else None)
     if static is None or vibration is None:
         raise ConfigError(f"{path}: the default truth needs both [static] and [vibration]")
-    return Truth(static=static, vibration=vibration, plant=plant, source=str(path), user_effects=user)
+    return Truth(static=static, vibration=vibration, plant=plant, source=str(path), user_effects=user,
+                 experiment=_experiment(raw.get("experiment", {}), path))
+
+
+def _experiment(table, path) -> dict:
+    """A truth's [experiment]: only ``controller``, a table of numbers (checked as ControlGains
+    fields where the grid runner builds its gains)."""
+    if not isinstance(table, dict) or set(table) - {"controller"}:
+        raise ConfigError(f"{path}: [experiment] may only hold a controller table (the grid spec's "
+                          "[controller] settings the truth was fitted with)")
+    ctl = table.get("controller", {})
+    if not isinstance(ctl, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                            for v in ctl.values()):
+        raise ConfigError(f"{path}: [experiment] controller must be a table of numbers (e.g. feedforward = 0.78)")
+    return {"controller": {k: float(v) for k, v in ctl.items()}} if ctl else {}
