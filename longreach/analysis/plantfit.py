@@ -114,6 +114,16 @@ class Target:
             raise DataError(f"{data.source}: no condition with a task error to fit")
         return cls(data, cells)
 
+    def boards(self) -> dict:
+        """{pitch: [wrist deg ×3]} of the conditions whose board the import mapping named."""
+        if "board_wrist_deg" not in self.cells:
+            return {}
+        out = {}
+        for p, b in self.cells[["pitch_deg", "board_wrist_deg"]].drop_duplicates().itertuples(index=False):
+            if isinstance(b, str) and b:
+                out[float(p)] = [float(w) for w in b.split(",")]
+        return out
+
     def subset(self, pitches) -> "Target":
         keep = np.isin(self.cells["pitch_deg"].round(6), np.round(np.asarray(pitches, float), 6))
         tr = self.data.trials[np.isin(self.data.trials["pitch_deg"].astype(float).round(6),
@@ -179,6 +189,7 @@ class PlantFit:
     warnings: list = field(default_factory=list)
     steps: list = field(default_factory=list)  # stepwise selection log
     jac: np.ndarray | None = None  # d residual / d parameter value at the optimum (columns in ``values`` order)
+    boards: dict = field(default_factory=dict)  # pitch → wrist (deg) of the fitted grid's boards ([experiment])
     spec: object = None  # the grid spec with fitted controller values (``controller.*``), else None
 
     @property
@@ -370,7 +381,7 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     if not verdict["adequate"]:
         warnings.append(verdict["statement"])
     return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings, jac=jac_values,
-                    spec=ctl.spec_with(spec, vals) if has_ctl else None)
+                    spec=ctl.spec_with(spec, vals) if has_ctl else None, boards=target.boards())
 
 
 def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=None) -> pd.DataFrame:
@@ -453,6 +464,8 @@ def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dic
         fname, idx = get(name).fields[pname]
         if fname in plant and idx is None:
             del plant[fname]
+    if fit.boards:   # the boards of the grid it was fitted on (pick-speed --truth builds the twin's map on them)
+        data.setdefault("experiment", {})["boards"] = {f"{p:g}": list(w) for p, w in sorted(fit.boards.items())}
     return data
 
 

@@ -38,7 +38,8 @@ def pick_speed_twin(map_file: Path, max_error_mm: float, hooks: Optional[Path], 
         from ..experiments.grid import GridSpec
 
         gs = GridSpec.load(spec)
-    twin = twin_speeds(tr, table, emap.speed_mm_s, e_bar, metric=emap.metric, repetitions=reps, spec=gs)
+    twin = twin_speeds(tr, table, emap.speed_mm_s, e_bar, metric=emap.metric, repetitions=reps, spec=gs,
+                       grid=(emap.pitch_deg, emap.length_m))
     rows = []
     for m, t in zip(meas.to_dict("records"), twin.to_dict("records")):
         sm, st = m["speed_mm_s"], t["speed_mm_s"]
@@ -49,7 +50,8 @@ def pick_speed_twin(map_file: Path, max_error_mm: float, hooks: Optional[Path], 
     within = sum(1 for r in rows if r["twin_vs_map"] is not None and abs(r["twin_vs_map"]) <= 0.15)
     if json_out:
         emit_json({"map": str(map_file), "truth": str(truth), "max_error_m": e_bar, "reps": reps,
-                   "hooks": rows, "within_15pct": within})
+                   "hooks": rows, "within_15pct": within,
+                   "twin_source": "map" if tr.boards else "hooks"})
         return
     t = Table(title=f"s* per hook for ē = {max_error_mm:g} mm: measured map ({emap.metric}) and twin ({truth.name}, "
                     f"{reps} trials per speed)")
@@ -63,6 +65,9 @@ def pick_speed_twin(map_file: Path, max_error_mm: float, hooks: Optional[Path], 
                   ", ".join(f"{v * 1000:.1f}" for v in r["twin_e_by_speed_m"].values()))
     Console(width=max(console.width, 150)).print(t)
     console.print(f"twin within ±15 % of the map's s*: {within}/{len(rows)} hooks")
+    if tr.boards:
+        console.print("the twin names the boards it was fitted on: its s* is from its own grid on those boards "
+                      "(the map's pitches and lengths), interpolated to the hooks like the measured map")
     outside = [r["hook"] for r in rows if r["map_limited_by"] == "grid"]
     if outside:
         err_console.print(f"longreach pick-speed: note: the map's s* is its fastest speed at hook(s) {', '.join(outside)}",

@@ -53,3 +53,26 @@ def test_cli_bad_spec_is_refused_before_anything_is_simulated(tmp_path):
                                        str(root / "experiments" / "giraf_twin.toml"), "--spec", str(spec)])
         assert res.exit_code == 2, res.output
         assert words in res.output and len(res.output.strip().splitlines()) == 1, res.output
+
+
+def test_a_twin_that_names_its_boards_gives_the_s_star_of_its_own_map(tmp_path):
+    """[experiment] boards: the twin's grid on those boards (the map's pitches and lengths), interpolated
+    to the hook by the map's rule — at a grid node e(s) is that simulated condition's own task error."""
+    from longreach.analysis.gridcompare import condition_errors, simulate_conditions
+    from longreach.drivers.sim.truth import load_truth
+
+    f = tmp_path / "twin.toml"
+    f.write_text('[experiment.boards]\n"0" = [0.0, -90.0, 0.0]\n[plant.effects.yaw_spring]\ncompliance_rad_Nm = 0.02\n')
+    twin = load_truth(f)
+    speeds = [17.0, 80.0]
+    hooks = pd.DataFrame({"hook": ["node", "between"], "pitch_deg": [0.0, 45.0], "length_m": [0.9, 0.75]})
+    out = twin_speeds(twin, hooks, speeds, 1.0, repetitions=1, grid=([0.0, 90.0], [0.6, 0.9]))
+    cond = pd.DataFrame([(0.0, 0.9, v, "0,-90,0") for v in speeds],
+                        columns=["pitch_deg", "length_m", "speed_mm_s", "board_wrist_deg"])
+    e, _ = condition_errors(simulate_conditions(twin, cond, repetitions=1))
+    assert list(out.iloc[0]["e_by_speed_m"].values()) == pytest.approx(e.sort_values("speed_mm_s")["point95_m"].tolist(),
+                                                                        rel=1e-9)
+    assert out.iloc[1]["limited_by"] == "grid" and len(out.iloc[1]["e_by_speed_m"]) == 2
+    # without the grid (or without boards) each hook is simulated where it is, as before
+    direct = twin_speeds(twin, hooks.iloc[[0]], speeds, 1.0, repetitions=1).iloc[0]
+    assert list(direct["e_by_speed_m"].values()) != pytest.approx(list(out.iloc[0]["e_by_speed_m"].values()), rel=1e-3)

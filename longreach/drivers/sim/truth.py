@@ -10,6 +10,7 @@ naming the key, so a typo never silently falls back to a default.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -138,6 +139,11 @@ class Truth:
     def controller(self) -> dict:
         return dict(self.experiment.get("controller", {}))
 
+    @property
+    def boards(self) -> dict:
+        """{pitch_deg: [wrist deg ×3]}: the boards of the grid the truth was fitted on (may be empty)."""
+        return dict(self.experiment.get("boards", {}))
+
     def with_plant(self, **changes) -> "Truth":
         return replace(self, plant=self.plant.updated(**changes))
 
@@ -209,13 +215,25 @@ def _load_file(path: Path, default: Truth | None) -> Truth:
 
 
 def _experiment(table, path) -> dict:
-    """A truth's [experiment]: only ``controller``, a table of numbers (checked as ControlGains
-    fields where the grid runner builds its gains)."""
-    if not isinstance(table, dict) or set(table) - {"controller"}:
+    """A truth's [experiment]: ``controller`` (a table of numbers, checked as ControlGains fields where
+    the grid runner builds its gains) and ``boards`` (pitch in degrees → the wrist with which the
+    simulator faces that pitch's board, three numbers: how the fitted grid's boards lay)."""
+    if not isinstance(table, dict) or set(table) - {"controller", "boards"}:
         raise ConfigError(f"{path}: [experiment] may only hold a controller table (the grid spec's "
-                          "[controller] settings the truth was fitted with)")
+                          "[controller] settings the truth was fitted with) and a boards table")
     ctl = table.get("controller", {})
     if not isinstance(ctl, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                             for v in ctl.values()):
         raise ConfigError(f"{path}: [experiment] controller must be a table of numbers (e.g. feedforward = 0.78)")
-    return {"controller": {k: float(v) for k, v in ctl.items()}} if ctl else {}
+    boards = table.get("boards", {})
+    out = {"controller": {k: float(v) for k, v in ctl.items()}} if ctl else {}
+    if boards:
+        try:
+            out["boards"] = {float(k): [float(x) for x in v] for k, v in boards.items()}
+            ok = all(len(v) == 3 and all(math.isfinite(x) for x in v) for v in out["boards"].values())
+        except (TypeError, ValueError, AttributeError):
+            ok = False
+        if not ok:
+            raise ConfigError(f"{path}: [experiment] boards must map a pitch in degrees to three wrist angles "
+                              '(e.g. "0" = [0, -90, 0])')
+    return out
