@@ -48,3 +48,16 @@ def test_mode_table_uses_the_step_records_lengths():
     assert rows[0]["d3_m"] == pytest.approx(0.5 + 0.265 + Robot.load(None).boom_length_offset_m)
     with pytest.raises(ValueError, match="axis"):
         ringdown(None, 1.0, axis="roll")
+
+
+def test_a_damping_table_measured_at_a_pitch_is_the_plants_damping_there():
+    """zeta_ref_pitch_rad: the ζ table holds at that pitch (the step records ring at 0.45 rad), the
+    damping loss toward vertical is relative to it; 0 (the default) leaves the table as it was."""
+    import numpy as np
+
+    zeta = (0.09, 0.09, 0.09, 0.09)
+    base = load_truth(None).with_plant(zeta=zeta, destab_damping=0.5)
+    plain = ringdown(base, 1.5)     # ends at 0.45 rad: ζ·(1 − 0.5·sin 0.45)
+    assert plain.zeta == pytest.approx(0.09 * (1 - 0.5 * np.sin(0.45)), rel=0.12)
+    held = ringdown(base.with_plant(zeta_ref_pitch_rad=0.45), 1.5)
+    assert held.zeta == pytest.approx(0.09, rel=0.12) and held.zeta > 1.15 * plain.zeta

@@ -269,7 +269,10 @@ class Plant:
         Lg = np.linspace(1e-3, r.cantilever_length(r.upper[self.boom]) + 0.6, 800)
         f = truth.vibration.frequency(Lg)
         self._w2 = (np.ascontiguousarray((2 * np.pi * f) ** 2), float(Lg[0]), float(Lg[1] - Lg[0]))
-        self._zeta = (np.asarray(p.zeta_length_m, float), np.asarray(p.zeta, float))
+        # a ζ table measured at a pitch: toward vertical the mode loses destab_damping·sinθ2 of it, so
+        # at that pitch the plant's damping is the table's (the step records: 0.45 rad)
+        ref = 1.0 - p.destab_damping * max(math.sin(p.zeta_ref_pitch_rad), 0.0)
+        self._zeta = (np.asarray(p.zeta_length_m, float), np.asarray(p.zeta, float) / ref)
         self._tau = np.asarray(p.servo_tau_s, float)
         if self._tau.size != self.n:
             self._tau = np.resize(self._tau, self.n)

@@ -33,6 +33,7 @@ class PlantParams:
     servo_tau_s: tuple = (0.05, 0.05, 0.04, 0.03, 0.03, 0.03)
     zeta_length_m: tuple = (0.05, 0.5, 1.0, 1.7)
     zeta: tuple = (0.08, 0.07, 0.06, 0.05)
+    zeta_ref_pitch_rad: float = 0.0  # the pitch the zeta table was measured at (the damping loss is relative to it)
     participation: float = 1.0
     destab_stiffness: float = 3.0
     destab_damping: float = 0.3
@@ -114,6 +115,9 @@ class PlantParams:
                 not 0 <= self.play_preload <= 1:
             raise ConfigError(f"{where}: shoulder and yaw compliances and zetas and pitch_play_rad must be >= 0, "
                               "play_preload in [0, 1]")
+        if not 0.0 <= self.zeta_ref_pitch_rad < 1.5:
+            raise ConfigError(f"{where}: zeta_ref_pitch_rad must be in [0, 1.5) rad (the pitch the zeta table "
+                              "was measured at)")
         if self.camera_latency_s < 0:
             raise ConfigError(f"{where}: camera_latency_s must be >= 0")
         if not (0 <= self.camera_occlusion_p <= 1 and 0 <= self.camera_recovery_p <= 1):
