@@ -76,7 +76,7 @@ def current_values(truth, keys, spec=None) -> dict:
     out = {}
     for key in keys:
         if ctl.is_controller(key):
-            out[key] = ctl.current(spec, key)
+            out[key] = ctl.current(spec, key, truth)
             continue
         name, _, pname = key.partition(".")
         out[key] = get(name).values(truth.plant)[pname]
@@ -106,9 +106,23 @@ class Target:
         cells = base.merge(fe[KEYS + list(FIT_FEATURES)], on=KEYS, how="left") if len(fe) else \
             base.assign(**{f: np.nan for f in FIT_FEATURES})
         cells = cells[np.isfinite(cells["point95_m"]) & (cells["point95_m"] > 0)].reset_index(drop=True)
+        if "board_wrist_deg" in data.trials:  # how each experiment's board faced the camera (import mapping)
+            board = data.trials[KEYS + ["board_wrist_deg"]].drop_duplicates(subset=KEYS).copy()
+            board[KEYS] = board[KEYS].astype(float)
+            cells = cells.astype({k: float for k in KEYS}).merge(board, on=KEYS, how="left")
         if cells.empty:
             raise DataError(f"{data.source}: no condition with a task error to fit")
         return cls(data, cells)
+
+    def boards(self) -> dict:
+        """{pitch: [wrist deg ×3]} of the conditions whose board the import mapping named."""
+        if "board_wrist_deg" not in self.cells:
+            return {}
+        out = {}
+        for p, b in self.cells[["pitch_deg", "board_wrist_deg"]].drop_duplicates().itertuples(index=False):
+            if isinstance(b, str) and b:
+                out[float(p)] = [float(w) for w in b.split(",")]
+        return out
 
     def subset(self, pitches) -> "Target":
         keep = np.isin(self.cells["pitch_deg"].round(6), np.round(np.asarray(pitches, float), 6))
@@ -175,6 +189,7 @@ class PlantFit:
     warnings: list = field(default_factory=list)
     steps: list = field(default_factory=list)  # stepwise selection log
     jac: np.ndarray | None = None  # d residual / d parameter value at the optimum (columns in ``values`` order)
+    boards: dict = field(default_factory=dict)  # pitch → wrist (deg) of the fitted grid's boards ([experiment])
     spec: object = None  # the grid spec with fitted controller values (``controller.*``), else None
 
     @property
@@ -366,7 +381,7 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     if not verdict["adequate"]:
         warnings.append(verdict["statement"])
     return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings, jac=jac_values,
-                    spec=ctl.spec_with(spec, vals) if has_ctl else None)
+                    spec=ctl.spec_with(spec, vals) if has_ctl else None, boards=target.boards())
 
 
 def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=None) -> pd.DataFrame:
@@ -440,13 +455,17 @@ def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dic
     eff = plant.setdefault("effects", {})
     for key, v in fit.values.items():
         name, _, pname = key.partition(".")
-        if name == "controller":   # a setting of the experiment: the grid spec's [controller] (save_truth says so)
+        if name == "controller":   # a setting of the experiment: it travels with the truth (run-grid uses it
+            # unless a spec's [controller] sets it) and goes to the grid spec's [controller] (save_truth)
+            data.setdefault("experiment", {}).setdefault("controller", {})[pname] = float(v)
             continue
         eff.setdefault(name, {})[pname] = float(v)
         # a field the base file sets directly would fight the effect table: the fitted value wins
         fname, idx = get(name).fields[pname]
         if fname in plant and idx is None:
             del plant[fname]
+    if fit.boards:   # the boards of the grid it was fitted on (pick-speed --truth builds the twin's map on them)
+        data.setdefault("experiment", {})["boards"] = {f"{p:g}": list(w) for p, w in sorted(fit.boards.items())}
     return data
 
 

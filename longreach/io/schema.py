@@ -247,7 +247,7 @@ def _plant_table():
 def _model_file():
     return create_model("ModelFile", __base__=_Table, static=(Optional[ModelTable], None),
                         vibration=(Optional[ModelTable], None), plant=(Optional[_plant_table()], None),
-                        fit=(dict[str, Any], {}))
+                        fit=(dict[str, Any], {}), experiment=(dict[str, Any], {}))
 
 
 # ---- grid spec ---------------------------------------------------------------------------
@@ -307,6 +307,8 @@ class CaseTable(_Table):
     length_m: Positive | None = None
     speed_mm_s: Positive | None = None
     reference: Reference | None = None
+    task_rotation_deg: float | None = None   # the in-plane turn that puts the boom on task +x
+    board_wrist_deg: Vec3 | None = None      # the wrist with which the simulator faces this board
 
 
 class PatternTable(_Table):

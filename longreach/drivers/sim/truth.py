@@ -10,6 +10,7 @@ naming the key, so a typo never silently falls back to a default.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -32,6 +33,7 @@ class PlantParams:
     servo_tau_s: tuple = (0.05, 0.05, 0.04, 0.03, 0.03, 0.03)
     zeta_length_m: tuple = (0.05, 0.5, 1.0, 1.7)
     zeta: tuple = (0.08, 0.07, 0.06, 0.05)
+    zeta_ref_pitch_rad: float = 0.0  # the pitch the zeta table was measured at (the damping loss is relative to it)
     participation: float = 1.0
     destab_stiffness: float = 3.0
     destab_damping: float = 0.3
@@ -66,6 +68,9 @@ class PlantParams:
     pitch_play_rad: float = 0.0
     play_preload: float = 0.0
     zeta_length_exp: float = 0.0
+    yaw_compliance_rad_Nm: float = 0.0
+    yaw_zeta: float = 0.1
+    yaw_play_rad: float = 0.0
 
     def updated(self, where: str = "plant options", **changes) -> "PlantParams":
         names = {f.name: f for f in fields(self)}
@@ -111,10 +116,14 @@ class PlantParams:
             raise ConfigError(f"{where}: blossom_shape and blossom_gain must be > 0, blossom_slip in [0, 1)")
         if len(self.servo_tau_s) < 1 or min(self.servo_tau_s) < 0:
             raise ConfigError(f"{where}: servo_tau_s must be a list of lags >= 0, one per joint")
-        if min(self.shoulder_compliance_rad_Nm, self.pitch_play_rad, self.shoulder_zeta) < 0 or \
+        if min(self.shoulder_compliance_rad_Nm, self.pitch_play_rad, self.shoulder_zeta, self.yaw_compliance_rad_Nm,
+               self.yaw_zeta, self.yaw_play_rad) < 0 or \
                 not 0 <= self.play_preload <= 1:
-            raise ConfigError(f"{where}: shoulder_compliance_rad_Nm, shoulder_zeta and pitch_play_rad must be >= 0, "
+            raise ConfigError(f"{where}: shoulder and yaw compliances and zetas and pitch_play_rad must be >= 0, "
                               "play_preload in [0, 1]")
+        if not 0.0 <= self.zeta_ref_pitch_rad < 1.5:
+            raise ConfigError(f"{where}: zeta_ref_pitch_rad must be in [0, 1.5) rad (the pitch the zeta table "
+                              "was measured at)")
         if self.camera_latency_s < 0:
             raise ConfigError(f"{where}: camera_latency_s must be >= 0")
         if not (0 <= self.camera_occlusion_p <= 1 and 0 <= self.camera_recovery_p <= 1):
@@ -132,6 +141,18 @@ class Truth:
     plant: PlantParams = field(default_factory=PlantParams)
     source: str = ""
     user_effects: tuple = ()  # ((plant effect name, {param: value}), …) from [plant.effects] (dynamics.py)
+    # the experiment the truth was fitted on: [experiment] controller = {feedforward = …} (ControlGains
+    # fields), used by every grid it runs unless the grid spec's [controller] sets the same key
+    experiment: dict = field(default_factory=dict)
+
+    @property
+    def controller(self) -> dict:
+        return dict(self.experiment.get("controller", {}))
+
+    @property
+    def boards(self) -> dict:
+        """{pitch_deg: [wrist deg ×3]}: the boards of the grid the truth was fitted on (may be empty)."""
+        return dict(self.experiment.get("boards", {}))
 
     def with_plant(self, **changes) -> "Truth":
         return replace(self, plant=self.plant.updated(**changes))
@@ -200,4 +221,30 @@ def _load_file(path: Path, default: Truth | None) -> Truth:
     vibration = models["vibration"] or (default.vibration if default else None)
     if static is None or vibration is None:
         raise ConfigError(f"{path}: the default truth needs both [static] and [vibration]")
-    return Truth(static=static, vibration=vibration, plant=plant, source=str(path), user_effects=user)
+    return Truth(static=static, vibration=vibration, plant=plant, source=str(path), user_effects=user,
+                 experiment=_experiment(raw.get("experiment", {}), path))
+
+
+def _experiment(table, path) -> dict:
+    """A truth's [experiment]: ``controller`` (a table of numbers, checked as ControlGains fields where
+    the grid runner builds its gains) and ``boards`` (pitch in degrees → the wrist with which the
+    simulator faces that pitch's board, three numbers: how the fitted grid's boards lay)."""
+    if not isinstance(table, dict) or set(table) - {"controller", "boards"}:
+        raise ConfigError(f"{path}: [experiment] may only hold a controller table (the grid spec's "
+                          "[controller] settings the truth was fitted with) and a boards table")
+    ctl = table.get("controller", {})
+    if not isinstance(ctl, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                            for v in ctl.values()):
+        raise ConfigError(f"{path}: [experiment] controller must be a table of numbers (e.g. feedforward = 0.78)")
+    boards = table.get("boards", {})
+    out = {"controller": {k: float(v) for k, v in ctl.items()}} if ctl else {}
+    if boards:
+        try:
+            out["boards"] = {float(k): [float(x) for x in v] for k, v in boards.items()}
+            ok = all(len(v) == 3 and all(math.isfinite(x) for x in v) for v in out["boards"].values())
+        except (TypeError, ValueError, AttributeError):
+            ok = False
+        if not ok:
+            raise ConfigError(f"{path}: [experiment] boards must map a pitch in degrees to three wrist angles "
+                              '(e.g. "0" = [0, -90, 0])')
+    return out
