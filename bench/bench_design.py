@@ -69,7 +69,8 @@ def truth_for(effect: str, seed: int, weak: bool = False) -> BoomModel:
 
 
 def trial(effect: str, seed: int, ns: list[int], conditions: pd.DataFrame, between: bool = False,
-          weak: bool = False, noise_m: float = NOISE, limit_options: dict | None = None) -> dict:
+          weak: bool = False, noise_m: float = NOISE, limit_options: dict | None = None,
+          posterior: bool = True) -> dict:
     """One seed: does diagnose select the truth after the first N planned / random readings, for each N?
 
     The greedy plan's first N readings are its plan for N, and the first N of i.i.d. uniform
@@ -94,7 +95,8 @@ def trial(effect: str, seed: int, ns: list[int], conditions: pd.DataFrame, betwe
     before = selects(old)
     n_max = max(ns)
     try:
-        plan = plan_deflection(data, base(), n_max, limits, between=names, max_extra_length_m=behind)
+        plan = plan_deflection(data, base(), n_max, limits, between=names, max_extra_length_m=behind,
+                               posterior=posterior)
     except Exception as exc:  # nothing to separate: the old data already decide
         same = {n: before for n in ns}
         return {"effect": effect, "seed": seed, "before": before, "planned": same, "random": same,
@@ -147,7 +149,10 @@ def main(argv=None) -> int:
     ap.add_argument("--weak", action="store_true", help="half-size effects (more often confounded)")
     ap.add_argument("--cases", default=",".join(CASES), help="truth effects to run, comma-separated")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--pitch-deg", help="pitches the plan and the random readings may use (default 0)")
+    ap.add_argument("--pitch-deg", help="pitches the plan and the random readings may use (default: design's, "
+                    "0, 45, 90°)")
+    ap.add_argument("--point-estimates", action="store_true",
+                    help="score at the rivals' fitted parameters only (not averaged over their posterior)")
     ap.add_argument("--progress", help="append each seed's result to this file (JSON lines)")
     ap.add_argument("--table", nargs="+", help="only print the table of these --progress files")
     args = ap.parse_args(argv)
@@ -164,7 +169,10 @@ def main(argv=None) -> int:
     rows = []
     for e in args.cases.split(","):
         for s in range(args.seeds):
-            rows.append(trial(e, s, ns, conditions, args.between, args.weak, args.noise_mm * 1e-3, limit_options))
+            t_seed = time.process_time()
+            rows.append(trial(e, s, ns, conditions, args.between, args.weak, args.noise_mm * 1e-3, limit_options,
+                              not args.point_estimates))
+            rows[-1]["cpu_s"] = time.process_time() - t_seed
             if args.progress:  # one JSON line per seed: a long run's partial results survive
                 with open(args.progress, "a") as fh:
                     fh.write(json.dumps(rows[-1]) + "\n")

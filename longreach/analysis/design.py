@@ -17,7 +17,9 @@ points, information M = J_oldᵀJ_old/σ² of the old data), B's extra squared e
     χ²_extra = min_δ δᵀMδ + ‖d − Jδ‖² = dᵀ(I + J M⁻¹ Jᵀ)⁻¹ d,   d = (f_A − f_B)/σ
 
 (refit-aware: a difference that B's EI or offset can soak up earns nothing; without
-the refit this is the plain Σ(f_A − f_B)²/σ²). The expected BIC of B minus that of A
+the refit this is the plain Σ(f_A − f_B)²/σ²). A is known only to its posterior
+N(û_A, M_A⁻¹), so d is taken at 2p sigma points of it and the pair's expected ΔBIC is the
+mean over them (the Bayesian T-criterion; ``posterior=False``: at û_A only). The expected BIC of B minus that of A
 on the augmented data follows from the residual sums (n log RSS_B/RSS_A + Δk log n),
 so the data already in hand count too. Either rival may be the truth, so every ordered
 pair is scored; points are added greedily to maximise the sum over pairs of
@@ -31,14 +33,13 @@ data's reading resolution's rounding noise (step/√12: whole-mm readings are ne
 better than 0.29 mm).
 
 Limits (where the plan may go): cantilever lengths from the robot's d3 range minus
-the part the deployer swallows (``boom_length_offset_m``), pitches as asked (0 by
-default, within the robot's pitch range), loads from 0 to a maximum (default: the
-largest load in the data), and at each length no more load than bends the boom (by
-the best rival) to the largest deflection/length ratio the data reached: linear beam
-theory holds there, and it is a load the experimenter already dared.
+the part the deployer swallows (``boom_length_offset_m``), pitches as asked (default:
+0, 45, 90° within the robot's pitch range, and the data's own: gravity scales with
+cos θ2, pre-curvature does not), loads from 0 to a maximum (twice the data's largest,
+and no more root moment than the data applied), and at each length no more load than
+bends the boom (by the best rival) to the largest deflection/length ratio the data
+reached: linear beam theory holds there, and it is a load the experimenter already dared.
 """
-
-from __future__ import annotations
 
 from __future__ import annotations
 

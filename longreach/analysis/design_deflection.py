@@ -13,7 +13,7 @@ import pandas as pd
 from ..errors import ConfigError, FitError
 from ..physics.model import BoomModel
 from .design_rivals import Rival, noise_estimate, planning_start
-from .design_search import TARGET_DELTA_BIC, plan_from_rivals, smallest_n
+from .design_search import TARGET_DELTA_BIC, criterion_name, plan_from_rivals, smallest_n
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
 
@@ -24,6 +24,7 @@ PLAN_UNITS = {"length_m": "m", "load_n": "N", "pitch_deg": "deg"}
 GRID_LENGTHS = 45
 GRID_LOAD_STEPS = 10  # loads at 0, 1/10 … 1 of the allowed load at each length
 MAX_AXIAL_FRACTION = 0.5  # of the buckling load, at pitches where the boom points up
+PITCH_LEVELS = 3  # default pitches: this many from level (0°) to vertical (90°), within the robot's θ2 range
 LOAD_HEADROOM = 2.0  # default largest load: this × the data's largest (the root moment binds first above
 #                      the length where the data's largest load reached its largest moment)
 
@@ -75,6 +76,21 @@ def robot_limits(robot) -> tuple[float, float, float, float]:
             float(np.degrees(robot.lower[pitch])), float(np.degrees(robot.upper[pitch])))
 
 
+def default_pitches(robot, data: Measurements | None = None) -> tuple[float, ...]:
+    """The pitches a plan may use unless told: ``PITCH_LEVELS`` from level to vertical (0, 45, 90°) where
+    the robot's θ2 range reaches them, and the pitches the data were taken at. Pitch is what a level
+    cantilever test lacks: gravity's terms scale with cos θ2, pre-curvature and the axial load's do not.
+    A robot that cannot pitch (its θ2 range is one value) plans at the data's pitches, or 0."""
+    _, _, plo, phi = robot_limits(robot)
+    lo, hi = max(plo, 0.0), min(phi, 90.0)
+    levels = set(np.round(np.linspace(lo, hi, PITCH_LEVELS), 6).tolist()) if hi > lo else set()
+    if data is not None and len(data) and "pitch_deg" in data.frame:
+        taken = data.frame["pitch_deg"].to_numpy(float)
+        levels |= {round(float(p), 6) for p in np.unique(taken[np.isfinite(taken)])
+                   if plo - 1e-9 <= p <= phi + 1e-9}
+    return tuple(sorted(levels)) or (0.0,)
+
+
 def plan_limits(robot) -> Limits:
     """The robot's lengths and pitches only (what a plan file is checked against)."""
     lo, hi, plo, phi = robot_limits(robot)
@@ -103,7 +119,7 @@ def limits_for(robot, data: Measurements | None = None, min_length_m=None, max_l
                  # the linear beam model holds to ~10 % of L; the data's own largest ratio, at least 2 %
                  max_deflection_ratio=max(data_ratio, 0.02) if max_deflection_ratio is None
                  else float(max_deflection_ratio),
-                 pitches_deg=tuple(float(p) for p in (pitches_deg if pitches_deg else (0.0,))),
+                 pitches_deg=tuple(float(p) for p in pitches_deg) if pitches_deg else default_pitches(robot, data),
                  min_pitch_deg=plo, max_pitch_deg=phi,
                  # the root moment the data's loads already put on boom and shoulder (none: no limit)
                  max_moment_nm=(data_moment if data_moment > 0 else math.inf) if max_moment_nm is None
@@ -178,6 +194,7 @@ class Plan:
     refit: bool = True
     target: float = TARGET_DELTA_BIC
     pair_curves: tuple = ((), None)  # ([(truth, refitted rival)…], expected ΔBIC per step × pair)
+    posterior: bool = True  # expected ΔBIC averaged over the truth's parameter posterior
 
     @property
     def conditions(self) -> pd.DataFrame:
@@ -190,8 +207,7 @@ class Plan:
             "rivals": [{"name": r.name, "effects": r.effects, "bic": r.bic, "delta_bic": r.bic - self.rivals[0].bic,
                         "rms_m": r.fit.rms, "params": r.fit.effect_params()} for r in self.rivals],
             "noise_m": self.sigma_m, "noise_source": self.noise_source, "limits": self.limits.to_dict(),
-            "criterion": "T-optimal, refit-aware expected ΔBIC (worst pair)" if self.refit
-            else "T-optimal expected ΔBIC (worst pair, no refit)",
+            "criterion": criterion_name(self.refit, self.posterior),
             "target_delta_bic": self.target,
             "delta_bic_now": self.delta_bic_now,
             "expected_delta_bic": float(self.curve[n - 1]) if n else self.delta_bic_now,
@@ -210,7 +226,8 @@ class Plan:
 
 def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits, between: list[str] | None = None,
                     refit: bool = True, threshold: float = DELTA_BIC, max_extra_length_m: float | None = None,
-                    rivals: list[Rival] | None = None, selected: list[str] | None = None) -> Plan:
+                    rivals: list[Rival] | None = None, selected: list[str] | None = None,
+                    posterior: bool = True) -> Plan:
     """The next ``n`` deflection readings within ``limits`` that best separate the rivals (module docstring)."""
     n, rivals, found = planning_start(n, limits, data, start, between, threshold, max_extra_length_m, rivals)
     selected = found if found is not None else selected
@@ -221,7 +238,7 @@ def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits
     if len(grid) < n:
         raise ConfigError(f"--n {n}: only {len(grid)} distinct admissible conditions on the planning grid")
     chosen, curve, hardest, now, preds, rivals, pair_curves = plan_from_rivals(data, rivals, grid, sigma, n, refit=refit,
-                                                                  target=threshold)
+                                                                  target=threshold, posterior=posterior)
     pts = grid.iloc[chosen[:n]].reset_index(drop=True)
     for i, p in enumerate(preds):
         pts[f"pred_{i}_m"] = p[chosen[:n]]
@@ -230,7 +247,7 @@ def plan_deflection(data: Measurements, start: BoomModel, n: int, limits: Limits
     log.info("design: %d rivals, σ = %.3g m, worst-pair ΔBIC %.1f now → %.1f after %d points", len(rivals), sigma,
              now, curve[n - 1], n)
     return Plan(pts, rivals, list(selected or []), sigma, source, limits, curve, hardest, n_needed, now, len(grid),
-                refit, threshold, pair_curves)
+                refit, threshold, pair_curves, posterior)
 
 
 def random_plan(model: BoomModel, limits: Limits, n: int, seed: int = 0) -> pd.DataFrame:

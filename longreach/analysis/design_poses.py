@@ -31,7 +31,7 @@ from ..physics.arm import Arm
 from ..physics.model import BoomModel
 from .design_deflection import Limits, candidate_grid, robot_limits
 from .design_rivals import Rival, noise_estimate, planning_start
-from .design_search import RivalPlan, plan_from_rivals, smallest_n
+from .design_search import RivalPlan, criterion_name, plan_from_rivals, smallest_n
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
 
@@ -122,7 +122,7 @@ class PosePlan(RivalPlan):
 
 
 def plan_poses(data: Measurements, start: BoomModel, n: int, limits: Limits, between: list[str] | None = None,
-               refit: bool = True, threshold: float = DELTA_BIC) -> PosePlan:
+               refit: bool = True, threshold: float = DELTA_BIC, posterior: bool = True) -> PosePlan:
     """The next ``n`` poses within ``limits`` that best separate the rivals fitted to pose ``data``."""
     if data.kind != "poses" or data.poses is None:
         raise ConfigError(f"{data.source}: a pose plan needs pose measurements; these are {data.what} data")
@@ -135,7 +135,8 @@ def plan_poses(data: Measurements, start: BoomModel, n: int, limits: Limits, bet
     if len(grid) < n:
         raise ConfigError(f"--n {n}: only {len(grid)} distinct admissible poses on the planning grid")
     chosen, curve, _, now, preds, rivals, pairs = plan_from_rivals(
-        data, rivals, grid, sigma, n, refit=refit, target=threshold, predict=pose_predictor(robot, grid))
+        data, rivals, grid, sigma, n, refit=refit, target=threshold, predict=pose_predictor(robot, grid),
+        posterior=posterior)
     design = grid.iloc[chosen[:n]].reset_index(drop=True)
     design["pose_id"] = np.arange(n)
     from ..experiments.poses import joint_columns
@@ -149,7 +150,8 @@ def plan_poses(data: Measurements, start: BoomModel, n: int, limits: Limits, bet
              sigma, now, curve[n - 1], n)
     predicted = {r.name: np.asarray(p)[chosen[:n]] for r, p in zip(rivals, preds)}
     return PosePlan(design=design, points=points, predicted=predicted, rivals=rivals, sigma_m=sigma, noise_source=source,
-                    limits=limits, curve=curve, n_needed=n_needed, delta_bic_now=now, pair_curves=pairs, target=threshold)
+                    limits=limits, curve=curve, n_needed=n_needed, delta_bic_now=now, pair_curves=pairs, target=threshold,
+                    criterion=criterion_name(refit, posterior))
 
 
 def read_pose_plan(path, robot) -> pd.DataFrame:

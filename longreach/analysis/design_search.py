@@ -56,7 +56,7 @@ def _jacobian(model: BoomModel, free, predict) -> np.ndarray:
 class _Pair:
     truth: int
     refit: int
-    d: np.ndarray  # (f_truth − f_refit)/σ on the grid, G × r (r readings per condition)
+    d: np.ndarray  # (f_truth − f_refit)/σ on the grid, D × G × r (D draws of the truth's parameters, r readings)
     J: np.ndarray  # ∂f_refit/∂u / σ on the grid, G × r × p
     M: np.ndarray  # old data information of the refit rival
     rss_truth: float  # old RSS/σ²
@@ -66,15 +66,15 @@ class _Pair:
 
 
 def _pair_scores(pair: _Pair, state, n_after: int, refit: bool) -> np.ndarray:
-    """Expected BIC(refit) − BIC(truth) after adding each grid point to the chosen ones."""
-    S, b, A = state
-    S1 = S + (pair.d**2).sum(axis=1)
+    """Expected BIC(refit) − BIC(truth) after adding each grid point to the chosen ones, per draw (D × G)."""
+    S, b, A = state  # S: D, b: D × p (one per draw of the truth), A: p × p (the refit rival's, shared)
+    S1 = S[:, None] + (pair.d**2).sum(axis=2)
     if refit and pair.J.shape[2]:
-        b1 = b[None, :] + np.einsum("grp,gr->gp", pair.J, pair.d)
+        b1 = b[:, None, :] + np.einsum("grp,dgr->dgp", pair.J, pair.d)
         A1 = A[None, :, :] + np.einsum("grp,grq->gpq", pair.J, pair.J)
         ridge = 1e-12 * max(float(np.trace(A)), 1e-30) * np.eye(A.shape[0])
-        x = np.linalg.solve(A1 + ridge, b1[:, :, None])[:, :, 0]
-        extra = S1 - np.einsum("ij,ij->i", b1, x)
+        x = np.linalg.solve((A1 + ridge)[None], b1[..., None])[..., 0]
+        extra = S1 - np.einsum("dgp,dgp->dg", b1, x)
     else:
         extra = S1
     extra = np.maximum(extra, 0.0)
@@ -87,6 +87,26 @@ def _bic_gap(pair: _Pair, extra, n_after: int):
     rss_t = pair.rss_truth + m
     rss_r = pair.rss_refit + extra + m
     return n_after * np.log(rss_r / rss_t) + pair.dk * math.log(n_after)
+
+
+def posterior_draws(model: BoomModel, free, M: np.ndarray) -> list[BoomModel]:
+    """A few equally weighted draws of ``model``'s fitted parameters from their posterior, N(û, M⁻¹) in the
+    fitted space (M: the data's information): the 2p symmetric sigma points û ± √(p λᵢ) vᵢ of the
+    covariance's eigenpairs, whose mean and covariance are the posterior's exactly. A compliance (a
+    stiffness's 1/k) is kept ≥ 0 (a draw past it is an infinitely stiff part). None fitted: the model."""
+    p = len(free)
+    if not p:
+        return [model]
+    u0 = _fitted_u(model, free)
+    lam, vec = np.linalg.eigh(np.linalg.pinv(M))
+    out = []
+    for i in range(p):
+        step = math.sqrt(p * max(float(lam[i]), 0.0)) * vec[:, i]
+        for sign in (1.0, -1.0):
+            u = u0 + sign * step
+            u = np.array([max(x, 0.0) if scale == "inverse" else x for x, (_, _, scale) in zip(u, free)])
+            out.append(_with_values(model, free, u))
+    return out
 
 
 def expected_extra_chi2(data: Measurements, truth: Rival, rival: Rival, conditions: pd.DataFrame, sigma: float,
@@ -139,8 +159,10 @@ def _distinct(rivals, preds, sigma):
     return [rivals[i] for i in keep], [preds[i] for i in keep]
 
 
-def _pairs(data: Measurements, rivals, preds, predict, sigma, ok) -> list[_Pair]:
-    """Every ordered pair (truth, refitted rival) with its differences and sensitivities on the grid."""
+def _pairs(data: Measurements, rivals, preds, predict, sigma, ok, posterior: bool = True) -> list[_Pair]:
+    """Every ordered pair (truth, refitted rival) with its differences and sensitivities on the grid; the
+    differences at draws of the truth's parameters from their posterior (``posterior_draws``), or at its
+    fitted values only (``posterior=False``)."""
     s_old = data.sigma()
 
     def on_data(model):
@@ -149,28 +171,45 @@ def _pairs(data: Measurements, rivals, preds, predict, sigma, ok) -> list[_Pair]
 
     G = ok.size
     n_old = int(np.asarray(data.targets()).size)
+    info = []
+    for r in rivals:
+        Jo = _jacobian(r.fit.model, r.free, on_data) / sigma
+        info.append(Jo.T @ Jo)
+    drawn = []  # each rival's predictions at its draws, D × G × r
+    for i, r in enumerate(rivals):
+        center = preds[i].reshape(G, -1)
+        models = posterior_draws(r.fit.model, r.free, info[i]) if posterior else [r.fit.model]
+        rows = []
+        for m in models:
+            with np.errstate(all="ignore"):
+                v = np.asarray(predict(m), dtype=float).reshape(G, -1)
+            rows.append(v if np.isfinite(v[ok]).all() else center)  # a draw the model cannot evaluate: the fit
+        drawn.append(np.stack(rows))
     pairs = []
     for a, ra in enumerate(rivals):
         for b, rb in enumerate(rivals):
             if a == b:
                 continue
             J = _jacobian(rb.fit.model, rb.free, lambda m: predict(m).reshape(-1)) / sigma
-            d = (preds[a] - preds[b]).reshape(G, -1) / sigma
-            J = J.reshape(G, d.shape[1], J.shape[1])
-            Jo = _jacobian(rb.fit.model, rb.free, on_data) / sigma
-            pairs.append(_Pair(a, b, np.where(ok[:, None], d, 0.0), np.where(ok[:, None, None], J, 0.0),
-                               Jo.T @ Jo, ra.fit.rss / sigma**2, rb.fit.rss / sigma**2, rb.fit.k - ra.fit.k,
+            d = (drawn[a] - preds[b].reshape(G, -1)[None]) / sigma
+            J = J.reshape(G, d.shape[2], J.shape[1])
+            pairs.append(_Pair(a, b, np.where(ok[None, :, None], d, 0.0), np.where(ok[:, None, None], J, 0.0),
+                               info[b], ra.fit.rss / sigma**2, rb.fit.rss / sigma**2, rb.fit.k - ra.fit.k,
                                n_old))
     return pairs
 
 
 def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame, sigma: float, n: int,
-                     refit: bool = True, n_max: int = MAX_PLAN, target: float = TARGET_DELTA_BIC, predict=None):
+                     refit: bool = True, n_max: int = MAX_PLAN, target: float = TARGET_DELTA_BIC, predict=None,
+                     posterior: bool = True):
     """Greedy design over ``grid``: (chosen grid rows, worst-pair expected ΔBIC curve, hardest pairs,
     worst-pair ΔBIC now, each rival's grid predictions, the rivals planned against, per-pair curves).
 
     ``predict(model)`` gives a model's values at the grid's conditions (G, or G × r for r readings
-    per condition); default: the deflection at (length_m, load_n, pitch_deg)."""
+    per condition); default: the deflection at (length_m, load_n, pitch_deg). ``posterior``: each
+    pair's expected ΔBIC is the mean over draws of the truth's parameters from their posterior
+    (``posterior_draws``), and a grid point's value the mean over draws of the capped sum; else the
+    truth is taken at its fitted values."""
     if len(rivals) < 2:
         raise FitError("only one model explains these data within ΔBIC "
                        f"{target:g}: there is nothing to separate (name rivals with --between)")
@@ -179,18 +218,21 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
     G = len(grid)
     ok = np.all([np.isfinite(p).reshape(G, -1).all(axis=1) for p in preds], axis=0)
     rivals, preds = _distinct(rivals, preds, sigma)
-    pairs = _pairs(data, rivals, preds, predict, sigma, ok)
-    r = pairs[0].d.shape[1]
+    pairs = _pairs(data, rivals, preds, predict, sigma, ok, posterior)
+    r = pairs[0].d.shape[2]
     n_old = pairs[0].n_old
-    states = [(0.0, np.zeros(p.J.shape[2]), p.M.copy()) for p in pairs]
+    states = [(np.zeros(p.d.shape[0]), np.zeros((p.d.shape[0], p.J.shape[2])), p.M.copy()) for p in pairs]
     used = ~ok
     chosen, curve, hardest, by_pair = [], [], [], []
     for step in range(min(max(n, n_max), int((~used).sum()))):
-        scores = np.stack([_pair_scores(p, st, n_old + r * (step + 1), refit) for p, st in zip(pairs, states)])
+        drawn = [_pair_scores(p, st, n_old + r * (step + 1), refit) for p, st in zip(pairs, states)]
+        scores = np.stack([s.mean(axis=0) for s in drawn])  # expected ΔBIC per pair: the mean over draws
         worst = scores.min(axis=0)
         # Each pair counts until it reaches the target (a capped sum, a soft maximin): a pair that no
-        # reading here can separate does not freeze the plan, the others are still worked on.
-        value = np.minimum(scores, target).sum(axis=0) + 1e-6 * worst
+        # reading here can separate does not freeze the plan, the others are still worked on. Capped per
+        # draw, then averaged: a reading that decides under most of the truth's plausible parameters
+        # beats one that decides by a mile under a few.
+        value = sum(np.minimum(s, target).mean(axis=0) for s in drawn) + 1e-6 * worst
         value[used] = -np.inf
         i = int(np.argmax(value))
         chosen.append(i)
@@ -199,11 +241,18 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
         by_pair.append(scores[:, i].copy())
         w = int(np.argmin(scores[:, i]))
         hardest.append((rivals[pairs[w].truth].name, rivals[pairs[w].refit].name))
-        states = [(S + float(p.d[i] @ p.d[i]), b + p.J[i].T @ p.d[i], A + p.J[i].T @ p.J[i])
-                  for p, (S, b, A) in zip(pairs, states)]
+        states = [(S + (p.d[:, i] ** 2).sum(axis=1), b + np.einsum("rp,dr->dp", p.J[i], p.d[:, i]),
+                   A + p.J[i].T @ p.J[i]) for p, (S, b, A) in zip(pairs, states)]
     now = min(float(_bic_gap(p, 0.0, n_old)) for p in pairs)
     names = [(rivals[p.truth].name, rivals[p.refit].name) for p in pairs]
     return chosen, np.asarray(curve), hardest, now, preds, rivals, (names, np.asarray(by_pair))
+
+
+def criterion_name(refit: bool, posterior: bool) -> str:
+    """What a plan's score is, in words (the JSON's ``criterion``)."""
+    return ("T-optimal, " + ("refit-aware " if refit else "") + "expected ΔBIC (worst pair"
+            + (", averaged over the truth's parameter posterior" if posterior else ", at the fitted parameters")
+            + ("" if refit else ", no refit") + ")")
 
 
 def smallest_n(curve: np.ndarray, now: float, target: float = TARGET_DELTA_BIC) -> int | None:

@@ -28,7 +28,7 @@ from ..errors import ConfigError, DataError, FitError
 from ..physics.model import BoomModel
 from .design_deflection import GRID_LENGTHS, robot_limits
 from .design_rivals import Rival, planning_start
-from .design_search import RivalPlan, plan_from_rivals, smallest_n
+from .design_search import RivalPlan, criterion_name, plan_from_rivals, smallest_n
 from .diagnose import DELTA_BIC
 from .measurements import Measurements
 
@@ -97,7 +97,8 @@ class VibrationPlan(RivalPlan):
 
 def plan_vibration(data: Measurements, start: BoomModel, n: int, limits: VibrationLimits,
                    between: list[str] | None = None, refit: bool = True, threshold: float = DELTA_BIC,
-                   max_extra_length_m: float | None = None, rivals: list[Rival] | None = None) -> VibrationPlan:
+                   max_extra_length_m: float | None = None, rivals: list[Rival] | None = None,
+                   posterior: bool = True) -> VibrationPlan:
     """The next ``n`` frequency records (length, tip mass) that best separate the rivals on ``data``."""
     if data.kind != "vibration":
         raise ConfigError(f"{data.source}: a vibration plan needs frequency measurements; these are {data.what} data")
@@ -119,7 +120,8 @@ def plan_vibration(data: Measurements, start: BoomModel, n: int, limits: Vibrati
     if len(grid) < n:
         raise ConfigError(f"--n {n}: only {len(grid)} distinct admissible records on the planning grid")
     chosen, curve, _, now, preds, rivals, pairs = plan_from_rivals(data, rivals, grid, sigma, n, refit=refit,
-                                                                   target=threshold, predict=predict)
+                                                                   target=threshold, predict=predict,
+                                                                   posterior=posterior)
     pts = grid.iloc[chosen[:n]].reset_index(drop=True)
     pts["pitch_deg"], pts["excitation"] = limits.pitch_deg, limits.excitation
     for i, p in enumerate(preds):
@@ -127,7 +129,7 @@ def plan_vibration(data: Measurements, start: BoomModel, n: int, limits: Vibrati
     pts["expected_delta_bic"] = curve[:n]
     return VibrationPlan(points=pts, rivals=rivals, sigma_rel=sigma, limits=limits, curve=curve,
                          n_needed=smallest_n(curve, now, threshold), delta_bic_now=now, pair_curves=pairs,
-                         target=threshold)
+                         target=threshold, criterion=criterion_name(refit, posterior))
 
 
 def read_vibration_plan(path, limits: VibrationLimits | None = None) -> pd.DataFrame:

@@ -61,9 +61,11 @@ def design_cmd(
                                                          help="no load bending the boom past this × L (default: the "
                                                          "data's largest deflection/length)"),
     pitch_deg: Optional[str] = typer.Option(None, "--pitch-deg", help="pitches to plan at, comma-separated "
-                                            "(default 0)"),
+                                            "(default: 0, 45, 90° within the robot's θ2 range, and the data's)"),
     no_refit: bool = typer.Option(False, "--no-refit", help="plain T-optimal score: rivals not refitted to the new "
                                   "readings (optimistic)"),
+    point_estimates: bool = typer.Option(False, "--point-estimates", help="score at the rivals' fitted "
+                                         "parameters only, not averaged over their posterior (a few draws)"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="write the figure (rivals over length, the plan, "
                                         "ΔBIC against N) into this folder"),
     tip_masses_kg: Optional[str] = typer.Option(None, "--tip-masses-kg", help="vibration: tip masses to plan at, "
@@ -98,14 +100,14 @@ def design_cmd(
             raise ConfigError("--min-length-m, --max-length-m, --max-moment-nm and --plot are for deflection plans; "
                               f"a {meas.what} plan uses the robot's ranges")
         plan = _other_plan(meas, start, n, names, not no_refit, rob, pitches, max_load_n, max_deflection_ratio,
-                           _floats(tip_masses_kg, "--tip-masses-kg") or None, excitation)
+                           _floats(tip_masses_kg, "--tip-masses-kg") or None, excitation, not point_estimates)
         _write_other(plan, out, rob, prov)
         _record(history, plan, data, out)
         return _print_other_plan(plan, meas, data, out, json_out)
     limits = limits_for(rob, meas, min_length_m, max_length_m, max_load_n, max_deflection_ratio, pitches,
                         max_moment_nm)
     plan = plan_deflection(meas, start, n, limits, between=names, refit=not no_refit,
-                           max_extra_length_m=rob.boom_length_offset_m)
+                           max_extra_length_m=rob.boom_length_offset_m, posterior=not point_estimates)
     write_plan(plan, out, overwrite=overwrite, provenance=prov)
     _record(history, plan, data, out)
     payload = {"out": str(out), **plan.to_dict()}
@@ -171,20 +173,21 @@ def _record(history: Optional[Path], plan, data: List[Path], out: Path) -> None:
         append_design_step(history, plan, data[0] if len(data) == 1 else " + ".join(map(str, data)), out)
 
 
-def _other_plan(meas, start, n, names, refit, rob, pitches, max_load_n, max_ratio, tip_masses, excitation):
+def _other_plan(meas, start, n, names, refit, rob, pitches, max_load_n, max_ratio, tip_masses, excitation,
+                posterior):
     """A pose plan (joint configurations, payloads) or a vibration plan (lengths, tip masses)."""
     from ..analysis.design_poses import plan_poses, pose_limits_for
 
     if meas.kind == "poses":
         return plan_poses(meas, start, n, pose_limits_for(rob, meas, pitches, max_load_n, max_ratio), between=names,
-                          refit=refit)
+                          refit=refit, posterior=posterior)
     from ..analysis.design_vibration import plan_vibration, vibration_limits_for
 
     if pitches is not None and len(pitches) != 1:
         raise ConfigError("--pitch-deg: a vibration plan records at one pitch (the frequency model has none)")
     limits = vibration_limits_for(rob, meas, tip_masses, pitches[0] if pitches else 0.0, excitation)
     return plan_vibration(meas, start, n, limits, between=names, refit=refit,
-                          max_extra_length_m=rob.boom_length_offset_m)
+                          max_extra_length_m=rob.boom_length_offset_m, posterior=posterior)
 
 
 def _write_other(plan, out: Path, rob, prov: dict) -> None:

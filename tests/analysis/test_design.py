@@ -20,7 +20,8 @@ import pytest
 from typer.testing import CliRunner
 
 from longreach.analysis.design import (Limits, Rival, candidate_grid, expected_extra_chi2, limits_for,
-                                       plan_from_rivals, read_plan, reading_resolution)
+                                       plan_deflection, plan_from_rivals, read_plan, reading_resolution)
+from longreach.analysis.design_search import _fitted_u, _jacobian, _pairs, deflection_predictor, posterior_draws
 from longreach.analysis.measurements import measurements_from_frame
 from longreach.analysis.simulate import DeflectionDesign, simulate_deflection
 from longreach.cli import app
@@ -85,6 +86,73 @@ def test_refit_aware_chi2_is_what_a_real_refit_gains():
     assert refit.rss - rival.fit.rss == pytest.approx(predicted, rel=1e-3)
     no_refit = expected_extra_chi2(noisy, true, rival, new, sigma, refit=False) * sigma**2
     assert no_refit > predicted  # refitting lets EI and GA absorb part of the difference
+
+
+def test_default_space_pitches_the_boom_where_precurvature_alone_bends_it():
+    """Pre-curvature against a tip-mass offset, data taken level: at pitch 0 κ0·L²/2 and Δm·g·L³/(3EI) differ
+    only by a shape EI and the rest absorb, but pointing the boom up (θ2 = 90°) gravity's part vanishes
+    (cos θ2 = 0) and the pre-curvature's stays. The default design space is the robot's pitches
+    0, 45, 90° (its θ2 range is −30…100°), so the plan must read at 90°, first on the longest boom
+    (κ0·L²/2 grows with L; the tip-mass rival predicts 0 there at any load)."""
+    truth = base().with_effect("precurvature", {"kappa0": 0.002})
+    data = some_data(truth, seed=2, noise=1.0e-3)
+    robot = Robot.load()
+    limits = limits_for(robot, data)
+    assert limits.pitches_deg == (0.0, 45.0, 90.0)
+    plan = plan_deflection(data, base(), 4, limits, between=["precurvature", "tip_mass_offset"],
+                           max_extra_length_m=robot.boom_length_offset_m)
+    pts = plan.points
+    assert pts["pitch_deg"].iloc[0] == 90.0 and pts["length_m"].iloc[0] == pytest.approx(2.745)
+    # that one reading decides "pre-curvature true" (the tip-mass rival, refitted, still predicts 0 there);
+    # the other order (a tip mass true, pre-curvature refitted) needs gravity, so the plan goes level too
+    assert pts["expected_delta_bic"].iloc[0] > 0 and (pts["pitch_deg"] == 90.0).sum() >= 2, pts
+    names = [r.name for r in plan.rivals]
+    at90 = pts[pts["pitch_deg"] == 90.0]
+    kappa = plan.rivals[names.index("precurvature")].fit.model.params["precurvature"]["kappa0"]
+    assert at90[f"pred_{names.index('tip_mass_offset')}_m"].abs().max() < 1e-9  # gravity's terms: cos 90° = 0
+    assert at90[f"pred_{names.index('precurvature')}_m"].to_numpy() == pytest.approx(
+        kappa * at90["length_m"].to_numpy() ** 2 / 2, rel=1e-6)
+    level = plan_deflection(data, base(), 4, limits_for(robot, data, pitches_deg=[0.0]),
+                            between=["precurvature", "tip_mass_offset"], max_extra_length_m=robot.boom_length_offset_m)
+    assert set(level.points["pitch_deg"]) == {0.0}  # --pitch-deg overrides the default space
+    assert plan.curve[3] >= 10 > level.curve[3]  # pitched, 4 readings are expected to decide; level, not
+
+
+def test_posterior_draws_have_the_posterior_mean_and_covariance():
+    """The 2p sigma points of a fit's parameters: their mean is the fit, their covariance M⁻¹ exactly."""
+    truth = base().with_effect("shoulder_compliance", {"k": 600.0})
+    data = some_data(truth, seed=4)
+    model = data.fit(base().with_effect("shoulder_compliance")).model
+    free = [("gravity_bending", "EI", "inverse"), ("shoulder_compliance", "k", "inverse")]
+    J = _jacobian(model, free, lambda m: np.asarray(data.predictor()(m), float)) / 0.5e-3
+    M = J.T @ J
+    u = np.array([_fitted_u(m, free) for m in posterior_draws(model, free, M)])
+    assert len(u) == 4
+    assert u.mean(axis=0) == pytest.approx(_fitted_u(model, free), rel=1e-9)
+    dev = u - _fitted_u(model, free)
+    assert dev.T @ dev / len(u) == pytest.approx(np.linalg.inv(M), rel=1e-6)
+
+
+def test_expected_difference_over_the_posterior_adds_the_truths_own_spread():
+    """A truth linear in its fitted parameters (1/EI, 1/k): over the draws, the mean squared difference to
+    a rival is the difference at the fit plus the truth's prediction variance J C Jᵀ (C = M⁻¹), point by point."""
+    truth = base().with_effect("shoulder_compliance", {"k": 600.0})
+    data = some_data(truth, seed=5)
+    rivals = [Rival(["shoulder_compliance"], data.fit(base().with_effect("shoulder_compliance"))),
+              fixed_rival(data, base(), [])]
+    grid = candidate_grid(rivals[0].fit.model, Limits(0.135, 2.745, 20.0, 10.0))
+    predict = deflection_predictor(grid)
+    preds = [predict(r.fit.model) for r in rivals]
+    sigma = 0.5e-3
+    pair = _pairs(data, rivals, preds, predict, sigma, np.ones(len(grid), bool))[0]
+    assert (pair.truth, pair.refit) == (0, 1) and pair.d.shape == (4, len(grid), 1)
+    Ja = _jacobian(rivals[0].fit.model, rivals[0].free, predict) / sigma
+    Jo = _jacobian(rivals[0].fit.model, rivals[0].free, lambda m: np.asarray(data.predictor()(m), float)) / sigma
+    spread = np.einsum("gp,pq,gq->g", Ja, np.linalg.inv(Jo.T @ Jo), Ja)
+    d_hat = (preds[0] - preds[1]) / sigma
+    assert (pair.d[:, :, 0] ** 2).mean(axis=0) == pytest.approx(d_hat**2 + spread, rel=1e-5, abs=1e-9)
+    point = _pairs(data, rivals, preds, predict, sigma, np.ones(len(grid), bool), posterior=False)[0]
+    assert point.d.shape == (1, len(grid), 1) and point.d[0, :, 0] == pytest.approx(d_hat)
 
 
 def test_reading_resolution_and_limits():
