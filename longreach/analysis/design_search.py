@@ -63,6 +63,19 @@ class _Pair:
     rss_refit: float
     dk: int  # k_refit − k_truth
     n_old: int  # readings in hand (rotations count)
+    # per draw of the truth, e = (f_truth,draw − f_truth)/σ on the old data: ‖e‖², Jo_refitᵀe, and what the
+    # refit rival cannot follow of e on the old data alone (evidence in hand at that draw, not a new reading's)
+    s_old: np.ndarray | None = None
+    b_old: np.ndarray | None = None
+    base: np.ndarray | None = None
+
+    def start(self, refit: bool):
+        """The greedy state (S, b, A) before any new reading: with the refit, the truth's draws are what
+        the old data would have shown too, so the refit rival starts from them; without, from nothing."""
+        D, p = self.d.shape[0], self.J.shape[2]
+        if refit and self.s_old is not None:
+            return self.s_old.copy(), self.b_old.copy(), self.M.copy()
+        return np.zeros(D), np.zeros((D, p)), self.M.copy()
 
 
 def _pair_scores(pair: _Pair, state, n_after: int, refit: bool) -> np.ndarray:
@@ -77,6 +90,8 @@ def _pair_scores(pair: _Pair, state, n_after: int, refit: bool) -> np.ndarray:
         extra = S1 - np.einsum("dgp,dgp->dg", b1, x)
     else:
         extra = S1
+    if refit and pair.base is not None:
+        extra = extra - pair.base[:, None]
     extra = np.maximum(extra, 0.0)
     return _bic_gap(pair, extra, n_after)
 
@@ -171,20 +186,25 @@ def _pairs(data: Measurements, rivals, preds, predict, sigma, ok, posterior: boo
 
     G = ok.size
     n_old = int(np.asarray(data.targets()).size)
-    info = []
+    info, jac_old = [], []
     for r in rivals:
         Jo = _jacobian(r.fit.model, r.free, on_data) / sigma
+        jac_old.append(Jo)
         info.append(Jo.T @ Jo)
-    drawn = []  # each rival's predictions at its draws, D × G × r
+    drawn, moved = [], []  # each rival's predictions at its draws (D × G × r) and how they move the old data's (D × n)
     for i, r in enumerate(rivals):
-        center = preds[i].reshape(G, -1)
+        center, at_fit = preds[i].reshape(G, -1), on_data(r.fit.model)
         models = posterior_draws(r.fit.model, r.free, info[i]) if posterior else [r.fit.model]
-        rows = []
+        rows, old = [], []
         for m in models:
             with np.errstate(all="ignore"):
                 v = np.asarray(predict(m), dtype=float).reshape(G, -1)
-            rows.append(v if np.isfinite(v[ok]).all() else center)  # a draw the model cannot evaluate: the fit
+                o = on_data(m)
+            good = np.isfinite(v[ok]).all() and np.isfinite(o).all()
+            rows.append(v if good else center)  # a draw the model cannot evaluate: the fit
+            old.append((o - at_fit) / sigma if good else np.zeros_like(at_fit))
         drawn.append(np.stack(rows))
+        moved.append(np.stack(old))
     pairs = []
     for a, ra in enumerate(rivals):
         for b, rb in enumerate(rivals):
@@ -193,9 +213,20 @@ def _pairs(data: Measurements, rivals, preds, predict, sigma, ok, posterior: boo
             J = _jacobian(rb.fit.model, rb.free, lambda m: predict(m).reshape(-1)) / sigma
             d = (drawn[a] - preds[b].reshape(G, -1)[None]) / sigma
             J = J.reshape(G, d.shape[2], J.shape[1])
+            # Had the truth been a draw, the old data would have shown it too: the refit rival must follow
+            # it there as well (min ‖e − Jo δ‖² + ‖d − J δ‖²), and what it cannot follow on the old data
+            # alone is evidence in hand at that draw, not a new reading's — subtracted (``base``).
+            e = moved[a]
+            b_old = e @ jac_old[b] if jac_old[b].shape[1] else np.zeros((e.shape[0], 0))
+            S_old = (e**2).sum(axis=1)
+            if b_old.shape[1]:
+                ridge = 1e-12 * max(float(np.trace(info[b])), 1e-30) * np.eye(info[b].shape[0])
+                base = S_old - np.einsum("dp,dp->d", b_old, np.linalg.solve(info[b] + ridge, b_old.T).T)
+            else:
+                base = S_old
             pairs.append(_Pair(a, b, np.where(ok[None, :, None], d, 0.0), np.where(ok[:, None, None], J, 0.0),
                                info[b], ra.fit.rss / sigma**2, rb.fit.rss / sigma**2, rb.fit.k - ra.fit.k,
-                               n_old))
+                               n_old, S_old, b_old, np.maximum(base, 0.0)))
     return pairs
 
 
@@ -221,7 +252,7 @@ def plan_from_rivals(data: Measurements, rivals: list[Rival], grid: pd.DataFrame
     pairs = _pairs(data, rivals, preds, predict, sigma, ok, posterior)
     r = pairs[0].d.shape[2]
     n_old = pairs[0].n_old
-    states = [(np.zeros(p.d.shape[0]), np.zeros((p.d.shape[0], p.J.shape[2])), p.M.copy()) for p in pairs]
+    states = [p.start(refit) for p in pairs]
     used = ~ok
     chosen, curve, hardest, by_pair = [], [], [], []
     for step in range(min(max(n, n_max), int((~used).sum()))):

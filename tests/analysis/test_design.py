@@ -21,7 +21,8 @@ from typer.testing import CliRunner
 
 from longreach.analysis.design import (Limits, Rival, candidate_grid, expected_extra_chi2, limits_for,
                                        plan_deflection, plan_from_rivals, read_plan, reading_resolution)
-from longreach.analysis.design_search import _fitted_u, _jacobian, _pairs, deflection_predictor, posterior_draws
+from longreach.analysis.design_search import (_fitted_u, _jacobian, _pair_scores, _pairs, deflection_predictor,
+                                              posterior_draws)
 from longreach.analysis.measurements import measurements_from_frame
 from longreach.analysis.simulate import DeflectionDesign, simulate_deflection
 from longreach.cli import app
@@ -153,6 +154,29 @@ def test_expected_difference_over_the_posterior_adds_the_truths_own_spread():
     assert (pair.d[:, :, 0] ** 2).mean(axis=0) == pytest.approx(d_hat**2 + spread, rel=1e-5, abs=1e-9)
     point = _pairs(data, rivals, preds, predict, sigma, np.ones(len(grid), bool), posterior=False)[0]
     assert point.d.shape == (1, len(grid), 1) and point.d[0, :, 0] == pytest.approx(d_hat)
+
+
+def test_a_rival_that_can_follow_the_truths_draws_gains_nothing_from_them():
+    """The base (EI) true, base + shoulder spring refitted: the rival nests the truth (linear in 1/EI, 1/k),
+    so whatever draw of EI the truth takes, on the old data and on the new alike, the rival follows it;
+    averaged over the posterior, its expected ΔBIC at every grid point is the point estimate's, draw by
+    draw. (Were the draws scored against the rival's fit to the old data, they would earn credit that no
+    reading provides.) The other order is not nested: there the draws change the score."""
+    data = some_data(base(), seed=6)
+    rivals = [Rival([], data.fit(base())),
+              Rival(["shoulder_compliance"], data.fit(base().with_effect("shoulder_compliance", {"k": 2000.0})))]
+    grid = candidate_grid(rivals[0].fit.model, Limits(0.135, 2.745, 20.0, 10.0, pitches_deg=(0.0, 45.0)))
+    predict = deflection_predictor(grid)
+    preds = [predict(r.fit.model) for r in rivals]
+    ok = np.ones(len(grid), bool)
+    drawn = _pairs(data, rivals, preds, predict, 0.5e-3, ok)
+    point = _pairs(data, rivals, preds, predict, 0.5e-3, ok, posterior=False)
+    n_after = data.targets().size + 1
+    nested = [_pair_scores(p, p.start(True), n_after, True) for p in (drawn[0], point[0])]
+    assert (drawn[0].truth, drawn[0].refit) == (0, 1) and nested[0].shape == (2, len(grid))
+    assert nested[0] == pytest.approx(np.broadcast_to(nested[1], nested[0].shape), rel=1e-4, abs=1e-6)
+    other = [_pair_scores(p, p.start(True), n_after, True) for p in (drawn[1], point[1])]
+    assert np.abs(other[0].mean(axis=0) - other[1][0]).max() > 1e-3
 
 
 def test_reading_resolution_and_limits():
