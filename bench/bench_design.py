@@ -107,6 +107,62 @@ def trial(effect: str, seed: int, ns: list[int], conditions: pd.DataFrame, betwe
             "rivals": [r.name for r in plan.rivals]}
 
 
+POSE_TRUTH = """[static]
+base = "gravity_bending"
+rho_kg_m = 0.188
+end_mass_kg = 0.5
+g_m_s2 = 9.81
+[static.effects.gravity_bending]
+EI = 91.246
+[static.effects.{effect}]
+{param} = {value!r}
+"""
+POSE_OLD = """[poses]
+pitches_deg = [0]
+lengths_m = [0.8, 1.4, 2.0, 2.6]
+loads_n = [0]
+wrists = 2
+seed = {seed}
+"""
+# sizes at which the old level poses often take one effect for the other (the test: κ0 = 0.006 is taken for a spring)
+POSE_CASES = {"precurvature": ("kappa0", 0.002, 0.006), "shoulder_compliance": ("k", 800.0, 2000.0)}
+
+
+def pose_trial(effect: str, seed: int, workdir: Path, n: int = 12, noise_mm: float = 0.5) -> dict:
+    """One seed of the pose acceptance, end to end through the CLI: old poses at pitch 0 only (simulate
+    poses), diagnose, design --between shoulder_compliance,precurvature, measure-poses --plan on the sim
+    backend (the truth in the simulated robot), diagnose old + new. Does it select the truth?"""
+    import subprocess
+
+    param, lo, hi = POSE_CASES[effect]
+    rng = np.random.default_rng(3000 + seed)
+    value = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    d = workdir / f"{effect}_{seed}"
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "truth.toml").write_text(POSE_TRUTH.format(effect=effect, param=param, value=value))
+    (d / "old.toml").write_text(POSE_OLD.format(seed=seed + 1))
+
+    def cli(*args) -> dict:
+        res = subprocess.run([sys.executable, "-m", "longreach", *map(str, args), "--json"], capture_output=True,
+                             text=True, check=False)
+        if res.returncode != 0:
+            raise RuntimeError(f"longreach {' '.join(map(str, args))}: {res.stderr.strip()[-300:]}")
+        return json.loads(res.stdout)
+
+    old, plan, new = d / "old.csv", d / "plan.csv", d / "new.csv"
+    cli("simulate", "poses", d / "truth.toml", "--design", d / "old.toml", "--noise-mm", noise_mm, "--seed", seed,
+        "--out", old, "--overwrite")
+    before = cli("diagnose", old)["selected"]
+    p = cli("design", old, "--between", "shoulder_compliance,precurvature", "--n", n, "--out", plan, "--overwrite")
+    m = cli("measure-poses", "--backend", "sim", "--truth", d / "truth.toml", "--plan", plan, "--out", new,
+            "--option", "disturbance_m_s2=0", "--settle-timeout-s", "60", "--seed", seed, "--overwrite")
+    after = cli("diagnose", old, new)["selected"]
+    return {"effect": effect, "seed": seed, param: value, "before": before, "after": after,
+            "selects_truth": after == [effect], "n_poses": n, "n_measured": m["n_ok"],
+            "expected_delta_bic": p["expected_delta_bic"], "n_needed": p["n_needed"],
+            "pitches_deg": sorted({round(q["pitch_deg"]) for q in p["points"]})}
+
+
 def _median_needed(g: pd.DataFrame) -> float | None:
     planned = g[g["rivals"].map(len) > 0]
     if not len(planned):
@@ -143,6 +199,7 @@ def print_table(summary: dict, ns: list[int]) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed … first-seed + seeds − 1")
     ap.add_argument("--ns", default="1,2,3,4,6,8,12", help="numbers of new readings, comma-separated")
     ap.add_argument("--noise-mm", type=float, default=NOISE * 1e3, help="reading noise σ (default: the authors' file's)")
     ap.add_argument("--between", action="store_true", help="plan between the truth and its named rival only")
@@ -155,6 +212,8 @@ def main(argv=None) -> int:
                     help="score at the rivals' fitted parameters only (not averaged over their posterior)")
     ap.add_argument("--progress", help="append each seed's result to this file (JSON lines)")
     ap.add_argument("--table", nargs="+", help="only print the table of these --progress files")
+    ap.add_argument("--poses", metavar="DIR", help="the pose acceptance instead, end to end through the CLI "
+                    "(measure-poses --plan on the sim backend), its files in DIR")
     args = ap.parse_args(argv)
     ns = sorted({int(x) for x in args.ns.split(",")})
     if args.table:
@@ -163,12 +222,27 @@ def main(argv=None) -> int:
             r["planned"], r["random"] = ({int(k): v for k, v in r[c].items()} for c in ("planned", "random"))
         print_table(summarise(pd.DataFrame(rows), ns), ns)
         return 0
+    if args.poses:
+        cases = [c for c in args.cases.split(",") if c in POSE_CASES] or list(POSE_CASES)
+        for s in range(args.first_seed, args.first_seed + args.seeds):
+            for e in cases:
+                import resource
+
+                ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+                row = pose_trial(e, s, Path(args.poses))
+                ru2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                row["cpu_s"] = ru2.ru_utime + ru2.ru_stime - ru.ru_utime - ru.ru_stime  # the CLI runs (children)
+                print(json.dumps(row), flush=True)
+                if args.progress:
+                    with open(args.progress, "a") as fh:
+                        fh.write(json.dumps(row) + "\n")
+        return 0
     conditions = read_measurements(AUTHORS).frame[["length_m", "load_n", "pitch_deg"]]
     limit_options = {"pitches_deg": [float(p) for p in args.pitch_deg.split(",")]} if args.pitch_deg else None
     t0 = time.time()
     rows = []
     for e in args.cases.split(","):
-        for s in range(args.seeds):
+        for s in range(args.first_seed, args.first_seed + args.seeds):
             t_seed = time.process_time()
             rows.append(trial(e, s, ns, conditions, args.between, args.weak, args.noise_mm * 1e-3, limit_options,
                               not args.point_estimates))
