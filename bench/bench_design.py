@@ -12,15 +12,17 @@ within the same limits (the same noise draws), and the old data alone.
     .venv/bin/python bench/bench_design.py --seeds 20 --ns 1,2,3,4,6,8,12 [--pitch-deg 0,45,90] \
         [--progress seeds.jsonl]; .venv/bin/python bench/bench_design.py --table seeds.jsonl
 
-Measured (20 seeds each, planned / random, docs/design.md):
+Measured (20 seeds each, planned / random, docs/design.md), the default space (pitches 0, 45, 90°)
+and criterion (expected ΔBIC over the truth's posterior):
 
     truth (rival)                        old   N=1    N=2    N=3    N=4    N=6    N=8    N=12    90 % at
-    shoulder_compliance (length_offset)  75%   75/75  75/75  70/65  80/70  85/85  85/90  100/90  planned 12, random 8
-    precurvature (tip_mass_offset)       40%   55/45  45/45  55/50  60/60  60/50  65/55  70/55   neither
-    shear (shoulder_compliance)          95%   95/95  100/95 95/90  95/85  95/90  100/90 100/90  planned 2, random 2
-    precurvature, --pitch-deg 0,45,90    40%   60/45  80/55  95/55  95/65  100/75 100/80 100/85  planned 3, random >12
-    shoulder_compliance, --pitch-deg …   75%   75/75  85/75  70/80  90/80  85/85  85/85  100/90  planned 4, random 12
-    shear, --pitch-deg 0,45,90           95%   90/95  100/95 95/95  95/90  100/100 100/100 100/95 planned 2, random 1
+    shoulder_compliance (length_offset)  75%   75/75  85/75  70/80  90/80  85/85  85/85  100/90  planned 4, random 12
+      the same, seeds 0-59               78%   85/80  83/80  77/82  82/82  78/85  82/85  98/92   planned 12, random 12
+    precurvature (tip_mass_offset)       40%   60/45  85/55  95/55  95/65  95/75  95/80  100/85  planned 3, random >12
+    shear (shoulder_compliance)          95%   90/95  100/95 95/95  95/90  100/100 100/100 100/95 planned 1, random 1
+    at pitch 0 (--pitch-deg 0, the earlier default): precurvature 55/45 … 70/55 at N = 12 (neither reaches 90 %)
+
+``--poses DIR``: the pose acceptance end to end through the CLI (docs/design.md, "Poses").
 """
 
 from __future__ import annotations
