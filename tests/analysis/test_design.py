@@ -271,6 +271,9 @@ def test_authors_file_plan_simulate_and_diagnose(tmp_path):
         # nor puts more root moment on it than the data's largest (20 N at 1.000 m), nor more than 2 × 20 N
         assert p["load_n"] * p["length_m"] <= 20.0 + 1e-9 and p["load_n"] <= 40.0
     assert out["limits"]["max_moment_nm"] == pytest.approx(20.0) and out["limits"]["max_load_n"] == 40.0
+    # the default space: the robot's pitches 0, 45, 90° (the file is level); the posterior-averaged score
+    assert out["limits"]["pitches_deg"] == [0.0, 45.0, 90.0] and "posterior" in out["criterion"]
+    assert {p["pitch_deg"] for p in out["points"]} > {0.0}
     truth = tmp_path / "t.toml"
     truth.write_text('[static]\nbase = "gravity_bending"\nrho_kg_m = 0.188\nend_mass_kg = 0.025484\n'
                      '[static.effects.gravity_bending]\nEI = 114.46\n[static.effects.precurvature]\nkappa0 = 0.0126\n'
