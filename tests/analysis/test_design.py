@@ -20,7 +20,9 @@ import pytest
 from typer.testing import CliRunner
 
 from longreach.analysis.design import (Limits, Rival, candidate_grid, expected_extra_chi2, limits_for,
-                                       plan_from_rivals, read_plan, reading_resolution)
+                                       plan_deflection, plan_from_rivals, read_plan, reading_resolution)
+from longreach.analysis.design_search import (_fitted_u, _jacobian, _pair_scores, _pairs, deflection_predictor,
+                                              posterior_draws)
 from longreach.analysis.measurements import measurements_from_frame
 from longreach.analysis.simulate import DeflectionDesign, simulate_deflection
 from longreach.cli import app
@@ -85,6 +87,96 @@ def test_refit_aware_chi2_is_what_a_real_refit_gains():
     assert refit.rss - rival.fit.rss == pytest.approx(predicted, rel=1e-3)
     no_refit = expected_extra_chi2(noisy, true, rival, new, sigma, refit=False) * sigma**2
     assert no_refit > predicted  # refitting lets EI and GA absorb part of the difference
+
+
+def test_default_space_pitches_the_boom_where_precurvature_alone_bends_it():
+    """Pre-curvature against a tip-mass offset, data taken level: at pitch 0 κ0·L²/2 and Δm·g·L³/(3EI) differ
+    only by a shape EI and the rest absorb, but pointing the boom up (θ2 = 90°) gravity's part vanishes
+    (cos θ2 = 0) and the pre-curvature's stays. The default design space is the robot's pitches
+    0, 45, 90° (its θ2 range is −30…100°), so the plan must read at 90°, first on the longest boom
+    (κ0·L²/2 grows with L; the tip-mass rival predicts 0 there at any load)."""
+    truth = base().with_effect("precurvature", {"kappa0": 0.002})
+    data = some_data(truth, seed=2, noise=1.0e-3)
+    robot = Robot.load()
+    limits = limits_for(robot, data)
+    assert limits.pitches_deg == (0.0, 45.0, 90.0)
+    plan = plan_deflection(data, base(), 4, limits, between=["precurvature", "tip_mass_offset"],
+                           max_extra_length_m=robot.boom_length_offset_m)
+    pts = plan.points
+    assert pts["pitch_deg"].iloc[0] == 90.0 and pts["length_m"].iloc[0] == pytest.approx(2.745)
+    # that one reading decides "pre-curvature true" (the tip-mass rival, refitted, still predicts 0 there);
+    # the other order (a tip mass true, pre-curvature refitted) needs gravity, so the plan goes level too
+    assert pts["expected_delta_bic"].iloc[0] > 0 and (pts["pitch_deg"] == 90.0).sum() >= 2, pts
+    names = [r.name for r in plan.rivals]
+    at90 = pts[pts["pitch_deg"] == 90.0]
+    kappa = plan.rivals[names.index("precurvature")].fit.model.params["precurvature"]["kappa0"]
+    assert at90[f"pred_{names.index('tip_mass_offset')}_m"].abs().max() < 1e-9  # gravity's terms: cos 90° = 0
+    assert at90[f"pred_{names.index('precurvature')}_m"].to_numpy() == pytest.approx(
+        kappa * at90["length_m"].to_numpy() ** 2 / 2, rel=1e-6)
+    level = plan_deflection(data, base(), 4, limits_for(robot, data, pitches_deg=[0.0]),
+                            between=["precurvature", "tip_mass_offset"], max_extra_length_m=robot.boom_length_offset_m)
+    assert set(level.points["pitch_deg"]) == {0.0}  # --pitch-deg overrides the default space
+    assert plan.curve[3] >= 10 > level.curve[3]  # pitched, 4 readings are expected to decide; level, not
+
+
+def test_posterior_draws_have_the_posterior_mean_and_covariance():
+    """The 2p sigma points of a fit's parameters: their mean is the fit, their covariance M⁻¹ exactly."""
+    truth = base().with_effect("shoulder_compliance", {"k": 600.0})
+    data = some_data(truth, seed=4)
+    model = data.fit(base().with_effect("shoulder_compliance")).model
+    free = [("gravity_bending", "EI", "inverse"), ("shoulder_compliance", "k", "inverse")]
+    J = _jacobian(model, free, lambda m: np.asarray(data.predictor()(m), float)) / 0.5e-3
+    M = J.T @ J
+    u = np.array([_fitted_u(m, free) for m in posterior_draws(model, free, M)])
+    assert len(u) == 4
+    assert u.mean(axis=0) == pytest.approx(_fitted_u(model, free), rel=1e-9)
+    dev = u - _fitted_u(model, free)
+    assert dev.T @ dev / len(u) == pytest.approx(np.linalg.inv(M), rel=1e-6)
+
+
+def test_expected_difference_over_the_posterior_adds_the_truths_own_spread():
+    """A truth linear in its fitted parameters (1/EI, 1/k): over the draws, the mean squared difference to
+    a rival is the difference at the fit plus the truth's prediction variance J C Jᵀ (C = M⁻¹), point by point."""
+    truth = base().with_effect("shoulder_compliance", {"k": 600.0})
+    data = some_data(truth, seed=5)
+    rivals = [Rival(["shoulder_compliance"], data.fit(base().with_effect("shoulder_compliance"))),
+              fixed_rival(data, base(), [])]
+    grid = candidate_grid(rivals[0].fit.model, Limits(0.135, 2.745, 20.0, 10.0))
+    predict = deflection_predictor(grid)
+    preds = [predict(r.fit.model) for r in rivals]
+    sigma = 0.5e-3
+    pair = _pairs(data, rivals, preds, predict, sigma, np.ones(len(grid), bool))[0]
+    assert (pair.truth, pair.refit) == (0, 1) and pair.d.shape == (4, len(grid), 1)
+    Ja = _jacobian(rivals[0].fit.model, rivals[0].free, predict) / sigma
+    Jo = _jacobian(rivals[0].fit.model, rivals[0].free, lambda m: np.asarray(data.predictor()(m), float)) / sigma
+    spread = np.einsum("gp,pq,gq->g", Ja, np.linalg.inv(Jo.T @ Jo), Ja)
+    d_hat = (preds[0] - preds[1]) / sigma
+    assert (pair.d[:, :, 0] ** 2).mean(axis=0) == pytest.approx(d_hat**2 + spread, rel=1e-5, abs=1e-9)
+    point = _pairs(data, rivals, preds, predict, sigma, np.ones(len(grid), bool), posterior=False)[0]
+    assert point.d.shape == (1, len(grid), 1) and point.d[0, :, 0] == pytest.approx(d_hat)
+
+
+def test_a_rival_that_can_follow_the_truths_draws_gains_nothing_from_them():
+    """The base (EI) true, base + shoulder spring refitted: the rival nests the truth (linear in 1/EI, 1/k),
+    so whatever draw of EI the truth takes, on the old data and on the new alike, the rival follows it;
+    averaged over the posterior, its expected ΔBIC at every grid point is the point estimate's, draw by
+    draw. (Were the draws scored against the rival's fit to the old data, they would earn credit that no
+    reading provides.) The other order is not nested: there the draws change the score."""
+    data = some_data(base(), seed=6)
+    rivals = [Rival([], data.fit(base())),
+              Rival(["shoulder_compliance"], data.fit(base().with_effect("shoulder_compliance", {"k": 2000.0})))]
+    grid = candidate_grid(rivals[0].fit.model, Limits(0.135, 2.745, 20.0, 10.0, pitches_deg=(0.0, 45.0)))
+    predict = deflection_predictor(grid)
+    preds = [predict(r.fit.model) for r in rivals]
+    ok = np.ones(len(grid), bool)
+    drawn = _pairs(data, rivals, preds, predict, 0.5e-3, ok)
+    point = _pairs(data, rivals, preds, predict, 0.5e-3, ok, posterior=False)
+    n_after = data.targets().size + 1
+    nested = [_pair_scores(p, p.start(True), n_after, True) for p in (drawn[0], point[0])]
+    assert (drawn[0].truth, drawn[0].refit) == (0, 1) and nested[0].shape == (2, len(grid))
+    assert nested[0] == pytest.approx(np.broadcast_to(nested[1], nested[0].shape), rel=1e-4, abs=1e-6)
+    other = [_pair_scores(p, p.start(True), n_after, True) for p in (drawn[1], point[1])]
+    assert np.abs(other[0].mean(axis=0) - other[1][0]).max() > 1e-3
 
 
 def test_reading_resolution_and_limits():
@@ -179,6 +271,9 @@ def test_authors_file_plan_simulate_and_diagnose(tmp_path):
         # nor puts more root moment on it than the data's largest (20 N at 1.000 m), nor more than 2 × 20 N
         assert p["load_n"] * p["length_m"] <= 20.0 + 1e-9 and p["load_n"] <= 40.0
     assert out["limits"]["max_moment_nm"] == pytest.approx(20.0) and out["limits"]["max_load_n"] == 40.0
+    # the default space: the robot's pitches 0, 45, 90° (the file is level); the posterior-averaged score
+    assert out["limits"]["pitches_deg"] == [0.0, 45.0, 90.0] and "posterior" in out["criterion"]
+    assert {p["pitch_deg"] for p in out["points"]} > {0.0}
     truth = tmp_path / "t.toml"
     truth.write_text('[static]\nbase = "gravity_bending"\nrho_kg_m = 0.188\nend_mass_kg = 0.025484\n'
                      '[static.effects.gravity_bending]\nEI = 114.46\n[static.effects.precurvature]\nkappa0 = 0.0126\n'
