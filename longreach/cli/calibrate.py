@@ -52,6 +52,7 @@ def calibrate_ei(
     checks.output_dir("--plot", plot)
     if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):
         raise checks.OptionError(f"--save {save}: a calibration is a .toml file")
+    checks.writable("--save", save)
     checks.number("--noise-mm", noise_mm, gt=0, unit="mm")
     _, model = static_model(robot, effects, effects_file, tip_mass_kg, rho_kg_m)
     measurements = read_deflection(data)

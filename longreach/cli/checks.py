@@ -79,6 +79,21 @@ def _file_ancestor(path: Path) -> Path | None:
 SHIPPED_NAMES = ("--spec", "--truth", "TRUTH")
 
 
+def writable(option: str, path: Optional[Path]) -> Optional[Path]:
+    """Can ``path`` be written (made, with its missing folders)? Asked of its nearest existing
+    folder (``access``: the permissions, a read-only disk, an immutable folder), without
+    writing anything. Checked before the work, so a command with two outputs never writes the
+    first and then fails on the second."""
+    import os
+
+    if path is None:
+        return None
+    folder = next((p for p in [path, *path.parents] if p.is_dir()), None)
+    if folder is not None and not os.access(folder, os.W_OK | os.X_OK):
+        raise OptionError(f"{option} {path}: cannot write in {folder} (permission denied); choose another {option}")
+    return path
+
+
 def input_file(option: str, path: Optional[Path], what: str = "file") -> Optional[Path]:
     if path is None:
         return None
@@ -115,7 +130,7 @@ def output_dir(option: str, path: Optional[Path]) -> Optional[Path]:
     anc = _file_ancestor(path)
     if anc is not None:
         raise OptionError(f"{option} {path}: {anc} is a file, so no folder can be made under it")
-    return path
+    return writable(option, path)
 
 
 def output_file(option: str, path: Optional[Path], overwrite: bool, suffixes: Sequence[str] | None = None,
@@ -134,7 +149,7 @@ def output_file(option: str, path: Optional[Path], overwrite: bool, suffixes: Se
                           f"(use {' or '.join(sorted(set(suffixes)))})")
     if path.exists() and not overwrite and not (default and is_own(path)):
         raise OptionError(f"{option} {path}: exists; pass --overwrite to replace it, or choose another path")
-    return path
+    return writable(option, path)
 
 
 def own_or_new(option: str, path: Optional[Path], what: str, own_header: bytes | None = None) -> Optional[Path]:
@@ -158,4 +173,5 @@ def own_or_new(option: str, path: Optional[Path], what: str, own_header: bytes |
             article = "an" if what[:1] in "aeiou" else "a"
             raise OptionError(f"{option} {path}: exists and is not {article} {what} longreach wrote; it is never replaced "
                               f"(choose another {option})")
+    writable(option, path)
     return path

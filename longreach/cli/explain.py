@@ -46,6 +46,7 @@ def _check_save(save: Optional[Path]) -> None:
         return
     if save.suffix.lower() != ".toml" or save.is_dir():
         raise ConfigError(f"--save {save}: a calibration is a .toml file")
+    checks.writable("--save", save)
     if save.is_file():
         load_checked(save, "model")  # an unreadable existing calibration: fail before any work
 

@@ -21,6 +21,7 @@ def _check_outputs(out: Optional[Path], save: Optional[Path], plot: Optional[Pat
     checks.output_file("--out", out, overwrite, suffixes=OUT_SUFFIXES)
     if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):
         raise ConfigError(f"{save}: --save writes a calibration TOML; give a .toml path")
+    checks.writable("--save", save)
     if plot is not None and plot.exists() and not plot.is_dir():
         raise DataError(f"{plot}: --plot needs a folder, and this is a file")
     checks.output_dir("--plot", plot)
