@@ -450,6 +450,8 @@ def _results(robot, plans, rec, phase, reason, max_err, sum_err2, n_err, frames,
             df = pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
             df["source"] = pd.Series(dtype=object)
         ok = phase[b] == DONE
+        if ok and not len(df):  # a lap without one ground-truth sample has no result to score: say so
+            ok, reason[b] = False, f"no {truth} sample during the lap (ground truth missing)"
         stats = {"source": truth, "max_camera_error_m": float(max_err[b]),
                  "rms_camera_error_m": float(np.sqrt(sum_err2[b] / n_err[b])) if n_err[b] else float("nan"),
                  "camera_frames": int(frames[b]),

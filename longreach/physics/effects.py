@@ -198,6 +198,8 @@ def import_user_file(path: Path, prefix: str):
     error is a one-line ConfigError naming the file."""
     mod_name = f"{prefix}_{abs(hash(str(path.resolve())))}"
     spec = importlib.util.spec_from_file_location(mod_name, path)
+    if spec is None or spec.loader is None:  # no .py suffix: importlib knows no loader for it
+        raise ConfigError(f"{path}: an effects file is a Python file (.py)")
     module = importlib.util.module_from_spec(spec)
     sys.modules[mod_name] = module
     try:
