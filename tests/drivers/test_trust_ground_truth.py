@@ -113,7 +113,7 @@ def test_every_sample_is_a_mocap_sample_when_the_camera_disagrees_by_a_known_off
     assert len(s) > 100 and set(s["source"]) == {"mocap"} and res.stats["source"] == "mocap"
     # bit for bit: each recorded position is one the stream delivered (its 0.2 mm noise makes
     # every mocap position a different float; the camera's estimate is none of them)
-    t_all, x_all = np.concatenate(d.delivered_t), np.concatenate(d.delivered_x)
+    x_all = np.concatenate(d.delivered_x)
     delivered = {tuple(x) for x in x_all}
     recorded = [tuple(x) for x in s[["x_m", "y_m", "z_m"]].to_numpy()]
     assert all(x in delivered for x in recorded), sum(x not in delivered for x in recorded)
