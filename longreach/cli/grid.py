@@ -117,7 +117,8 @@ def run_grid_cmd(
                "n_skipped": res.n_skipped, "n_ok": res.n_ok, "n_failed": res.n_failed,
                "motion_s": res.motion_s, "wall_s": wall, "real_time_factor": res.motion_s / wall if wall else None,
                "seed": seed, "backend": backend, "workers": workers, "scheduler": scheduler, "on_fault": on_fault,
-               "stopped": res.stopped, "ignored_options": res.ignored_options}
+               "stopped": res.stopped, "ignored_options": res.ignored_options,
+               "failed_trials": _failed_trials(res.run_dir) if res.n_failed else []}
     stop_msg = ""
     if res.stopped:
         stop_msg = (f"run stopped (--on-fault stop): trial {res.stopped['trial_id']} failed: {res.stopped['reason']}; "
@@ -135,6 +136,18 @@ def run_grid_cmd(
     if res.stopped:
         err_console.print(f"longreach run-grid: {stop_msg}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(EXIT_STOPPED)
+
+
+def _failed_trials(run_dir) -> list[dict]:
+    """Every failed trial of the RUN with why, and what the devices reported (``fault``): the
+    JSON says which trials a fault took, not only how many."""
+    from ..experiments import trials as trials_io
+
+    trials, _ = trials_io.read_run(run_dir, columns=[])
+    bad = trials[trials["status"] != "ok"]
+    fault = bad["fault"].fillna("").astype(str) if "fault" in bad else [""] * len(bad)
+    return [{"trial_id": str(t), "status": str(s), "reason": str(r), "fault": str(f)}
+            for t, s, r, f in zip(bad["trial_id"], bad["status"], bad["reason"].fillna("").astype(str), fault)]
 
 
 def _run_with_bar(gs, out, json_out: bool, **kwargs):
