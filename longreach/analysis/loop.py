@@ -257,6 +257,9 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
 
     out = Path(out)
     gs = spec if isinstance(spec, GridSpec) else GridSpec.load(spec)
+    from ..experiments.speed import check_grid_speeds
+
+    check_grid_speeds(gs, robot_file, start_model)  # as run-grid's command does: before the loop's folder is made
     robot = Robot.load(robot_file)
     believed = load_static_model(start_model) if start_model else controller_model(robot, None)
     truth = resolve(Path(truth), "experiments")  # a bare name may be a shipped truth

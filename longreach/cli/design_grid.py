@@ -74,6 +74,10 @@ def design_grid_cmd(
         checks.number("--repetitions", repetitions, ge=1)
     if noise_rel is not None:
         checks.positive("--noise-rel", noise_rel)
+    from ..experiments.speed import check_slowest
+
+    for v in _floats(speeds_mm_s, "--speeds-mm-s") or []:
+        check_slowest(v, "--speeds-mm-s")  # 0.01 (m/s meant) simulated laps of hours
     rivals = _rivals(between, effects_file)
     measured = load_grid(run)
     base = dg.run_spec(run)

@@ -62,6 +62,11 @@ def fit_vibration(
     from ..io import provenance
     from ..robot import Robot
 
+    seen: dict = {}
+    for r in records:  # one record twice is not two lengths: the f(L) fit would count it twice
+        if r.resolve() in seen:
+            raise checks.OptionError(f"RECORDS {r}: given twice (also as {seen[r.resolve()]}); give each record once")
+        seen[r.resolve()] = r
     _, w0, w1 = parse_window(window)
     for end in (w0, w1):
         checks.nonnegative("--window", end, "s", why=f"'{window}' names times in the record")
