@@ -180,7 +180,8 @@ def route_options(backend: str, options: dict | None) -> tuple[dict, dict]:
         known = "any" if mine_names is None else ", ".join(sorted(mine_names - RUNNER_OPTIONS))
         raise ConfigError(f"backend option(s) {', '.join(unknown)}: no backend knows them "
                           f"(backend '{backend}' takes: {known})")
-    if others:
-        log.warning("backend '%s': ignoring option(s) of other backends: %s", backend,
+    if others:  # returned, and told once by the caller (run-grid's note, the JSON's ignored_options): the
+        # command checks the options before its bar and the runner again, so a warning here came twice
+        log.info("backend '%s': ignoring option(s) of other backends: %s", backend,
                     ", ".join(f"{k} ({'/'.join(v)})" for k, v in others.items()))
     return mine, others
