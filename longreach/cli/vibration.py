@@ -21,6 +21,7 @@ def _check_outputs(out: Optional[Path], save: Optional[Path], plot: Optional[Pat
     checks.output_file("--out", out, overwrite, suffixes=OUT_SUFFIXES)
     if save is not None and (save.suffix.lower() != ".toml" or save.is_dir()):
         raise ConfigError(f"{save}: --save writes a calibration TOML; give a .toml path")
+    checks.writable("--save", save)
     if plot is not None and plot.exists() and not plot.is_dir():
         raise DataError(f"{plot}: --plot needs a folder, and this is a file")
     checks.output_dir("--plot", plot)
@@ -61,6 +62,11 @@ def fit_vibration(
     from ..io import provenance
     from ..robot import Robot
 
+    seen: dict = {}
+    for r in records:  # one record twice is not two lengths: the f(L) fit would count it twice
+        if r.resolve() in seen:
+            raise checks.OptionError(f"RECORDS {r}: given twice (also as {seen[r.resolve()]}); give each record once")
+        seen[r.resolve()] = r
     _, w0, w1 = parse_window(window)
     for end in (w0, w1):
         checks.nonnegative("--window", end, "s", why=f"'{window}' names times in the record")
