@@ -213,11 +213,13 @@ def run_grid(out: PathLike, spec: PathLike | dict | None = None, *, backend: str
 
 def tube_report(run: PathLike | GridResult, *, metric: str = "point95", align: str = "none",
                 min_points: int | None = None, reference: PathLike | None = None,
-                out: PathLike | None = None, overwrite: bool = False) -> TubeResult:
+                out: PathLike | None = None, overwrite: bool = False,
+                camera_truth: bool = False) -> TubeResult:
     """Task tubes per condition (the union of its repetitions) and per trial, and the task error e (m)
     (``tube-report``). ``metric``: 'point95' (the authors' code) or 'tube95' (the paper's text);
     ``align``: 'none', 'fit' or 'fit-reference'; ``reference``: a goal file for every trial (default:
-    each trial's stored reference); ``out``: also write the tubes table (parquet) there."""
+    each trial's stored reference); ``out``: also write the tubes table (parquet) there;
+    ``camera_truth``: also score trials recorded on the camera's pose (no motion capture)."""
     from .analysis.summaries import stored_references, tube_summary
     from .experiments import trials as trials_io
     from .experiments.tube import DEFAULT_MIN_POINTS, METRICS, evaluate_run, load_reference
@@ -235,7 +237,8 @@ def tube_report(run: PathLike | GridResult, *, metric: str = "point95", align: s
     else:
         trials, refs = stored_references(run, trials, samples)
     rep = evaluate_run(trials, samples, refs, metric=metric, align=align,
-                       min_points=DEFAULT_MIN_POINTS if min_points is None else int(min_points))
+                       min_points=DEFAULT_MIN_POINTS if min_points is None else int(min_points),
+                       camera_truth=camera_truth)
     if out is not None:
         _write_tubes(Path(out), rep, run, metric, align, overwrite)
     return TubeResult(rep, tube_summary(run, rep, metric, align, out))

@@ -186,6 +186,8 @@ def tube_report(
     plot_condition: Optional[str] = typer.Option(None, "--plot-condition", help="pitch,length,speed of the Fig. 5A condition"),
     plot_pitch_deg: Optional[float] = typer.Option(None, "--plot-pitch-deg", help="pitch of the Fig. 5B grid (default: each)"),
     min_points: int = typer.Option(DEFAULT_MIN_POINTS, "--min-points", help="fewest points for a per-trial metric"),
+    camera_truth: bool = typer.Option(False, "--camera-truth", help="also score trials recorded on the camera's pose "
+                                      "(a robot without motion capture: the controller's own feedback, not a ground truth)"),
     overwrite: bool = OverwriteOpt,
     json_out: bool = JsonOpt,
 ):
@@ -221,7 +223,8 @@ def tube_report(
     checks.output_dir("--plot", plot)
     trials, samples = read_for_tubes(run, sample_references=reference is None and square_m is None)
     trials, refs = _run_references(run, trials, samples, reference, square_m, plane, center_m)
-    report = evaluate_run(trials, samples, refs, metric=metric, min_points=min_points, align=align)
+    report = evaluate_run(trials, samples, refs, metric=metric, min_points=min_points, align=align,
+                          camera_truth=camera_truth)
     out = claim_output(out or (run / "tubes.parquet"), overwrite=True)  # replaces a tubes table, never a user's file
     table = report.table()
     write_parquet(table, out, provenance=provenance([run / trials_io.TRIALS_FILE] + ([reference] if reference else []),

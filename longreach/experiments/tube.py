@@ -262,7 +262,7 @@ def read_for_tubes(run, sample_references: bool | None = None) -> tuple[pd.DataF
 
 def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[str, np.ndarray],
                  metric: str = "point95", min_points: int = DEFAULT_MIN_POINTS,
-                 align: str = "none", workers: int = -1) -> TubeReport:
+                 align: str = "none", workers: int = -1, camera_truth: bool = False) -> TubeReport:
     """Tubes and task errors for every trial and every condition of a run.
 
     ``trials`` needs ``trial_id, pitch_deg, length_m, speed_mm_s, rep, status,
@@ -270,13 +270,16 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
     dropped and counted); ``references`` maps each reference_id to its goal points.
     ``align``: ``none``, ``fit`` (one in-plane offset per condition) or
     ``fit-reference`` (one per reference path, over all its conditions).
+    A trial recorded on the camera's pose (``sample_source = camera``: a robot with no motion
+    capture) has no independent ground truth — the camera is the controller's own feedback —
+    and is not scored unless ``camera_truth`` says to score it as such.
     """
     if metric not in METRICS:
         raise DataError(f"metric '{metric}' must be one of {', '.join(METRICS)}")
     if align not in ("none", "fit", "fit-reference"):
         raise DataError(f"align '{align}' must be none, fit or fit-reference")
     warnings: list[str] = []
-    trials = _usable_trials(trials, references, warnings)
+    trials = _usable_trials(trials, references, warnings, camera_truth)
     pts = _TrialPoints(trials, samples, warnings)
     cond_index = trials[["pitch_deg", "length_m", "speed_mm_s"]].round(9).groupby(
         ["pitch_deg", "length_m", "speed_mm_s"], sort=True).ngroup().to_numpy()
@@ -293,12 +296,24 @@ def evaluate_run(trials: pd.DataFrame, samples: pd.DataFrame, references: dict[s
                       warnings=warnings)
 
 
-def _usable_trials(trials: pd.DataFrame, references: dict, warnings: list[str]) -> pd.DataFrame:
-    """The trials that did not fail, each with a known, checked reference path."""
+def _usable_trials(trials: pd.DataFrame, references: dict, warnings: list[str],
+                   camera_truth: bool = False) -> pd.DataFrame:
+    """The trials that did not fail and have a ground truth to score (motion capture, or the
+    camera's pose when ``camera_truth``), each with a known, checked reference path."""
     trials = trials.reset_index(drop=True).copy()
     usable = trials["status"].astype(str) != "failed"
     if (~usable).any():
         warnings.append(f"{int((~usable).sum())} failed trial(s) skipped")
+    if "sample_source" in trials.columns and not camera_truth:
+        camera = usable & (trials["sample_source"].fillna("").astype(str) == "camera")
+        if camera.any() and camera.sum() == usable.sum():
+            raise DataError(f"no trial has an independent ground truth: all {int(camera.sum())} were recorded on the "
+                            "camera's pose (no motion capture), the controller's own feedback; give --camera-truth "
+                            "to score them on it anyway")
+        if camera.any():
+            warnings.append(f"{int(camera.sum())} trial(s) recorded on the camera's pose (no motion capture: the "
+                            "controller's own feedback, not a ground truth) not scored; --camera-truth scores them")
+        usable &= ~camera
     trials = trials[usable].reset_index(drop=True)
     if trials.empty:
         raise DataError("the run has no usable trials (all failed or none written)")

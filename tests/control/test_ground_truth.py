@@ -16,6 +16,7 @@ import pytest
 from longreach.control import BatchPath, TrialPlan, TrialTiming, plan_square, run_trials, square_points
 from longreach.drivers.sim import SimRobot
 from longreach.experiments.tube import evaluate_run, square_path
+from longreach.errors import DataError
 from longreach.physics import Arm
 from longreach.physics.fastarm import FastArm
 from longreach.robot import Robot
@@ -115,9 +116,26 @@ def test_a_driver_without_mocap_declares_the_camera_and_the_report_says_so(robot
     trials = pd.DataFrame([{"trial_id": "t0", "pitch_deg": 0.0, "length_m": 0.6, "speed_mm_s": 80.0, "rep": 0,
                             "status": res.status, "reference_id": "sq", "sample_source": "camera"}])
     samples = res.samples.assign(trial_id="t0")
-    rep = evaluate_run(trials, samples, {"sq": square_path(0.04, (0, 0, -STANDOFF))})
+    refs = {"sq": square_path(0.04, (0, 0, -STANDOFF))}
+    # the camera is the controller's own feedback: not scored unless asked for, and then said so
+    with pytest.raises(DataError, match="no trial has an independent ground truth"):
+        evaluate_run(trials, samples, refs)
+    rep = evaluate_run(trials, samples, refs, camera_truth=True)
     assert any("camera's pose" in w for w in rep.warnings), rep.warnings
     assert rep.trials["n_not_ground_truth"].iloc[0] == 0
+
+
+def test_camera_scored_trials_are_left_out_beside_mocap_trials():
+    trials, samples, refs = _run(n_truth=200)
+    cam = samples.assign(trial_id="t1", source="camera", z_m=samples["z_m"] + 0.3)
+    both = pd.concat([trials, trials.assign(trial_id="t1", sample_source="camera")], ignore_index=True)
+    rep = evaluate_run(both, pd.concat([samples, cam], ignore_index=True), refs)
+    # the camera trial 0.3 m off the square would dominate the condition: it is not scored
+    assert list(rep.trials["trial_id"]) == ["t0"]
+    assert rep.conditions["e_m"].iloc[0] == pytest.approx(0.0, abs=1e-12)
+    assert any("1 trial(s) recorded on the camera's pose" in w and "not scored" in w for w in rep.warnings)
+    scored = evaluate_run(both, pd.concat([samples, cam], ignore_index=True), refs, camera_truth=True)
+    assert len(scored.trials) == 2 and scored.conditions["e_m"].iloc[0] > 0.25
 
 
 def _run(n_truth=200, n_camera=0, camera_offset_m=0.3):
