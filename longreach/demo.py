@@ -20,6 +20,7 @@ import os
 import shlex
 import subprocess
 import sys
+import threading
 import time
 
 from .resources import resource
@@ -32,17 +33,32 @@ GIRAF = Path(os.environ.get("LONGREACH_GIRAF", ROOT.parent / "shared" / "data" /
 
 
 class Story:
-    def __init__(self, out: Path):
+    """The demo's sections (for index.md/html) and what it prints: at once, or, for a story
+    told while another one runs (``live=False``), kept until ``flush``."""
+
+    def __init__(self, out: Path, live: bool = True):
         self.out = out
         self.sections: list[tuple[str, list[str]]] = []
         self.t0 = time.time()
+        self.live, self.kept = live, []
+
+    def print(self, text: str) -> None:
+        if self.live:
+            print(text, flush=True)
+        else:
+            self.kept.append(text)
+
+    def flush(self) -> None:
+        for text in self.kept:
+            print(text, flush=True)
+        self.kept, self.live = [], True
 
     def section(self, title: str) -> None:
-        print(f"\n=== {title}", flush=True)
+        self.print(f"\n=== {title}")
         self.sections.append((title, []))
 
     def say(self, text: str) -> None:
-        print(f"  {text}", flush=True)
+        self.print(f"  {text}")
         self.sections[-1][1].append(text)
 
     def figure(self, path) -> None:
@@ -53,7 +69,7 @@ class Story:
     def run(self, *args: str, check: bool = True) -> dict:
         cmd = [sys.executable, "-m", "longreach", *map(str, args)]
         shown = "longreach " + " ".join(shlex.quote(_short(a)) for a in args)
-        print(f"  $ {shown}", flush=True)
+        self.print(f"  $ {shown}")
         self.sections[-1][1].append(f"`$ {shown}`")
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode not in (0,) and check:
@@ -234,10 +250,29 @@ def main(argv=None) -> int:
     out = (ROOT / args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     story = Story(out)
+    # the loop (half of the demo's work) is told while the other stories run: each is its own
+    # commands in its own folder, so the two cores share the work; what the loop printed comes
+    # after the grid, in the demo's order, and the index keeps that order
+    loop, routing = Story(out, live=False), Story(out, live=False)
+    failed: list = []
+
+    def tell_loop():
+        try:
+            loop_story(loop)
+        except BaseException as exc:  # a failed step: raised again in the main thread
+            failed.append(exc)
+
+    lane = threading.Thread(target=tell_loop, name="demo-loop", daemon=True)
+    lane.start()
     calibration_story(story)
     grid_story(story)
-    loop_story(story)
-    routing_story(story)
+    routing_story(routing)
+    lane.join()
+    loop.flush()
+    if failed:
+        raise failed[0]
+    routing.flush()
+    story.sections += loop.sections + routing.sections
     story.write_index()
     print(f"\nwrote {out / 'index.md'} and {out / 'index.html'} ({time.time() - story.t0:.0f} s)")
     return 0
