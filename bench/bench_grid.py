@@ -27,7 +27,7 @@ import numpy as np
 
 from longreach.control.joint import BoomPI, JointVelocityControl
 from longreach.control.pose import PoseFilter, fuse_tags
-from longreach.control.task import ControlGains, resolved_rates, task_twist
+from longreach.control.task import ControlGains
 from longreach.experiments.grid import GridSpec, run_grid
 from longreach.physics import Arm, BoomModel
 from longreach.physics.fastarm import FastArm
@@ -37,37 +37,44 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _controller_tick(robot, arm, B):
+    """One tick of the trial loop's command (``tick.control_batch``: eq. 13, J† with deflection,
+    eq. 2 and 3) after the tag fusion and the pose filter, for B servoing trials."""
+    from longreach.control.tick import RUN, control_batch, table_args
+
     rng = np.random.default_rng(0)
-    q = np.tile([0.0, 0.3, 1.2, np.pi / 2, 2 * np.pi / 3, 0.0], (B, 1)) + rng.normal(0, 0.01, (B, 6))
+    n = robot.n_joints
+    q = np.tile([0.0, 0.3, 1.2, np.pi / 2, 2 * np.pi / 3, 0.0], (B, 1)) + rng.normal(0, 0.01, (B, n))
     tags = np.tile(np.eye(4), (B, 4, 1, 1))
     tags[..., :3, 3] = rng.normal(0, 1e-3, (B, 4, 3))
     filt = PoseFilter(B)
-    joint = JointVelocityControl(robot, B)
+    joint = JointVelocityControl(robot, B, joints=[j for j in range(n) if j != robot.boom_joint])
     pi = BoomPI(B)
     g = ControlGains()
-    p_ref = np.zeros((B, 3))
-    v_ref = np.full((B, 3), 0.01)
-    R_bt = np.tile(np.eye(3), (B, 1, 1))
-    wheel_v = np.zeros(B)
+    p_ref, v_ref = np.zeros((B, 3)), np.full((B, 3), 0.01)
+    R = np.tile(np.eye(3), (B, 1, 1))
+    zeros3, wheel_v, no = np.zeros((B, 3)), np.zeros(B), np.zeros(B, bool)
     joint.reset(q)
+    pre = table_args(arm)
+    err, flag, v_cmd = np.empty(B), np.empty(B, np.int64), np.empty((B, n))
+    stats = np.zeros(B), np.zeros(B), np.zeros(B)
 
     def tick():
-        p, qq, n = fuse_tags(tags)
-        filt.update(p, qq, n > 0, 0.0)
-        T = filt.matrix()
-        v, w = task_twist(T[:, :3, 3], T[:, :3, :3], p_ref, v_ref, T[:, :3, :3], g)
-        qd = resolved_rates(arm, q, (R_bt @ v[..., None])[..., 0], (R_bt @ w[..., None])[..., 0], g)
-        out = joint.step(qd, q, 0.01)
-        out[:, 2] = pi.step(qd[:, 2], wheel_v, 0.01)
-        return out
+        p, qq, k = fuse_tags(tags)
+        filt.update(p, qq, k > 0, 0.0)
+        control_batch(*pre, np.full(B, RUN), q, q, q, -0.5 * robot.velocity, 0.5 * robot.velocity, filt.p, filt.q,
+                      zeros3, no, p_ref, v_ref, R, R, zeros3, g.feedforward, g.kp_task, g.max_task_speed_m_s,
+                      g.kr_task, g.damping, g.threshold, 1.0, *stats, robot.lower, robot.upper, 0.01, g.k_joint,
+                      joint.mask, joint.target, True, wheel_v, pi.integral, pi.kp, pi.ki, pi.integral_max_m, err,
+                      flag, v_cmd)
+        return v_cmd
 
     def kin():
         return arm.fk_and_jacobian(q)
 
     tick()
-    n = 200 if B > 1 else 1000
-    t_tick = min(timeit.repeat(tick, number=n, repeat=3)) / n
-    t_kin = min(timeit.repeat(kin, number=n, repeat=3)) / n
+    n_rep = 200 if B > 1 else 1000
+    t_tick = min(timeit.repeat(tick, number=n_rep, repeat=3)) / n_rep
+    t_kin = min(timeit.repeat(kin, number=n_rep, repeat=3)) / n_rep
     return t_tick, t_kin
 
 

@@ -41,6 +41,7 @@ class Story:
         self.sections: list[tuple[str, list[str]]] = []
         self.t0 = time.time()
         self.live, self.kept = live, []
+        self.proc, self.stopped = None, False
 
     def print(self, text: str) -> None:
         if self.live:
@@ -71,13 +72,25 @@ class Story:
         shown = "longreach " + " ".join(shlex.quote(_short(a)) for a in args)
         self.print(f"  $ {shown}")
         self.sections[-1][1].append(f"`$ {shown}`")
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if self.stopped:
+            raise SystemExit("demo stopped")
+        with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT) as proc:
+            self.proc = proc
+            stdout, stderr = proc.communicate()
+        self.proc = None
         if proc.returncode not in (0,) and check:
-            raise SystemExit(f"demo step failed ({proc.returncode}): {shown}\n{proc.stderr.strip()}")
+            raise SystemExit(f"demo step failed ({proc.returncode}): {shown}\n{stderr.strip()}")
         try:
-            return json.loads(proc.stdout) if "--json" in args else {}
+            return json.loads(stdout) if "--json" in args else {}
         except json.JSONDecodeError:
             return {}
+
+    def stop(self) -> None:
+        """End the command this story is running (the demo failed or was interrupted elsewhere)."""
+        self.stopped = True
+        proc = self.proc
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
 
     def write_index(self) -> None:
         md = ["# longreach demo", "", f"Made by `make demo` in {time.time() - self.t0:.0f} s.", ""]
@@ -264,9 +277,14 @@ def main(argv=None) -> int:
 
     lane = threading.Thread(target=tell_loop, name="demo-loop", daemon=True)
     lane.start()
-    calibration_story(story)
-    grid_story(story)
-    routing_story(routing)
+    try:
+        calibration_story(story)
+        grid_story(story)
+        routing_story(routing)
+    except BaseException:  # a failed step or Ctrl-C: the loop's command ends too, not left running
+        loop.stop()
+        lane.join()
+        raise
     lane.join()
     loop.flush()
     if failed:
