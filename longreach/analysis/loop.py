@@ -266,34 +266,63 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
     out.mkdir(parents=True, exist_ok=True)
     mark_dir(out, "loop")
     step = _Steps(progress)
+    # with two or more workers the grids that wait for nothing (the repeat, the oracle) run
+    # beside the others on a process of their own, each grid on one process: the same grids,
+    # seeds and files, the cores shared without splitting any grid (its fixed cost once)
+    side = _SideGrids() if workers >= 2 and (repeat or oracle) else None
+    w = 1 if side is not None else workers
+
+    def grid_args(run_dir, model_file, run_seed):
+        return dict(seed=run_seed, robot_file=robot_file, model_file=model_file, truth=truth, resume=resume,
+                    workers=w)
 
     def grid(run_name, which, run_dir, model_file, run_seed=seed):
         """run-grid into ``run_dir``, then its tubes and map: (TubeReport, ErrorMap)."""
-        step(f"run-grid {run_name}", lambda: run_grid(gs, run_dir, seed=run_seed, robot_file=robot_file,
-                                                       model_file=model_file, truth=truth, resume=resume,
-                                                       workers=workers))
+        step(f"run-grid {run_name}", lambda: run_grid(gs, run_dir, **grid_args(run_dir, model_file, run_seed)))
+        return step(f"tube-report + build-map ({which})", lambda: evaluate(run_dir, metric))
+
+    def beside(run_name, run_dir, model_file, run_seed=seed):
+        """run-grid into ``run_dir`` on the side process, started now (without one: run by ``waited``)."""
+        if side is None:
+            return (run_name, model_file, run_seed)
+        if progress is not None:
+            progress(f"run-grid {run_name} (beside the others)")
+        return side.submit(f"run-grid {run_name}", gs, run_dir, grid_args(run_dir, model_file, run_seed))
+
+    def waited(handle, which, run_dir):
+        """That grid's (TubeReport, ErrorMap), once it has run."""
+        if side is None:
+            run_name, model_file, run_seed = handle
+            return grid(run_name, which, run_dir, model_file, run_seed)
+        step.wall.update(side.result(handle))
         return step(f"tube-report + build-map ({which})", lambda: evaluate(run_dir, metric))
 
     before_run, after_run = out / "before", out / "after"
-    before_tubes, before_map = grid("(nominal model)", "before", before_run, start_model)
-    before_map.save(out / "before_map.parquet", provenance=provenance([before_run / "tubes.parquet"]))
-    repeat_map = None
-    if repeat:
-        _, repeat_map = grid("(nominal model, next seed)", "repeat", out / "repeat", start_model, seed + 1)
-    poses_file, calibration = out / "poses.parquet", out / "corrected.toml"
-    diag = _diagnose_poses(step, robot, true_robot, design, believed, truth, pose_design, poses_file, calibration,
-                           noise_mm, pose_seed, candidates, resume)
-    after_tubes, after_map = grid("--model corrected", "after", after_run, calibration)
-    after_map.save(out / "after_map.parquet", provenance=provenance([after_run / "tubes.parquet"]))
-    comparison = compare_maps(before_map, after_map)
-    if repeat_map is not None:
-        comparison = with_run_spread(comparison, before_map, repeat_map)
-    comparison.to_csv(out / "compare.csv", index=False, float_format="%.6g")
-    acc = acceptance(comparison, region, min_reduction)
-    if oracle:
-        _, oracle_map = grid("--model truth (the oracle)", "oracle", out / "oracle",
-                            _write_oracle(out, true_robot, truth))
-        acc.update(oracle_verdict(acc, acceptance(compare_maps(before_map, oracle_map), region, min_reduction)))
+    try:
+        if repeat:
+            repeat_job = beside("(nominal model, next seed)", out / "repeat", start_model, seed + 1)
+        if oracle:
+            oracle_model = _write_oracle(out, true_robot, truth)
+            oracle_job = beside("--model truth (the oracle)", out / "oracle", oracle_model)
+        before_tubes, before_map = grid("(nominal model)", "before", before_run, start_model)
+        before_map.save(out / "before_map.parquet", provenance=provenance([before_run / "tubes.parquet"]))
+        repeat_map = waited(repeat_job, "repeat", out / "repeat")[1] if repeat else None
+        poses_file, calibration = out / "poses.parquet", out / "corrected.toml"
+        diag = _diagnose_poses(step, robot, true_robot, design, believed, truth, pose_design, poses_file,
+                               calibration, noise_mm, pose_seed, candidates, resume)
+        after_tubes, after_map = grid("--model corrected", "after", after_run, calibration)
+        after_map.save(out / "after_map.parquet", provenance=provenance([after_run / "tubes.parquet"]))
+        comparison = compare_maps(before_map, after_map)
+        if repeat_map is not None:
+            comparison = with_run_spread(comparison, before_map, repeat_map)
+        comparison.to_csv(out / "compare.csv", index=False, float_format="%.6g")
+        acc = acceptance(comparison, region, min_reduction)
+        if oracle:
+            _, oracle_map = waited(oracle_job, "oracle", out / "oracle")
+            acc.update(oracle_verdict(acc, acceptance(compare_maps(before_map, oracle_map), region, min_reduction)))
+    finally:
+        if side is not None:
+            side.close()
     result = LoopResult(out=out, truth=str(truth), spec=gs.source, before_run=before_run, after_run=after_run,
                         before_tubes=before_tubes, after_tubes=after_tubes, before_map=before_map,
                         after_map=after_map, poses_file=poses_file, diagnosis=diag, calibration=calibration,
@@ -302,6 +331,44 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
     if plots:
         result.plots = plot_loop(result, out / "figures")
     return result
+
+
+def _timed_grid(name, gs, run_dir, kwargs, effects) -> dict:
+    """``run_grid`` in the side process: its wall time under ``name``."""
+    import time
+
+    from ..physics.model import session_effects_files, trusting_named_effects, use_effects_files
+
+    files, trust = effects
+    if list(files) != session_effects_files() or trust != trusting_named_effects():
+        use_effects_files(list(files), trust_named=trust)  # a spawned process starts without them
+    t0 = time.perf_counter()
+    run_grid(gs, run_dir, **kwargs)
+    return {name: time.perf_counter() - t0}
+
+
+class _SideGrids:
+    """One process beside the loop that runs the grids given to it, one after the other."""
+
+    def __init__(self):
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        from ..experiments.gridexec import start_method
+
+        self.pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context(start_method()))
+
+    def submit(self, name, gs, run_dir, kwargs):
+        from ..physics.model import session_effects_files, trusting_named_effects
+
+        effects = (tuple(session_effects_files()), bool(trusting_named_effects()))
+        return self.pool.submit(_timed_grid, name, gs, run_dir, kwargs, effects)
+
+    def result(self, handle) -> dict:
+        return handle.result()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 class _Steps:

@@ -224,3 +224,19 @@ def test_the_loop_runs_the_oracle_and_it_bounds_the_correction(shoulder):
     assert acc["of_oracle"] > 0.7, acc["verdict"]
     d = shoulder.to_dict()
     assert d["oracle_reduction"] == acc["oracle_reduction"] and d["reachable"] is True
+
+
+def test_two_workers_run_the_grids_side_by_side_with_the_same_results(spec_file, end_mass, tmp_path):
+    # the repeat and the oracle grids on a process beside the others: every run's dataset and
+    # the comparison are those of the one-process loop, to the bit
+    from longreach.experiments import trials as trials_io
+
+    two = run_loop(ROOT / "experiments" / "hidden_end_mass.toml", spec_file, tmp_path / "two", region=LOW_LONG,
+                   workers=2)
+    for run in ("before", "repeat", "after", "oracle"):
+        for a, b in zip(trials_io.read_run(end_mass.out / run), trials_io.read_run(two.out / run)):
+            key = ["trial_id", "t_s"] if "t_s" in a else ["trial_id"]
+            assert a.sort_values(key).reset_index(drop=True).equals(b.sort_values(key).reset_index(drop=True)), run
+    assert end_mass.comparison.equals(two.comparison)
+    assert two.acceptance == end_mass.acceptance
+    assert {"run-grid (nominal model, next seed)", "run-grid --model truth (the oracle)"} <= set(two.wall_s)
