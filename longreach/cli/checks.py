@@ -133,17 +133,22 @@ def output_dir(option: str, path: Optional[Path]) -> Optional[Path]:
     return writable(option, path)
 
 
+def _file_path(option: str, path: Path) -> None:
+    """``path`` can be a file: not a folder, and not under an existing file."""
+    if path.is_dir():
+        raise OptionError(f"{option} {path}: is a folder; give a file path")
+    anc = _file_ancestor(path)
+    if anc is not None:
+        raise OptionError(f"{option} {path}: {anc} is a file, so nothing can be written under it")
+
+
 def output_file(option: str, path: Optional[Path], overwrite: bool, suffixes: Sequence[str] | None = None,
                 default: bool = False) -> Optional[Path]:
     """A file to write: not a folder, not under a file, of a known suffix, and not an
     existing file unless ``overwrite`` (or ``default`` and the toolkit's own output)."""
     if path is None:
         return None
-    if path.is_dir():
-        raise OptionError(f"{option} {path}: is a folder; give a file path")
-    anc = _file_ancestor(path)
-    if anc is not None:
-        raise OptionError(f"{option} {path}: {anc} is a file, so nothing can be written under it")
+    _file_path(option, path)
     if suffixes is not None and path.suffix.lower() not in suffixes:
         raise OptionError(f"{option} {path}: unknown output format '{path.suffix}' "
                           f"(use {' or '.join(sorted(set(suffixes)))})")
@@ -159,11 +164,7 @@ def own_or_new(option: str, path: Optional[Path], what: str, own_header: bytes |
     or a path under a file is refused here, before any work."""
     if path is None:
         return None
-    if path.is_dir():
-        raise OptionError(f"{option} {path}: is a folder; give a file path")
-    anc = _file_ancestor(path)
-    if anc is not None:
-        raise OptionError(f"{option} {path}: {anc} is a file, so nothing can be written under it")
+    _file_path(option, path)
     if path.exists() and not is_own(path):
         mine = False
         if own_header is not None and path.is_file():
