@@ -222,7 +222,8 @@ def loop_story(s: Story) -> None:
           "does not know. The loop: run the grid with the nominal model → where is the task error large → "
           "measure static poses on the robot → diagnose → run the grid again with the corrected model.")
     _clear_own(out, "loop")
-    r = s.run("loop", "--truth", truth, "--out", out, "--json")
+    # one worker: the demo already tells this story beside the others, on the other core
+    r = s.run("loop", "--truth", truth, "--out", out, "--workers", "1", "--json")
     d, a = r["diagnosis"], r["acceptance"]
     s.say(f"diagnose on {Path(r['poses']).name}: selected {', '.join(d['selected'])}; tip RMS "
           f"{mm(d['rms_before_m'])} → {mm(d['rms_after_m'])}")

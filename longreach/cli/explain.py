@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, List, Optional
 
@@ -302,8 +303,9 @@ def loop_cmd(
     seed: int = typer.Option(0, "--seed", min=0, help="run seed of both grids"),
     max_pitch_deg: float = typer.Option(30.0, "--max-pitch-deg", help="where the effect matters: pitch at most"),
     min_length_m: float = typer.Option(1.5, "--min-length-m", help="where the effect matters: d3 at least"),
-    workers: int = typer.Option(1, "--workers", help="local worker processes: 2 or more run the independent "
-                                "grids (repeat, oracle) beside the before → diagnose → after chain"),
+    workers: int = typer.Option(min(2, os.cpu_count() or 1), "--workers", show_default="2 on two or more cores",
+                                help="local worker processes: 2 or more run the independent grids (repeat, "
+                                "oracle) beside the before → diagnose → after chain (the same numbers as 1)"),
     resume: bool = typer.Option(False, "--resume", help="finish an interrupted loop in --out"),
     effects_file: Optional[List[Path]] = EffectsFileOpt,
     trust_effects: bool = TrustEffectsOpt,
