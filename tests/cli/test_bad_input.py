@@ -9,28 +9,18 @@ lists files made in {T} before the run (a user's files: they must survive untouc
 
 from __future__ import annotations
 
-import hashlib
-import os
 import re
 import shutil
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from longreach.cli import app
-
-ROOT = Path(__file__).resolve().parents[2]
-X = ROOT / "experiments"
-runner = CliRunner()
-USER = "a user's file: keep me\n"
+from cli_cases import DEFL, IMG, MAP, PROC, REC, TRUTH, X, invoke, run_refused
 
 
-def invoke(args):
-    return runner.invoke(app, [str(a) for a in args])
+
 
 
 @pytest.fixture(scope="module")
@@ -104,23 +94,8 @@ def D(giraf, tmp_path_factory) -> Path:
     return d
 
 
-def snapshot(folder: Path) -> dict:
-    out = {}
-    for root, dirs, files in os.walk(folder):
-        for name in dirs + files:
-            p = Path(root) / name
-            st = p.stat()
-            out[str(p.relative_to(folder))] = (p.is_dir(), st.st_size, st.st_mtime_ns,
-                                               None if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest())
-    return out
 
 
-DEFL = "{G}/cantilever_deflection/deflection_test_040425.csv"
-REC = "{G}/resonance_drop_impulse/boom_50cm_trial1.csv"
-TRUTH = "{X}/hidden_shoulder.toml"
-MAP = "{D}/RUN/error_map.parquet"
-PROC = "{G}/grid/processed/0722_length_24in_speed_2X_CONVERTED.csv"
-IMG = "{G}/camera_calibration/20250709_142646_253409.png"
 
 # (id, command line, text the error line must name, files a user has in {T})
 CASES = [
@@ -480,29 +455,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, D, giraf, tmp_path):
     _, argv, needle, pre = case
     T = tmp_path / "case"
     T.mkdir()
-    subst = {"D": str(D), "T": str(T), "G": str(giraf), "X": str(X)}
-    for item in pre:
-        rel, _, src = item.partition("=copy:")
-        p = T / rel
-        p.parent.mkdir(parents=True, exist_ok=True)
-        if src:
-            p.write_bytes(Path(src.format(**subst)).read_bytes())
-        else:
-            p.write_text(USER)
-    before_t, before_d = snapshot(T), snapshot(D)
-    with warnings.catch_warnings(record=True) as caught:  # a warning would be more lines on a real stderr
-        warnings.simplefilter("always")
-        res = runner.invoke(app, [a.format(**subst) for a in argv])
-    shown = [w for w in caught if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning))]
-    assert not shown, [str(w.message) for w in shown]
-    err = res.stderr.strip()
-    assert "Traceback" not in res.output and not (res.exception and not isinstance(res.exception, SystemExit)), \
-        f"{res.exception!r}\n{res.output}"
-    assert res.exit_code == 2, res.output
-    assert len(err.splitlines()) == 1, err
-    assert "error:" in err and needle in err, err
-    assert snapshot(T) == before_t, "files written or touched in the case's folder"
-    assert snapshot(D) == before_d, "a prepared input was changed"
+    run_refused(argv, needle, pre, D, giraf, T)
 
 
 def test_the_suite_reaches_every_command():

@@ -12,24 +12,19 @@ file), ``NAME=copy:SRC`` or ``NAME=tree:SRC`` (a copy of a file or a folder).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import subprocess
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
 from longreach.cli import app
 
-ROOT = Path(__file__).resolve().parents[2]
-X = ROOT / "experiments"
-runner = CliRunner()
-USER = "a user's file: keep me\n"
+from cli_cases import DEFL, IMG, MAP, PROC, REC, TRUTH, X, invoke, run_refused
+
 
 TINY = """[grid]
 pitch_deg = [0]
@@ -44,8 +39,6 @@ hold_s = 0.2
 """
 
 
-def invoke(args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")
@@ -88,24 +81,9 @@ def D(giraf, tmp_path_factory) -> Path:
     return d
 
 
-def snapshot(folder: Path) -> dict:
-    out = {}
-    for root, dirs, files in os.walk(folder):
-        for name in dirs + files:
-            p = Path(root) / name
-            st = p.lstat()
-            out[str(p.relative_to(folder))] = (p.is_dir(), st.st_size, st.st_mtime_ns,
-                                               None if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest())
-    return out
 
 
-DEFL = "{G}/cantilever_deflection/deflection_test_040425.csv"
-REC = "{G}/resonance_drop_impulse/boom_50cm_trial1.csv"
-TRUTH = "{X}/hidden_shoulder.toml"
-MAP = "{D}/RUN/error_map.parquet"
 MAPPING = "{X}/giraf_grid.toml"
-PROC = "{G}/grid/processed/0722_length_24in_speed_2X_CONVERTED.csv"
-IMG = "{G}/camera_calibration/20250709_142646_253409.png"
 GOAL = "{G}/grid/goals/0722_OPTIMAL_SQUARE.csv"
 TWINS = "{X}/giraf_twin.toml,{X}/giraf_twin_ff.toml"
 OWN_RUN_WITH_NOTES = ["R=tree:{D}/RUN", "R/notes.txt"]
@@ -219,39 +197,6 @@ CASES = [
 ]
 
 
-def _prepare(T: Path, pre: list[str], subst: dict) -> None:
-    for item in pre:
-        rel, _, src = item.partition("=")
-        p = T / rel
-        p.parent.mkdir(parents=True, exist_ok=True)
-        if src.startswith("copy:"):
-            p.write_bytes(Path(src[5:].format(**subst)).read_bytes())
-        elif src.startswith("tree:"):
-            shutil.copytree(src[5:].format(**subst), p)
-        else:
-            p.write_text(USER)
-
-
-def run_case(argv, needle, pre, D, giraf, T):
-    subst = {"D": str(D), "T": str(T), "G": str(giraf), "X": str(X)}
-    _prepare(T, pre, subst)
-    before_t, before_d = snapshot(T), snapshot(D)
-    with warnings.catch_warnings(record=True) as caught:  # a warning would be more lines on a real stderr
-        warnings.simplefilter("always")
-        res = runner.invoke(app, [a.format(**subst) for a in argv])
-    shown = [w for w in caught if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning))]
-    assert not shown, [str(w.message) for w in shown]
-    err = res.stderr.strip()
-    assert "Traceback" not in res.output and not (res.exception and not isinstance(res.exception, SystemExit)), \
-        f"{res.exception!r}\n{res.output}"
-    assert res.exit_code == 2, res.output
-    assert len(err.splitlines()) == 1, err
-    assert "error:" in err and needle in err, err
-    assert snapshot(T) == before_t, "files written or touched in the case's folder"
-    assert snapshot(D) == before_d, "a prepared input was changed"
-    return err
-
-
 @pytest.fixture(scope="module")
 def poses(D):
     assert invoke(["simulate", "poses", X / "hidden_shoulder.toml", "--out", D / "poses.csv"]).exit_code == 0
@@ -262,7 +207,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, D, poses, giraf, tmp
     _, argv, needle, pre = case
     T = tmp_path / "case"
     T.mkdir()
-    run_case(argv, needle, pre, D, giraf, T)
+    run_refused(argv, needle, pre, D, giraf, T)
 
 
 def test_overwrite_still_replaces_a_run_that_holds_only_its_own_files(D, giraf, tmp_path):
@@ -327,7 +272,7 @@ def test_a_folder_that_cannot_be_written_is_refused_before_the_work(case, locked
     T = tmp_path / "case"
     T.mkdir()
     argv = [a.replace("{R}", str(locked)) for a in argv]
-    err = run_case(argv, option, [], D, giraf, T)
+    err = run_refused(argv, option, [], D, giraf, T)
     assert "cannot write" in err and str(locked) in err, err
     assert not any(locked.iterdir())
 
