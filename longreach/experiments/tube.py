@@ -308,11 +308,11 @@ def _usable_trials(trials: pd.DataFrame, references: dict, warnings: list[str],
         camera = usable & (trials["sample_source"].fillna("").astype(str) == "camera")
         if camera.any() and camera.sum() == usable.sum():
             raise DataError(f"no trial has an independent ground truth: all {int(camera.sum())} were recorded on the "
-                            "camera's pose (no motion capture), the controller's own feedback; give --camera-truth "
-                            "to score them on it anyway")
+                            "camera's pose (no motion capture), the controller's own feedback; tube-report "
+                            "--camera-truth scores them on it anyway")
         if camera.any():
             warnings.append(f"{int(camera.sum())} trial(s) recorded on the camera's pose (no motion capture: the "
-                            "controller's own feedback, not a ground truth) not scored; --camera-truth scores them")
+                            "controller's own feedback, not a ground truth) not scored; tube-report --camera-truth scores them")
         usable &= ~camera
     trials = trials[usable].reset_index(drop=True)
     if trials.empty:
