@@ -352,11 +352,14 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     those ``run-grid --truth`` would write for these trials with this seed). Conditions with
     a ``board_wrist_deg`` ("a,b,c", from an import mapping's case: how that experiment's board
     faced the camera) are simulated with that wrist instead of the spec's ``[path] wrist_deg``.
+    Without a spec, a truth that names its laps (``[experiment] laps``: the fitted grid's runs were
+    that many continuous laps) runs that many laps per trial.
     """
     import copy
 
     from ..drivers.sim.truth import load_truth
     from ..experiments.grid import GridSpec, REFERENCE_ID, RunContext
+    default_spec = spec is None
     spec = GridSpec.load(DEFAULT_GRID) if spec is None else (GridSpec.load(spec) if not isinstance(spec, GridSpec)
                                                                else spec)
     tr = load_truth(truth)
@@ -370,6 +373,8 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     for board in sorted(boards.unique()):
         cond = cond_all.loc[boards == board, KEYS].astype(float)
         raw = copy.deepcopy(spec.raw)
+        if default_spec and getattr(tr, "laps", None):   # the twin's runs: as many continuous laps as it was fitted on
+            raw.setdefault("path", {})["laps"] = int(tr.laps)
         if board:
             raw.setdefault("path", {})["wrist_deg"] = [float(w) for w in board.split(",")]
         raw["grid"]["pitch_deg"] = sorted(cond["pitch_deg"].unique().tolist())

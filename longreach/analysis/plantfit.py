@@ -191,6 +191,7 @@ class PlantFit:
     jac: np.ndarray | None = None  # d residual / d parameter value at the optimum (columns in ``values`` order)
     boards: dict = field(default_factory=dict)  # pitch → wrist (deg) of the fitted grid's boards ([experiment])
     spec: object = None  # the grid spec with fitted controller values (``controller.*``), else None
+    laps: int | None = None  # continuous laps per trial of the spec the fit simulated ([experiment] laps)
 
     @property
     def bic(self) -> float:
@@ -381,7 +382,18 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     if not verdict["adequate"]:
         warnings.append(verdict["statement"])
     return PlantFit(fitted, vals, ci, start, n, k, rss, cells, sim.n_evals, warnings, jac=jac_values,
-                    spec=ctl.spec_with(spec, vals) if has_ctl else None, boards=target.boards())
+                    spec=ctl.spec_with(spec, vals) if has_ctl else None, boards=target.boards(),
+                    laps=_spec_laps(spec, truth))
+
+
+def _spec_laps(spec, truth) -> int:
+    """Laps per trial the fit simulated: the spec's, or without one the truth's own (simulate_conditions)."""
+    from ..experiments.grid import GridSpec
+
+    if spec is None:
+        return int(getattr(truth, "laps", None) or 1)
+    gs = spec if isinstance(spec, GridSpec) else GridSpec.load(spec)
+    return int(gs.path.get("laps", 1))
 
 
 def predict(target: Target, truth, repetitions: int = 1, seed: int = 0, spec=None) -> pd.DataFrame:
@@ -466,6 +478,10 @@ def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dic
             del plant[fname]
     if fit.boards:   # the boards of the grid it was fitted on (pick-speed --truth builds the twin's map on them)
         data.setdefault("experiment", {})["boards"] = {f"{p:g}": list(w) for p, w in sorted(fit.boards.items())}
+    if fit.laps and fit.laps > 1:   # its runs were that many continuous laps (a resonance builds up over them)
+        data.setdefault("experiment", {})["laps"] = int(fit.laps)
+    # how far its errors are off on the grid it was fitted on: pick-speed --truth's s* uncertainty
+    data.setdefault("experiment", {})["log_ratio_rms"] = round(float(fit.summary()["log_ratio_rms"]), 4)
     return data
 
 

@@ -10,6 +10,12 @@ A twin fitted on grids whose boards lay differently at each pitch (the authors':
 have, so its s* comes the way the measured map's does: the twin's own grid (the map's
 pitches and lengths, each pitch on its board, at the map's speeds) interpolated to the
 hook by the map's rule — the twin's map beside the measured map.
+
+How far a twin's s* is to be trusted: a fitted twin records its log(predicted/measured) RMS σ on
+the grid it was fitted on (``[experiment] log_ratio_rms``). Each hook's s* is also picked on the
+twin's e(s)·e^σ (``speed_cautious_mm_s``: the twin under-predicting by one σ, as it does where it
+is worst) and e(s)·e^−σ (``speed_bold_mm_s``); the range between them is the s* the twin's own
+error spread allows.
 """
 
 from __future__ import annotations
@@ -24,6 +30,24 @@ from .gridcompare import condition_errors, simulate_conditions
 
 def twin_speeds(truth, hooks: pd.DataFrame, speeds, max_error_m: float, metric: str = "point95",
                 repetitions: int = 2, seed: int = 0, spec=None, grid=None) -> pd.DataFrame:
+    """The hooks' s* (below), with the range the twin's recorded error spread allows (module)."""
+    from ..drivers.sim.truth import load_truth
+
+    truth = load_truth(truth)
+    out = _twin_speeds(truth, hooks, speeds, max_error_m, metric, repetitions, seed, spec, grid)
+    sigma = truth.log_ratio_rms
+    speeds = sorted(float(v) for v in speeds)
+    for col, k in (("speed_cautious_mm_s", 1.0), ("speed_bold_mm_s", -1.0)):
+        out[col] = [None if sigma is None else
+                    pick_on_curve(speeds, np.asarray(list(r["e_by_speed_m"].values()), float) * np.exp(k * sigma),
+                                  r["pitch_deg"], r["length_m"], max_error_m).speed_mm_s
+                    for r in out.to_dict("records")]
+    out["log_ratio_rms"] = sigma
+    return out
+
+
+def _twin_speeds(truth, hooks: pd.DataFrame, speeds, max_error_m: float, metric: str = "point95",
+                 repetitions: int = 2, seed: int = 0, spec=None, grid=None) -> pd.DataFrame:
     """s* per hook from a truth (a fitted twin): each hook's pitch and length simulated at ``speeds``
     (``repetitions`` trials each, the grid's path and controller), e(s) = the condition's ``metric``,
     then the same rule as the map (``pick_on_curve``). Columns: hook, the pick, ``e_by_speed_m``.

@@ -226,3 +226,25 @@ def test_turning_the_90_degree_frame_keeps_the_task_errors(giraf, tmp_path):
     eb, _ = condition_errors(GridData(b.trials, b.samples, b.references, "a", "inferred"))
     assert ea["point95_m"].iloc[0] == pytest.approx(eb["point95_m"].iloc[0], rel=1e-12)
     assert ea["point95_m"].iloc[0] == pytest.approx(0.09073, abs=5e-5)   # the data README's number
+
+
+def test_a_truth_that_names_its_laps_runs_them_continuously_unless_a_spec_is_given(tmp_path):
+    """[experiment] laps = 2 (the fitted grid's runs were continuous laps): one trial goes round twice,
+    so its lap takes twice the samples; a spec given explicitly keeps its own [path] laps."""
+    import pandas as pd
+
+    from longreach.analysis.gridcompare import DEFAULT_GRID, simulate_conditions
+    from longreach.drivers.sim.truth import load_truth
+
+    f = tmp_path / "t.toml"
+    f.write_text("[experiment]\nlaps = 2\n")
+    two = load_truth(f)
+    assert two.laps == 2
+    cond = pd.DataFrame([(0.0, 0.9, 80.0)], columns=["pitch_deg", "length_m", "speed_mm_s"])
+    n = {}
+    for name, truth, spec in (("one", None, None), ("two", two, None), ("spec", two, DEFAULT_GRID)):
+        d = simulate_conditions(truth, cond, repetitions=1, seed=3, spec=spec)
+        n[name] = float(d.samples["t_s"].max() - d.samples["t_s"].min())
+    lap_s = 0.4 / 0.08
+    assert n["two"] - n["one"] == pytest.approx(lap_s, rel=0.02)
+    assert n["spec"] == pytest.approx(n["one"], rel=1e-9)

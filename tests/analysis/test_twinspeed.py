@@ -76,3 +76,51 @@ def test_a_twin_that_names_its_boards_gives_the_s_star_of_its_own_map(tmp_path):
     # without the grid (or without boards) each hook is simulated where it is, as before
     direct = twin_speeds(twin, hooks.iloc[[0]], speeds, 1.0, repetitions=1).iloc[0]
     assert list(direct["e_by_speed_m"].values()) != pytest.approx(list(out.iloc[0]["e_by_speed_m"].values()), rel=1e-3)
+
+
+def test_a_twin_records_its_error_spread_and_its_s_star_range_follows_it(tmp_path):
+    """[experiment] log_ratio_rms σ: each hook's s* is also picked on e(s)·e^σ (cautious) and e(s)·e^−σ
+    (bold). On the default plant's curve, known by the map's rule: the cautious s* is where e·e^σ
+    crosses ē, i.e. where e crosses ē·e^−σ."""
+    from longreach.drivers.sim.truth import load_truth
+
+    f = tmp_path / "twin.toml"
+    f.write_text("[experiment]\nlog_ratio_rms = 0.2\n")
+    twin = load_truth(f)
+    assert twin.log_ratio_rms == 0.2
+    hooks = pd.DataFrame({"hook": ["a"], "pitch_deg": [0.0], "length_m": [0.9]})
+    speeds = [17.0, 50.0, 80.0]
+    plain = twin_speeds(None, hooks, speeds, 1.0, repetitions=1).iloc[0]
+    e = np.asarray(list(plain["e_by_speed_m"].values()))
+    e_bar = float(np.sqrt(e[0] * e[1]))          # between the two slower speeds
+    out = twin_speeds(twin, hooks, speeds, e_bar, repetitions=1).iloc[0]
+    assert plain["speed_cautious_mm_s"] is None and plain["log_ratio_rms"] is None   # no spread recorded
+    assert out["speed_cautious_mm_s"] == pytest.approx(
+        pick_on_curve(speeds, e, 0, 0.9, e_bar * np.exp(-0.2)).speed_mm_s, rel=1e-9)
+    assert out["speed_bold_mm_s"] == pytest.approx(pick_on_curve(speeds, e, 0, 0.9, e_bar * np.exp(0.2)).speed_mm_s,
+                                                   rel=1e-9)
+    assert out["speed_cautious_mm_s"] < out["speed_mm_s"] < out["speed_bold_mm_s"]
+
+
+@pytest.mark.parametrize("bad", ["laps = 0", "laps = 2.5", "log_ratio_rms = -1", 'log_ratio_rms = "x"'])
+def test_bad_experiment_laps_or_spread_is_refused(tmp_path, bad):
+    from longreach.drivers.sim.truth import load_truth
+    from longreach.errors import ConfigError
+
+    f = tmp_path / "t.toml"
+    f.write_text(f"[experiment]\n{bad}\n")
+    with pytest.raises(ConfigError, match=r"\[experiment\]"):
+        load_truth(f)
+
+
+def test_an_unsafe_side_s_star_is_never_shown_without_its_spread(tmp_path):
+    """A twin s* above the measured map's is on the unsafe side: pick-speed --truth warns with σ's s*."""
+    from longreach.cli.speed_twin import _unsafe_warnings
+
+    row = {"hook": "1", "map_speed_mm_s": 45.5, "twin_speed_mm_s": 60.1, "twin_speed_cautious_mm_s": 41.0,
+           "unsafe_side": True}
+    (w,) = _unsafe_warnings([row], 0.27)
+    assert "unsafe side" in w and "41.0 mm/s" in w and "0.27" in w
+    (w,) = _unsafe_warnings([row], None)
+    assert "unsafe side" in w and "unknown" in w
+    assert _unsafe_warnings([{**row, "unsafe_side": False}], 0.27) == []

@@ -147,6 +147,14 @@ _builtin("yaw_spring", "Compliant yaw axis (the base's yaw servo and gear): the 
 _builtin("yaw_backlash", "Play in the yaw gear train: the boom stays put while the yaw motor crosses the gap; "
          "no gravity torque about the vertical axis closes it, at any pitch.",
          {"play_rad": ("rad", 0.0, 0.0, 0.05, 0.0, 0.02, "yaw_play_rad")}, off={"play_rad": 0.0})
+_builtin("lateral_spring", "The boom's root across the pitch plane (the deployer's clamp and the pitch bearing's tilt, "
+         "held by no servo): a rigid root rotation on a torsional spring, ω² = (1/C − g(ρL²/2 + ML)sinθ2)/(ρL³/3 + ML²) "
+         "(toward vertical an inverted pendulum on it), driven by the yaw motor's acceleration ×cosθ2 and coupled to "
+         "the bending mode by a cross stiffness κ·ω·ω_l (the root's stiff and soft axes skewed from the pitch plane: "
+         "the modes swing obliquely); the tip moves L·ε along the pitch axis.",
+         {"compliance_rad_Nm": ("rad/(N*m)", 0.0, 0.0, 0.06, 0.003, 0.04, "lateral_compliance_rad_Nm"),
+          "zeta": ("1", 0.06, 0.005, 0.5, 0.01, 0.3, "lateral_zeta"),
+          "coupling": ("1", 0.0, -1.0, 1.0, -0.8, 0.8, "lateral_coupling")}, off={"compliance_rad_Nm": 0.0})
 _builtin("shoulder_backlash", "Play in the pitch gear train: the boom stays put while the motor crosses the "
          "gap; gravity closes the gap by preload·|cosθ2| (a horizontal boom rests on one flank).",
          {"play_rad": ("rad", 0.0, 0.0, 0.05, 0.0, 0.02, "pitch_play_rad"),

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...kinematics.camera import camera_frame
-from ...kinematics.fast import _jit, fk_batch_pre, robot_arrays
+from ...kinematics.fast import _jit, fk_batch, fk_batch_pre, robot_arrays
 from ...kinematics.rotation import inv_pose as inv_h, rot_exp as _rot_exp  # one rotation module
 from ...physics.table import DeflectionTable
 from ...robot import Robot
@@ -119,6 +119,28 @@ def _yaw_step(eps, epsd, r, acc_y, c_p, comp, zeta_y, rho, mass, h):
 
 
 @_jit
+def _lateral_w2(r, s_p, comp, rho, mass, g):
+    """ω² of the boom's root across the pitch plane: a rigid rotation on a torsional spring (no servo
+    holds that direction), inertia ρL³/3 + ML², gravity's torque turning against the spring toward
+    vertical (an inverted pendulum on it, as on the shoulder spring)."""
+    Ls = r if r > 0.05 else 0.05
+    inertia = rho * Ls * Ls * Ls / 3.0 + mass * Ls * Ls
+    wl2 = (1.0 / comp - g * (0.5 * rho * Ls * Ls + mass * Ls) * s_p) / inertia
+    return wl2 if wl2 > 1e-6 else 1e-6  # past the buckling point the spring barely holds: the slowest mode kept
+
+
+@_jit
+def _lateral_step(eps, epsd, wl2, drive, zeta_l, h):
+    """One step of the root's rotation ε across the pitch plane under the angular ``drive``
+    (the yaw motor's acceleration ×cosθ2 and the cross stiffness's pull): semi-implicit Euler
+    while ω h ≪ 1, else the quasi-static deflection."""
+    if wl2 * h * h > 0.04:
+        return -drive / wl2, 0.0
+    epsd = epsd + h * (-wl2 * eps - 2.0 * zeta_l * math.sqrt(wl2) * epsd - drive)
+    return eps + h * epsd, epsd
+
+
+@_jit
 def _mode_step(z, zd, delta_s, w2e, sig_d, f, h):
     """One step h of the bending mode e'' + 2σe' + ω_e²e = f about the static deflection:
     exact while under-damped (stiff or soft, no numerical damping), else semi-implicit Euler
@@ -144,14 +166,15 @@ def _mode_step(z, zd, delta_s, w2e, sig_d, f, h):
 def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                w2_L0, w2_dL, w2_tab, zeta_L, zeta_v, particip, destab_k, destab_z, g,
                play, preload, comp, zeta_s, rho, mass, zexp, bexp, bshape, bgain, bslip, bsexp,
-               yaw_j, comp_y, zeta_y, play_y,
-               vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, poy, epsy, epsyd, sample_slot,
-               out):
+               yaw_j, comp_y, zeta_y, play_y, comp_l, zeta_l, coup_l,
+               vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, poy, epsy, epsyd, epsl, epsld,
+               sample_slot, out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
     ``sample_slot[k]`` ≥ 0 stores the state after substep k in ``out[b, slot]``:
     (true joint vector with the real boom d3, the real pitch behind the shoulder's play
-    and spring and the real yaw behind the yaw axis's play and spring, total δ, total φ).
+    and spring and the real yaw behind the yaw axis's play and spring, total δ, total φ,
+    and the root's rotation across the pitch plane when ``comp_l`` > 0).
     """
     B, n = qm.shape
     nw = w2_tab.shape[0]
@@ -219,6 +242,15 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
             ze = zeta * (1.0 - destab_z * sp)
             sig_d = ze * math.sqrt(w2)
             f = particip * r[b] * acc_p + dist[b]
+            if comp_l > 0.0:
+                # across the pitch plane; coupled to the bending mode by a cross stiffness
+                # κ·ω_e·ω_l (the root's stiff and soft axes skewed from the pitch plane), in tip
+                # displacements: z'' += −k_c·(arm·ε), (arm·ε)'' += −k_c·(z − δ_s)
+                wl2 = _lateral_w2(r[b], s_p, comp_l, rho, mass, g)
+                kc = coup_l * math.sqrt((w2e if w2e > 0.0 else 0.0) * wl2)
+                drive = c_p * acc_y + kc * (z[b] - delta_s[b]) / arm
+                f -= kc * arm * epsl[b]
+                epsl[b], epsld[b] = _lateral_step(epsl[b], epsld[b], wl2, drive, zeta_l, h)
             z[b], zd[b] = _mode_step(z[b], zd[b], delta_s[b], w2e, sig_d, f, h)
             slot = sample_slot[k]
             if slot >= 0:
@@ -231,6 +263,8 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                     out[b, slot, yaw_j] = qm[b, yaw_j] - poy[b] + epsy[b]
                 out[b, slot, n] = z[b]
                 out[b, slot, n + 1] = phi_s[b] + 1.5 * (z[b] - delta_s[b]) / L
+                if comp_l > 0.0:
+                    out[b, slot, n + 2] = epsl[b]
 
 
 @dataclass(frozen=True)
@@ -361,6 +395,8 @@ class Plant:
         self.poy = np.zeros(B)  # yaw backlash: motor minus boom yaw, inside ±gap
         self.epsy = np.zeros(B)  # yaw spring: boom yaw minus gear output, and its rate
         self.epsyd = np.zeros(B)
+        self.epsl = np.zeros(B)  # the root's rotation across the pitch plane, and its rate
+        self.epsld = np.zeros(B)
         self.t = 0.0
         self.step_count = 0  # plant substeps since reset
         self.tick_count = 0
@@ -411,7 +447,7 @@ class Plant:
             if m or cam:
                 slots[k] = len(kinds)
                 kinds.append((c * self.h, m, cam))
-        out = np.empty((B, max(1, len(kinds)), n + 2))
+        out = np.empty((B, max(1, len(kinds)), n + 3))
         plant_tick(self.nsub, self.h, self.pitch, self.boom, self.robot.boom_length_offset_m, self._tau,
                    p.blossom_beta, p.blossom_slack_m, p.blossom_tau_s, self._w2[1], self._w2[2], self._w2[0],
                    self._zeta[0], self._zeta[1], p.participation, p.destab_stiffness, p.destab_damping,
@@ -419,8 +455,10 @@ class Plant:
                    p.shoulder_zeta, self.truth.static.rho, self.truth.static.end_mass, p.zeta_length_exp,
                    p.blossom_length_exp, p.blossom_shape, p.blossom_gain, p.blossom_slip, p.blossom_slack_exp,
                    self.yaw, p.yaw_compliance_rad_Nm, p.yaw_zeta, p.yaw_play_rad,
+                   p.lateral_compliance_rad_Nm, p.lateral_zeta, p.lateral_coupling,
                    self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
-                   self.r, self.z, self.zd, self.po, self.eps, self.epsd, self.poy, self.epsy, self.epsyd, slots, out)
+                   self.r, self.z, self.zd, self.po, self.eps, self.epsd, self.poy, self.epsy, self.epsyd,
+                   self.epsl, self.epsld, slots, out)
         self.step_count += self.nsub
         self.tick_count += 1
         self.t = self.tick_count * self.period_s
@@ -442,8 +480,31 @@ class Plant:
         delta = np.ascontiguousarray(states[..., self.n].reshape(-1))
         phi = np.ascontiguousarray(states[..., self.n + 1].reshape(-1))
         T = np.empty((B * k, 4, 4))  # the pose alone (no Jacobian), times T_tb, in one kernel
-        fk_batch_pre(*self._arr, q, delta, phi, np.ascontiguousarray(self.T_tb), k, T)
+        if self.p.lateral_compliance_rad_Nm > 0.0:
+            pre = np.ascontiguousarray(np.repeat(self.T_tb, k, axis=0) @ self._lateral_motion(q, states[..., self.n + 2]))
+            fk_batch_pre(*self._arr, q, delta, phi, pre, 1, T)
+        else:
+            fk_batch_pre(*self._arr, q, delta, phi, np.ascontiguousarray(self.T_tb), k, T)
         return T.reshape(B, k, 4, 4)
+
+    def _lateral_motion(self, q, eps):
+        """(N, 4, 4) base-frame rigid motions: the boom turned by ``eps`` about its root across the
+        pitch plane (the axis ŷ3, the in-plane bending direction, through the shoulder at the boom
+        frame's origin − d3·ẑ3), so the tip moves d3·sin ε along x̂3, the pitch axis."""
+        a, alpha, d0, th0, offs, pris, boom = self._arr
+        nb = boom + 1
+        T3 = np.empty((len(q), 4, 4))
+        fk_batch(a[:nb].copy(), alpha[:nb].copy(), d0[:nb].copy(), th0[:nb].copy(), offs[:nb].copy(),
+                 pris[:nb].copy(), boom, np.ascontiguousarray(q[:, :nb]), np.zeros(len(q)), np.zeros(len(q)), T3)
+        e = np.asarray(eps, float).reshape(-1)
+        axis = T3[:, :3, 1]
+        pivot = T3[:, :3, 3] - (q[:, boom] + offs[boom])[:, None] * T3[:, :3, 2]
+        R = _rot_exp(axis * e[:, None])
+        M = np.zeros((len(q), 4, 4))
+        M[:, :3, :3] = R
+        M[:, :3, 3] = pivot - np.einsum("nij,nj->ni", R, pivot)
+        M[:, 3, 3] = 1.0
+        return M
 
     def _mocap(self, tc, T_task_ee):
         noise = self.streams.take("mocap", self.mocap_i) * self.p.mocap_noise_m

@@ -71,6 +71,9 @@ class PlantParams:
     yaw_compliance_rad_Nm: float = 0.0
     yaw_zeta: float = 0.1
     yaw_play_rad: float = 0.0
+    lateral_compliance_rad_Nm: float = 0.0  # the boom's root across the pitch plane (no servo holds it)
+    lateral_zeta: float = 0.06
+    lateral_coupling: float = 0.0  # share of the in-plane forcing the skewed slit tube puts across the plane
 
     def updated(self, where: str = "plant options", **changes) -> "PlantParams":
         names = {f.name: f for f in fields(self)}
@@ -117,10 +120,11 @@ class PlantParams:
         if len(self.servo_tau_s) < 1 or min(self.servo_tau_s) < 0:
             raise ConfigError(f"{where}: servo_tau_s must be a list of lags >= 0, one per joint")
         if min(self.shoulder_compliance_rad_Nm, self.pitch_play_rad, self.shoulder_zeta, self.yaw_compliance_rad_Nm,
-               self.yaw_zeta, self.yaw_play_rad) < 0 or \
+               self.yaw_zeta, self.yaw_play_rad, self.lateral_compliance_rad_Nm, self.lateral_zeta) < 0 or \
+                not -1 <= self.lateral_coupling <= 1 or \
                 not 0 <= self.play_preload <= 1:
-            raise ConfigError(f"{where}: shoulder and yaw compliances and zetas and pitch_play_rad must be >= 0, "
-                              "play_preload in [0, 1]")
+            raise ConfigError(f"{where}: shoulder, yaw and lateral compliances and zetas and pitch_play_rad must be "
+                              ">= 0, play_preload in [0, 1], lateral_coupling in [-1, 1]")
         if not 0.0 <= self.zeta_ref_pitch_rad < 1.5:
             raise ConfigError(f"{where}: zeta_ref_pitch_rad must be in [0, 1.5) rad (the pitch the zeta table "
                               "was measured at)")
@@ -153,6 +157,16 @@ class Truth:
     def boards(self) -> dict:
         """{pitch_deg: [wrist deg ×3]}: the boards of the grid the truth was fitted on (may be empty)."""
         return dict(self.experiment.get("boards", {}))
+
+    @property
+    def laps(self) -> int | None:
+        """Continuous laps per run of the grid the truth was fitted on (the authors' files: 5), or None."""
+        return self.experiment.get("laps")
+
+    @property
+    def log_ratio_rms(self) -> float | None:
+        """The fitted twin's log(predicted/measured) RMS on its grid: how far its errors are to be trusted."""
+        return self.experiment.get("log_ratio_rms")
 
     def with_plant(self, **changes) -> "Truth":
         return replace(self, plant=self.plant.updated(**changes))
@@ -229,15 +243,24 @@ def _experiment(table, path) -> dict:
     """A truth's [experiment]: ``controller`` (a table of numbers, checked as ControlGains fields where
     the grid runner builds its gains) and ``boards`` (pitch in degrees → the wrist with which the
     simulator faces that pitch's board, three numbers: how the fitted grid's boards lay)."""
-    if not isinstance(table, dict) or set(table) - {"controller", "boards"}:
+    if not isinstance(table, dict) or set(table) - {"controller", "boards", "laps", "log_ratio_rms"}:
         raise ConfigError(f"{path}: [experiment] may only hold a controller table (the grid spec's "
-                          "[controller] settings the truth was fitted with) and a boards table")
+                          "[controller] settings the truth was fitted with), a boards table, laps and log_ratio_rms")
     ctl = table.get("controller", {})
     if not isinstance(ctl, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                             for v in ctl.values()):
         raise ConfigError(f"{path}: [experiment] controller must be a table of numbers (e.g. feedforward = 0.78)")
     boards = table.get("boards", {})
     out = {"controller": {k: float(v) for k, v in ctl.items()}} if ctl else {}
+    laps, rms = table.get("laps"), table.get("log_ratio_rms")
+    if laps is not None:
+        if isinstance(laps, bool) or not isinstance(laps, int) or not 1 <= laps <= 100:
+            raise ConfigError(f"{path}: [experiment] laps must be a whole number of laps in 1…100 (got {laps!r})")
+        out["laps"] = int(laps)
+    if rms is not None:
+        if isinstance(rms, bool) or not isinstance(rms, (int, float)) or not 0 <= rms < 10:
+            raise ConfigError(f"{path}: [experiment] log_ratio_rms must be a number in [0, 10) (got {rms!r})")
+        out["log_ratio_rms"] = float(rms)
     if boards:
         try:
             out["boards"] = {float(k): [float(x) for x in v] for k, v in boards.items()}

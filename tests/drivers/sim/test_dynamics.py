@@ -103,6 +103,9 @@ def test_lockstep_batch_is_bit_identical_with_every_effect_on(tmp_path):
         [plant.effects.yaw_spring]
         compliance_rad_Nm = 0.02
         zeta = 0.05
+        [plant.effects.lateral_spring]
+        compliance_rad_Nm = 0.015
+        coupling = 0.5
     """))
     truth = load_truth(f)
     assert truth.user_effects == (("motor_ripple", {"a_m_s2": 0.3, "f_hz": 2.0}),)
@@ -270,3 +273,83 @@ def test_yaw_backlash_lets_the_motor_cross_its_gap_at_any_pitch():
         for _ in range(20):
             plant.step(v)
         assert plant.poy[0] == pytest.approx(-0.5 * play)
+
+
+def _lateral_ring(tr, pitch_deg, L, pulse=None, eps0=0.0, ticks=900):
+    """Free ringing of the root across the pitch plane after a joint's pulse or from ε0: (f Hz, ε)."""
+    from longreach.drivers.sim.plant import Plant
+    from longreach.drivers.sim.robot import DEFAULT_Q
+    from longreach.robot import Robot
+
+    robot = Robot.load(None)
+    plant = Plant(robot, tr, batch=1)
+    q = np.array(DEFAULT_Q, float)
+    q[plant.pitch], q[plant.boom] = math.radians(pitch_deg), L
+    plant.reset(q[None], np.eye(4)[None], [0])
+    plant.epsl[0] = eps0
+    v = np.zeros(robot.n_joints)
+    eps = []
+    for i in range(ticks):
+        if pulse is not None:
+            v[pulse] = 0.3 if i < 20 else 0.0   # a 0.2 s pulse, then the motor holds
+        plant.step(v)
+        eps.append(float(plant.epsl[0]))
+    eps = np.asarray(eps[100:])
+    zc = np.flatnonzero(np.diff(np.sign(eps)) != 0)
+    return 1.0 / (2 * np.mean(np.diff(zc)) * plant.period_s), eps
+
+
+def test_the_lateral_root_spring_rings_at_its_closed_form_and_gravity_softens_it_toward_vertical():
+    """The root across the pitch plane against ω² = (1/C − g(ρL²/2 + ML)·sinθ2)/(ρL³/3 + ML²): a
+    rigid boom on a torsional spring, an inverted pendulum on it when vertical. Uncoupled, only the
+    yaw motor drives it (×cosθ2: nothing on a vertical boom), never the pitch motor."""
+    C, L = 0.015, 1.8
+    tr = load_truth(None).with_plant(lateral_compliance_rad_Nm=C, lateral_zeta=0.005, disturbance_m_s2=0.0)
+    rho, M, g = tr.static.rho, tr.static.end_mass, tr.static.g
+    inertia = rho * L**3 / 3 + M * L**2
+    m1 = g * (rho * L**2 / 2 + M * L)
+    f = {}
+    for pitch_deg in (0.0, 90.0):
+        s = math.sin(math.radians(pitch_deg))
+        f[pitch_deg], eps = _lateral_ring(tr, pitch_deg, L, eps0=0.01)
+        want = math.sqrt((1 / C - m1 * s) / inertia) / (2 * math.pi)
+        assert f[pitch_deg] == pytest.approx(want, rel=0.03)
+    assert f[90.0] / f[0.0] == pytest.approx(math.sqrt(1 - C * m1), rel=0.02)   # 0.91: softer when vertical
+    _, eps = _lateral_ring(tr, 90.0, L, pulse=1)
+    assert np.abs(eps).max() == 0.0                    # uncoupled, a pitch pulse does not cross the plane
+    _, eps = _lateral_ring(tr, 90.0, L, pulse=0)
+    assert np.abs(eps).max() < 1e-12                   # nor a yaw pulse on a vertical boom (cos 90° = 6e-17)
+    _, eps = _lateral_ring(tr, 0.0, L, pulse=0)
+    assert np.abs(eps).max() > 1e-4                    # a yaw pulse does, on a level boom
+    _, eps = _lateral_ring(tr.with_plant(lateral_coupling=0.5), 90.0, L, pulse=1)
+    assert np.abs(eps).max() > 1e-4                    # coupled to the bending mode, the pitch pulse does
+
+
+def test_the_lateral_rotation_moves_the_tip_along_the_pitch_axis_by_d3_times_eps():
+    """The tip's displacement from ε: d3·sin ε along x̂3 (the pitch axis), nothing along the boom."""
+    from longreach.drivers.sim.plant import Plant
+    from longreach.drivers.sim.robot import DEFAULT_Q
+    from longreach.kinematics.fk import fk, fk_frames
+    from longreach.robot import Robot
+
+    robot = Robot.load(None)
+    tr = load_truth(None).with_plant(lateral_compliance_rad_Nm=0.015)
+    plant = Plant(robot, tr, batch=1)
+    for pitch_deg in (0.0, 90.0):
+        q = np.array(DEFAULT_Q, float)
+        q[plant.pitch], q[plant.boom] = math.radians(pitch_deg), 1.5
+        plant.reset(q[None], np.eye(4)[None], [0])
+        eps = 0.01
+        state = np.zeros((1, 2, robot.n_joints + 3))
+        state[0, :, : robot.n_joints] = q
+        state[0, 1, robot.n_joints + 2] = eps
+        T = plant._tip_poses(state)[0]
+        dp = T[1, :3, 3] - T[0, :3, 3]
+        F3 = fk_frames(robot, q)[robot.boom_joint]            # the boom's frame {3} at its end
+        x3, y3, z3 = F3[:3, 0], F3[:3, 1], F3[:3, 2]
+        d_tip = fk(robot, q)[:3, 3] - (F3[:3, 3] - 1.5 * z3)  # from the root (the shoulder) to the tip
+        # the whole tip (wrist and gripper beyond the boom's end) turns about the root's axis ŷ3
+        K = np.array([[0, -y3[2], y3[1]], [y3[2], 0, -y3[0]], [-y3[1], y3[0], 0]])
+        R = np.eye(3) + math.sin(eps) * K + (1 - math.cos(eps)) * K @ K   # Rodrigues, written out here
+        assert np.allclose(dp, R @ d_tip - d_tip, atol=1e-9)
+        assert abs(dp @ x3) == pytest.approx(1.5 * eps, rel=0.1)
