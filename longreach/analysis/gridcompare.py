@@ -344,22 +344,29 @@ def compare_grids(measured: GridData, model: GridData) -> GridComparison:
 
 # --------------------------------------------------------------------------- a truth on the run's conditions
 
+def truth_laps(truth, spec=None) -> int | None:
+    """The laps a truth's own runs go round (``[experiment] laps``), where no spec says otherwise: what
+    compare-grid, fit-plant and pick-speed --truth simulate it with, to compare it with the grid it was
+    fitted on (None: the spec's ``[path] laps``)."""
+    from ..drivers.sim.truth import load_truth
+
+    return None if spec is not None else getattr(load_truth(truth), "laps", None)
+
+
 def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, seed: int = 0, spec=None,
-                        robot_file=None, model_file=None) -> GridData:
+                        robot_file=None, model_file=None, laps: int | None = None) -> GridData:
     """Simulate ``truth`` (file, ``Truth`` or None) on the (pitch, length, speed) rows of ``conditions``.
 
     In memory, serially, through the same runner chunks as ``run-grid`` (so the numbers are
     those ``run-grid --truth`` would write for these trials with this seed). Conditions with
     a ``board_wrist_deg`` ("a,b,c", from an import mapping's case: how that experiment's board
     faced the camera) are simulated with that wrist instead of the spec's ``[path] wrist_deg``.
-    Without a spec, a truth that names its laps (``[experiment] laps``: the fitted grid's runs were
-    that many continuous laps) runs that many laps per trial.
+    ``laps`` (e.g. ``truth_laps(truth, spec)``): continuous laps per trial instead of the spec's.
     """
     import copy
 
     from ..drivers.sim.truth import load_truth
     from ..experiments.grid import GridSpec, REFERENCE_ID, RunContext
-    default_spec = spec is None
     spec = GridSpec.load(DEFAULT_GRID) if spec is None else (GridSpec.load(spec) if not isinstance(spec, GridSpec)
                                                                else spec)
     tr = load_truth(truth)
@@ -373,8 +380,8 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     for board in sorted(boards.unique()):
         cond = cond_all.loc[boards == board, KEYS].astype(float)
         raw = copy.deepcopy(spec.raw)
-        if default_spec and getattr(tr, "laps", None):   # the twin's runs: as many continuous laps as it was fitted on
-            raw.setdefault("path", {})["laps"] = int(tr.laps)
+        if laps:   # e.g. a twin's runs: as many continuous laps as the grid it was fitted on
+            raw.setdefault("path", {})["laps"] = int(laps)
         if board:
             raw.setdefault("path", {})["wrist_deg"] = [float(w) for w in board.split(",")]
         raw["grid"]["pitch_deg"] = sorted(cond["pitch_deg"].unique().tolist())

@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ConfigError, DataError
-from .gridcompare import (FEATURES, KEYS, GridData, compare_grids, condition_errors, grid_features,
+from .gridcompare import (FEATURES, KEYS, GridData, compare_grids, condition_errors, grid_features, truth_laps,
                           monotone_agreement, simulate_conditions)
 
 log = logging.getLogger(__name__)
@@ -144,8 +144,9 @@ class Simulator:
 
     def predict(self, truth, spec=None) -> pd.DataFrame:
         self.n_evals += 1
+        spec = self.spec if spec is None else spec
         sim = simulate_conditions(truth, self.target.cells, repetitions=self.repetitions, seed=self.seed,
-                                  spec=self.spec if spec is None else spec)
+                                  spec=spec, laps=truth_laps(truth, spec))
         bad = sim.trials["status"].astype(str) == "failed"
         if bad.any():
             log.info("fit-plant: %d simulated trial(s) failed (%s)", int(bad.sum()),

@@ -34,7 +34,7 @@ def _warn(cmd: str, warnings: list[str]) -> None:
 
 def _model_grid(model: Optional[Path], measured, reps: int, seed: int, spec: Optional[Path], effects_file):
     """A RUN directory as it is, or a truth file (None: the default truth) simulated on the measured conditions."""
-    from ..analysis.gridcompare import load_grid, simulate_conditions
+    from ..analysis.gridcompare import load_grid, simulate_conditions, truth_laps
 
     if model is not None and model.is_dir():
         return load_grid(model)
@@ -43,7 +43,8 @@ def _model_grid(model: Optional[Path], measured, reps: int, seed: int, spec: Opt
     if reps < 1:
         raise ConfigError(f"--reps must be >= 1, not {reps}")
     truth = _truth(model, effects_file)
-    return simulate_conditions(truth, measured.trials, repetitions=reps, seed=seed, spec=spec)
+    return simulate_conditions(truth, measured.trials, repetitions=reps, seed=seed, spec=spec,
+                               laps=truth_laps(truth, spec))
 
 
 def _truth(path: Optional[Path], effects_file):

@@ -229,11 +229,12 @@ def test_turning_the_90_degree_frame_keeps_the_task_errors(giraf, tmp_path):
 
 
 def test_a_truth_that_names_its_laps_runs_them_continuously_unless_a_spec_is_given(tmp_path):
-    """[experiment] laps = 2 (the fitted grid's runs were continuous laps): one trial goes round twice,
-    so its lap takes twice the samples; a spec given explicitly keeps its own [path] laps."""
+    """[experiment] laps = 2 (the fitted grid's runs were continuous laps): compare-grid, fit-plant and
+    pick-speed --truth simulate it going round twice per trial (one more lap of 0.4 m at 80 mm/s); a spec
+    given explicitly keeps its own [path] laps."""
     import pandas as pd
 
-    from longreach.analysis.gridcompare import DEFAULT_GRID, simulate_conditions
+    from longreach.analysis.gridcompare import DEFAULT_GRID, simulate_conditions, truth_laps
     from longreach.drivers.sim.truth import load_truth
 
     f = tmp_path / "t.toml"
@@ -243,7 +244,7 @@ def test_a_truth_that_names_its_laps_runs_them_continuously_unless_a_spec_is_giv
     cond = pd.DataFrame([(0.0, 0.9, 80.0)], columns=["pitch_deg", "length_m", "speed_mm_s"])
     n = {}
     for name, truth, spec in (("one", None, None), ("two", two, None), ("spec", two, DEFAULT_GRID)):
-        d = simulate_conditions(truth, cond, repetitions=1, seed=3, spec=spec)
+        d = simulate_conditions(truth, cond, repetitions=1, seed=3, spec=spec, laps=truth_laps(truth, spec))
         n[name] = float(d.samples["t_s"].max() - d.samples["t_s"].min())
     lap_s = 0.4 / 0.08
     assert n["two"] - n["one"] == pytest.approx(lap_s, rel=0.02)
