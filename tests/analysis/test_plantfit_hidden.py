@@ -65,3 +65,21 @@ def test_a_planted_yaw_spring_is_recovered_on_a_flat_board():
     plain = simulate_conditions(None, cond.drop(columns="board_wrist_deg").iloc[[3]], repetitions=1, seed=7)
     a, b = side.samples[["x_m", "y_m"]].to_numpy(), plain.samples[["x_m", "y_m"]].to_numpy()
     assert np.abs(a - b).max() < 1e-3
+
+
+def test_a_planted_lateral_root_spring_is_recovered_on_a_flat_board():
+    """The boom's root across the pitch plane (``lateral_spring``, round 4), planted in a truth and
+    "measured" on the authors' flat 0° board, where the square's yaw turns excite it: fit-plant
+    recovers its compliance inside its interval (its closed-form ringing is tested in tests/drivers)."""
+    import numpy as np
+
+    C = 0.015
+    hidden = load_truth(None).with_plant(lateral_compliance_rad_Nm=C)
+    cond = pd.DataFrame([(0.0, L, v, "0,-90,0") for L in (1.2, 1.8) for v in (50.0, 80.0)],
+                        columns=["pitch_deg", "length_m", "speed_mm_s", "board_wrist_deg"])
+    target = Target.from_data(simulate_conditions(hidden, cond, repetitions=3, seed=7))
+    fit = fit_plant(target, None, ["lateral_spring.compliance_rad_Nm"], repetitions=3, seed=0, max_evals=6, scan=9)
+    c = fit.values["lateral_spring.compliance_rad_Nm"]
+    lo, hi = fit.ci95["lateral_spring.compliance_rad_Nm"]
+    assert np.isfinite(lo) and np.isfinite(hi) and hi - lo < C
+    assert lo <= C <= hi, (c, lo, hi)
