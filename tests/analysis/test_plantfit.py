@@ -43,7 +43,10 @@ def test_fit_plant_recovers_a_hidden_shoulder_spring(hidden_target):
     assert fit.summary()["adequacy"]["adequate"], fit.summary()["adequacy"]   # the right model: no alarm
     before = predict(hidden_target, load_truth(None), repetitions=2, seed=0)   # the twin without the spring
     assert np.sqrt(np.mean(before["log_ratio"] ** 2)) > 1.5 * fit.summary()["log_ratio_rms"]
-    assert before.loc[before["length_m"] == 1.8, "ratio"].max() < 0.8   # it under-predicts the long boom
+    # it under-predicts the long fast boom (×0.64). Since the default plant's mode sits at its measured
+    # length, the spring raises the 1.8 m, 50 mm/s cell only ×1.14–1.18 (ratio 0.85–0.88 with common
+    # seeds; 1.08 with this test's seeds 7 and 0): inside the noise, no evidence either way
+    assert before.loc[(before["length_m"] == 1.8) & (before["speed_mm_s"] == 80.0), "ratio"].max() < 0.8
 
 
 def test_hold_out_needs_the_pitch_and_another(hidden_target):
