@@ -17,7 +17,10 @@ RATTLE = textwrap.dedent('''
     import numpy as np
     from longreach.drivers.sim.dynamics import plant_effect
 
-    @plant_effect(params={"a_m_s2": ("m/s^2", 3.0, 0.0, 10.0), "f_hz": ("Hz", 3.0, 0.5, 10.0)})
+    # 4.9 Hz: the default plant's first mode at d3 = 0.6 m (free length 0.345 m), so the rattle rings the
+    # short boom up, which no registry effect does (it was 3 Hz while that mode sat 0.265 m too long at 3.2 Hz;
+    # at 3 Hz now the 0.6 m boom is off resonance and a higher disturbance level absorbs the rattle)
+    @plant_effect(params={"a_m_s2": ("m/s^2", 3.0, 0.0, 10.0), "f_hz": ("Hz", 4.9, 0.5, 10.0)})
     def bracket_rattle(c, a_m_s2, f_hz):
         """A loose wrist bracket: a tip acceleration at a fixed frequency, whatever the boom does."""
         return a_m_s2 * np.sin(2 * np.pi * f_hz * c.t_s) * np.ones_like(c.length_m)
