@@ -15,8 +15,9 @@ records the joint readings and the motion-capture tip position in the robot base
    blossoming slack, the wheel measures the boom itself. A joint the driver holds at
    its limit (the spool at its end stop while the slack keeps the boom short of the
    target) counts as reached where it stands; ``note`` says so;
-3. *settle*: zero velocity, windows of ``settle_window_s`` (longer than the boom's
-   period), until the tip's mean over a window agrees with the previous window's (within
+3. *settle*: zero velocity, windows of ``settle_window_s``, grown while the tip moves
+   by more than ``settle_tol_m`` and the window holds fewer than two of its oscillations
+   (the long boom near vertical rings slower than any fixed window; at most four windows), until the tip's mean over a window agrees with the previous window's (within
    ``settle_tol_m``, or the tip's scatter when the boom keeps vibrating: the window means
    of a ringing boom wander by that much, and so will the record's)
    *and* the ringing has died out: the scatter is down to ``settle_tol_m`` or has
@@ -225,6 +226,18 @@ def _move(driver, q_target: np.ndarray, s: MeasureSettings) -> tuple[float, str]
     return t, note
 
 
+def _periods_seen(xs) -> float:
+    """Full oscillations in a window of tip samples: half the crossings of its mean along the
+    direction it moves most (a window shorter than the boom's period sees fewer than one)."""
+    x = np.asarray(xs, float)
+    if len(x) < 3:
+        return 0.0
+    x = x - x.mean(axis=0)
+    _, _, vt = np.linalg.svd(x, full_matrices=False)
+    p = x @ vt[0]
+    return float(np.count_nonzero(np.signbit(p[1:]) != np.signbit(p[:-1]))) / 2.0
+
+
 def _settle(driver, t: float, s: MeasureSettings) -> tuple[float, float]:
     """Hold still until two windows' mean tips agree and the ringing has died out or stopped
     shrinking: ``(t, settle_s)``."""
@@ -233,7 +246,7 @@ def _settle(driver, t: float, s: MeasureSettings) -> tuple[float, float]:
     buf_x = []
     prev = prev_scatter = None
     last_sample = t
-    window_end = t + s.settle_window_s
+    window_start, window_end = t, t + s.settle_window_s
     while True:
         driver.command_velocity(zero)
         driver.wait_tick()
@@ -247,6 +260,13 @@ def _settle(driver, t: float, s: MeasureSettings) -> tuple[float, float]:
         if t >= window_end:
             mean = np.mean(buf_x, axis=0) if buf_x else None
             scatter = float(np.sqrt(np.mean(np.var(buf_x, axis=0)))) if len(buf_x) > 1 else 0.0
+            if (scatter >= s.settle_tol_m and _periods_seen(buf_x) < 2
+                    and t - window_start < 4 * s.settle_window_s):
+                # a boom ringing slower than the window: a part of a period says nothing about
+                # its mean or whether it is dying out, so the window grows until it holds two
+                # (up to four windows: a tip that drifts one way has no period to wait for)
+                window_end = t + s.settle_window_s
+                continue
             if mean is not None and prev is not None:
                 still = np.linalg.norm(mean - prev) < max(s.settle_tol_m, scatter)
                 rung_down = scatter < s.settle_tol_m or scatter > 0.8 * prev_scatter
@@ -254,7 +274,7 @@ def _settle(driver, t: float, s: MeasureSettings) -> tuple[float, float]:
                     break
             prev, prev_scatter = mean, scatter
             buf_x = []
-            window_end = t + s.settle_window_s
+            window_start, window_end = t, t + s.settle_window_s
         if t - t_settle0 > s.settle_timeout_s:
             raise _PoseFailed(f"the boom did not settle within {s.settle_timeout_s:g} s (the tip's mean still "
                               f"drifting, or its vibration still dying out)")

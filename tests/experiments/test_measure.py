@@ -181,3 +181,16 @@ def test_cli_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, match,
     assert r.exit_code == 2, r.output
     assert match in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_window_shorter_than_the_booms_period_is_not_judged():
+    """The 3 m boom near vertical rings at ~0.36 Hz: a 2 s window holds under one of its periods
+    (its mean and scatter say nothing yet), a 6 s one two; mocap noise alone crosses its mean often."""
+    from longreach.experiments.measure import _periods_seen
+
+    f, fs = 0.36, 120.0
+    ring = lambda T: np.outer(0.05 * np.sin(2 * np.pi * f * np.arange(0, T, 1 / fs) + 0.3), [1.0, 0.2, 0.6])
+    assert _periods_seen(ring(2.0)) < 1
+    assert 2 <= _periods_seen(ring(6.0)) < 2.5
+    noise = np.random.default_rng(0).normal(0, 2e-4, (240, 3))
+    assert _periods_seen(noise) > 20
