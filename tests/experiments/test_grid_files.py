@@ -384,3 +384,66 @@ def test_a_batch_of_trials_writes_the_files_each_trial_would_write_alone(tmp_pat
     with pytest.raises(DataError, match="t4: samples carry a different trial_id"):
         trials_io.write_trials(tmp_path / "bad", rows[:5], frames[:4] + [samples(2).assign(trial_id="t9")])
     assert not (tmp_path / "bad").exists()
+
+
+def test_held_batches_land_in_the_compacted_file_or_as_their_own_files_when_the_run_ends_early(tmp_path):
+    # a wave of lockstep chunks: the batches before the last wait in the sink (no one-trial files),
+    # then go into the compacted file with the last; a run that ends first writes them one by one
+    rng = np.random.default_rng(1)
+
+    def batch(ids):
+        rows = [{"trial_id": t, "pitch_deg": 0.0, "length_m": 0.6, "speed_mm_s": 50.0, "repetition": 0, "seed": 0,
+                 "backend": "sim", "status": "ok", "reason": "", "reference_id": "square"} for t in ids]
+        frames = []
+        for _ in ids:
+            df = pd.DataFrame({c: rng.normal(size=30) for c in ("t_s", "x_m", "y_m", "z_m", "x_ref_m", "y_ref_m",
+                                                                 "z_ref_m")})
+            df["source"] = "mocap"
+            frames.append(df)
+        return rows, frames
+
+    first, second = batch(["a0", "a1", "a2"]), batch(["b0", "b1"])
+    plain = tmp_path / "plain"
+    sink = trials_io.compaction_sink(plain)
+    trials_io.write_trials(plain, *first, provenance={}, sink=sink)
+    trials_io.write_trials(plain, *second, provenance={}, sink=sink, last=True)
+
+    held = tmp_path / "held"
+    sink = trials_io.compaction_sink(held)
+    trials_io.write_trials(held, *first, provenance={}, sink=sink, hold=True)
+    assert not (held / trials_io.SAMPLES_DIR).exists() and not (held / trials_io.TRIALS_FILE).exists()
+    assert len(sink.held) == 1
+    trials_io.write_trials(held, *second, provenance={}, sink=sink, last=True, hold=True)
+    assert sorted(p.name for p in (held / trials_io.SAMPLES_DIR).iterdir()) == ["@compacted.parquet"]
+    name = f"{trials_io.SAMPLES_DIR}/@compacted.parquet"
+    assert (held / name).read_bytes() == (plain / name).read_bytes()
+    a, b = trials_io.read_run(held), trials_io.read_run(plain)
+    assert a[0].equals(b[0]) and a[1].equals(b[1]) and len(a[0]) == 5
+
+    early = tmp_path / "early"
+    sink = trials_io.compaction_sink(early)
+    trials_io.write_trials(early, *first, provenance={}, sink=sink, hold=True)
+    assert trials_io.release_held(early, sink, {}) == 3 and not sink.held
+    assert sorted(p.name for p in (early / trials_io.SAMPLES_DIR).iterdir()) == ["a0.parquet", "a1.parquet",
+                                                                                 "a2.parquet"]
+    t, s = trials_io.read_run(early)
+    assert list(t["trial_id"]) == ["a0", "a1", "a2"] and len(s) == 90
+    assert trials_io.release_held(early, sink, {}) == 0
+
+
+def test_a_two_worker_wave_writes_no_one_trial_file_and_the_serial_dataset(tmp_path, monkeypatch):
+    written = []
+    real = trials_io.pq.write_table
+    monkeypatch.setattr(trials_io.pq, "write_table", lambda t, p, *a, **k: (written.append(Path(p)),
+                                                                              real(t, p, *a, **k))[1])
+    spec = GridSpec.from_dict({**{k: dict(v) for k, v in TINY.items()}, "run": {"batch": 4}}, "tiny")
+    res = run_grid(spec, tmp_path / "two", seed=3, workers=2)  # two chunks of four lockstep trials
+    assert res.n_run == 8 and len(spec.chunks(spec.trials(3), parallel=2)) == 2
+    assert written and not [p for p in written if p.parent.name == trials_io.SAMPLES_DIR]  # all went to the sink
+    assert sorted(p.name for p in (tmp_path / "two" / trials_io.SAMPLES_DIR).iterdir()) == ["@compacted.parquet"]
+    run_grid(spec, tmp_path / "one", seed=3)
+    a, b = trials_io.read_run(tmp_path / "two"), trials_io.read_run(tmp_path / "one")
+    key = ["trial_id"]
+    assert a[0].sort_values(key).reset_index(drop=True).equals(b[0].sort_values(key).reset_index(drop=True))
+    assert (a[1].sort_values(["trial_id", "t_s"]).reset_index(drop=True)
+            .equals(b[1].sort_values(["trial_id", "t_s"]).reset_index(drop=True)))
