@@ -107,6 +107,7 @@ def run_trials(driver, plans: list[TrialPlan], arm, gains: ControlGains | None =
             loop.record(se, q, wheel)
             if loop.report(progress) or loop.finished():
                 break
+            loop.retire_ended()
             driver.command_velocity(loop.one(v_cmd))
             driver.wait_tick()
     except HardwareError as exc:
@@ -190,6 +191,7 @@ class _TrialLoop:
         self.wheel0 = np.full(B, np.nan)
         self.fusion = KinematicFusion(B, gains.fusion_tau_s) if gains.fusion_tau_s > 0 else None
         self.next_report = 1.0
+        self.n_retired = 0  # trials the driver was told have ended (retire_ended)
         self.t = self.t0 = float(state.t_s)
         self.truth = ground_truth_of(driver)
         self.hist: deque = deque(maxlen=64)  # the last ticks' (t, q, wheel): the joints at a sample's instant
@@ -352,6 +354,14 @@ class _TrialLoop:
             progress(t - self.t0)
             self.next_report += 1.0
         return bool(np.all((self.phase == DONE) | (self.phase == FAILED)))
+
+    def retire_ended(self) -> None:
+        """Tell the driver which trials have ended (after their last record): a lockstep
+        simulator stops stepping them while the slowest of the batch goes on."""
+        ended = (self.phase == DONE) | (self.phase == FAILED)
+        if self.B > 1 and np.count_nonzero(ended) > self.n_retired:
+            self.driver.retire(self.one(ended))
+            self.n_retired = int(np.count_nonzero(ended))
 
     def finished(self) -> bool:
         """Past the time a trial had: it fails if still going; True when every trial has ended."""

@@ -167,6 +167,13 @@ class RobotDriver(abc.ABC):
         """Advance to the next control period; returns the new controller time (s)."""
         return self._wait_tick()
 
+    def retire(self, ended) -> None:
+        """The trial loop is done with the robots ``ended`` marks (a bool per robot of the batch)
+        until the next ``prepare_trial``: their trials have ended, they get zero commands and
+        their readings are no longer used. A lockstep simulator may stop stepping them (their
+        readings then hold or read NaN); a real robot ignores it (the default)."""
+        self._retire(ended)
+
     def safe_stop(self, reason: str = "") -> None:
         """Zero velocity and hold; safe to call at any time, any number of times."""
         if reason:
@@ -218,6 +225,9 @@ class RobotDriver(abc.ABC):
         pass
 
     def _need_camera(self, needed: bool) -> None:
+        pass
+
+    def _retire(self, ended) -> None:
         pass
 
     def _stop(self) -> None:

@@ -168,11 +168,15 @@ def fk_batch(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, T_out):
 
 
 @_jit
-def fk_batch_pre(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, pre, per, T_out):
+def fk_batch_pre(a, alpha, d0, th0, offs, pris, boom, q, delta, phi, pre, per, live, T_out):
     """T_out[c] = pre[c // per] · fk_batch's T[c]: the poses already in another frame
-    (the sim's task frame; the product a plain loop, not BLAS: equal to ``pre @ T`` to rounding)."""
+    (the sim's task frame; the product a plain loop, not BLAS: equal to ``pre @ T`` to rounding);
+    NaN where ``live[c // per]`` is False (a retired trial of the sim: nothing computed)."""
     T, tmp, L, D = _chain_buffers()
     for c in range(q.shape[0]):
+        if not live[c // per]:
+            T_out[c, :, :] = np.nan
+            continue
         _fk_chain(a, alpha, d0, th0, offs, pris, boom, q[c], delta[c], phi[c], T, tmp, L, D)
         _mul44(pre[c // per], T, T_out[c])
 

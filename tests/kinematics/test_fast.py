@@ -94,6 +94,12 @@ def test_fk_batch_pre_is_the_frame_times_fk_batchs_pose():
     fk_batch(*robot_arrays(robot), q, delta, phi, T)
     want = pre[:, None] @ T.reshape(B, k, 4, 4)  # trial b's frame for its k configurations
     out = np.empty((B * k, 4, 4))
-    fk_batch_pre(*robot_arrays(robot), q, delta, phi, pre, k, out)
+    live = np.ones(B, bool)
+    fk_batch_pre(*robot_arrays(robot), q, delta, phi, pre, k, live, out)
     np.testing.assert_allclose(out.reshape(B, k, 4, 4), want, rtol=0, atol=1e-14)
     assert not np.allclose(out, T, atol=1e-3)
+    live[::3] = False  # retired trials: nothing computed (NaN), the others the same bits
+    out2 = np.empty((B * k, 4, 4))
+    fk_batch_pre(*robot_arrays(robot), q, delta, phi, pre, k, live, out2)
+    out, out2 = out.reshape(B, k, 4, 4), out2.reshape(B, k, 4, 4)
+    assert np.isnan(out2[~live]).all() and np.array_equal(out2[live], out[live])

@@ -146,12 +146,13 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                play, preload, comp, zeta_s, rho, mass, zexp, bexp, bshape, bgain, bslip, bsexp,
                yaw_j, comp_y, zeta_y, play_y,
                vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, poy, epsy, epsyd, sample_slot,
-               out):
+               live, out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
     ``sample_slot[k]`` ≥ 0 stores the state after substep k in ``out[b, slot]``:
     (true joint vector with the real boom d3, the real pitch behind the shoulder's play
     and spring and the real yaw behind the yaw axis's play and spring, total δ, total φ).
+    A trial not ``live[b]`` (retired: its trial has ended) is not stepped; its slots are NaN.
     """
     B, n = qm.shape
     nw = w2_tab.shape[0]
@@ -160,6 +161,11 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
         lag[j] = 1.0 - math.exp(-h / tau[j]) if tau[j] > 0.0 else 1.0
     lag_b = 1.0 - math.exp(-h / tau_b)
     for b in range(B):
+        if not live[b]:
+            for k in range(nsub):
+                if sample_slot[k] >= 0:
+                    out[b, sample_slot[k], :] = np.nan
+            continue
         s_p = math.sin(qm[b, pitch_j])
         c_p = math.cos(qm[b, pitch_j])
         # gravity holds a horizontal boom on one flank of the gear: the play left open
@@ -377,6 +383,13 @@ class Plant:
         self.wheel_v = np.zeros(B)
         self.frames: list[tuple[float, float, np.ndarray]] = []  # (arrival, capture, poses)
         self.new_mocap: list[tuple[float, np.ndarray]] = []
+        self.live = np.ones(B, dtype=bool)  # trials still stepped (``retire``)
+
+    def retire(self, ended) -> None:
+        """Stop stepping the trials ``ended`` (B,) marks until the next reset: their joints and
+        boom hold where they are, their motion capture and camera see nothing (NaN). The other
+        trials' numbers are the same (each trial is stepped on its own and has its own noise)."""
+        self.live &= ~np.broadcast_to(np.asarray(ended, bool), (self.B,))
 
     def _static(self, pitch, d3):
         out = self.table.evaluate(pitch, self.robot.cantilever_length(d3))
@@ -420,7 +433,8 @@ class Plant:
                    p.blossom_length_exp, p.blossom_shape, p.blossom_gain, p.blossom_slip, p.blossom_slack_exp,
                    self.yaw, p.yaw_compliance_rad_Nm, p.yaw_zeta, p.yaw_play_rad,
                    self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
-                   self.r, self.z, self.zd, self.po, self.eps, self.epsd, self.poy, self.epsy, self.epsyd, slots, out)
+                   self.r, self.z, self.zd, self.po, self.eps, self.epsd, self.poy, self.epsy, self.epsyd, slots,
+                   self.live, out)
         self.step_count += self.nsub
         self.tick_count += 1
         self.t = self.tick_count * self.period_s
@@ -442,7 +456,7 @@ class Plant:
         delta = np.ascontiguousarray(states[..., self.n].reshape(-1))
         phi = np.ascontiguousarray(states[..., self.n + 1].reshape(-1))
         T = np.empty((B * k, 4, 4))  # the pose alone (no Jacobian), times T_tb, in one kernel
-        fk_batch_pre(*self._arr, q, delta, phi, np.ascontiguousarray(self.T_tb), k, T)
+        fk_batch_pre(*self._arr, q, delta, phi, np.ascontiguousarray(self.T_tb), k, self.live, T)
         return T.reshape(B, k, 4, 4)
 
     def _mocap(self, tc, T_task_ee):

@@ -161,6 +161,9 @@ class SimRobot(RobotDriver):
             raise HardwareError("sim: non-finite velocity command")
         self._cmd = np.broadcast_to(qd, self._cmd.shape).copy()
 
+    def _retire(self, ended) -> None:
+        self.plant.retire(ended)
+
     def _wait_tick(self) -> float:
         self.plant.step(self._cmd)
         return self.plant.t
