@@ -28,7 +28,7 @@ from ..physics.table import table_eval
 from .task import ControlGains, damped_solve_batch
 from .twist import twist_row
 
-RESET, HOLD, RUN, DONE, FAILED = range(5)  # a trial's phase (control.trial)
+RESET, HOLD, RUN, DONE, FAILED = range(5)  # a trial's phase (control.trial); the ended ones last: phase >= DONE
 DIVERGED, NON_FINITE = 1, 2  # control_batch's flags: why a trial failed in this tick
 
 

@@ -279,13 +279,15 @@ class _TrialLoop:
         t, phase, timing = self.t, self.phase, self.timing
         active = (phase == HOLD) | (phase == RUN)
         lost = active & (t - self.last_seen > timing.track_timeout_s)
-        for b in np.flatnonzero(lost):
-            self.reason[b] = f"camera lost the tags for {t - self.last_seen[b]:.2f} s at t = {t - self.t0:.2f} s"
-        phase[lost] = FAILED
+        if lost.any():
+            for b in np.flatnonzero(lost):
+                self.reason[b] = f"camera lost the tags for {t - self.last_seen[b]:.2f} s at t = {t - self.t0:.2f} s"
+            phase[lost] = FAILED
         stuck = (phase == RESET) & (t - self.t_phase > timing.reset_timeout_s)
-        for b in np.flatnonzero(stuck):
-            self.reason[b] = f"did not reach the start configuration within {timing.reset_timeout_s:g} s"
-        phase[stuck] = FAILED
+        if stuck.any():
+            for b in np.flatnonzero(stuck):
+                self.reason[b] = f"did not reach the start configuration within {timing.reset_timeout_s:g} s"
+            phase[stuck] = FAILED
 
     def control(self, se, q, q_kin, tau) -> np.ndarray:
         """The joint velocity command (B, n): the approach in joint space, then the visual servo
@@ -315,9 +317,10 @@ class _TrialLoop:
                       self.robot.upper, self.dt, self.joint.k_pos, self.joint.mask, self.joint.target,
                       self.pi.enabled and wheel_v is not None, self._zeros if wheel_v is None else wheel_v,
                       self.pi.integral, self.pi.kp, self.pi.ki, self.pi.integral_max_m, err, flag, v_cmd)
-        for b in np.flatnonzero(flag):
-            self.reason[b] = ("non-finite joint velocity command" if flag[b] == NON_FINITE else
-                              f"tracking error {err[b] * 1e3:.0f} mm exceeded {self.timing.max_error_m * 1e3:.0f} mm")
+        if flag.any():
+            for b in np.flatnonzero(flag):
+                self.reason[b] = ("non-finite joint velocity command" if flag[b] == NON_FINITE else
+                                  f"tracking error {err[b] * 1e3:.0f} mm exceeded {self.timing.max_error_m * 1e3:.0f} mm")
         return v_cmd
 
     def record(self, se, q, wheel) -> None:
@@ -353,23 +356,27 @@ class _TrialLoop:
         if progress is not None and t - self.t0 >= self.next_report:
             progress(t - self.t0)
             self.next_report += 1.0
-        return bool(np.all((self.phase == DONE) | (self.phase == FAILED)))
+        return bool((self.phase >= DONE).all())  # DONE or FAILED, the last two phases
 
     def retire_ended(self) -> None:
         """Tell the driver which trials have ended (after their last record): a lockstep
         simulator stops stepping them while the slowest of the batch goes on."""
-        ended = (self.phase == DONE) | (self.phase == FAILED)
-        if self.B > 1 and np.count_nonzero(ended) > self.n_retired:
-            self.driver.retire(self.one(ended))
-            self.n_retired = int(np.count_nonzero(ended))
+        if self.B == 1:
+            return
+        ended = self.phase >= DONE  # DONE or FAILED
+        n = int(np.count_nonzero(ended))
+        if n > self.n_retired:
+            self.driver.retire(ended)
+            self.n_retired = n
 
     def finished(self) -> bool:
         """Past the time a trial had: it fails if still going; True when every trial has ended."""
-        going = (self.phase != DONE) & (self.phase != FAILED)
-        for b in np.flatnonzero(going & (self.t > self.end_time)):
-            self.reason[b] = f"trial did not finish within {self.end_time[b] - self.t0:.1f} s"
-            self.phase[b] = FAILED
-        return bool(np.all((self.phase == DONE) | (self.phase == FAILED)))
+        late = (self.phase < DONE) & (self.t > self.end_time)  # still going (not DONE nor FAILED), past its time
+        if late.any():
+            for b in np.flatnonzero(late):
+                self.reason[b] = f"trial did not finish within {self.end_time[b] - self.t0:.1f} s"
+                self.phase[b] = FAILED
+        return bool((self.phase >= DONE).all())
 
 
 def _at_instants(tm: np.ndarray, hist: deque, t: float, q: np.ndarray, wheel: np.ndarray):

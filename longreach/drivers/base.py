@@ -140,13 +140,15 @@ class RobotDriver(abc.ABC):
         qd = np.asarray(qd, dtype=float)
         q = self._read_state().q
         # (n,) for one robot; (B, n) for a backend that steps B robots in lockstep
-        if qd.shape != np.shape(q) or qd.shape[-1:] != (self.robot.n_joints,) or not np.all(np.isfinite(qd)):
+        if qd.shape != np.shape(q) or qd.shape[-1:] != (self.robot.n_joints,) or not np.isfinite(qd).all():
             raise HardwareError(f"{self.backend}: bad joint velocity command {qd!r}")
-        v = np.clip(qd, -self.robot.velocity, self.robot.velocity)
+        vel = self.robot.velocity
+        v = np.minimum(np.maximum(qd, -vel), vel)  # np.clip's numbers (finite), fewer calls: once a tick
         # never drive further past a limit: allow only motion back inside
         nxt = q + v * self.period_s
-        v = np.where((nxt > self.robot.upper) & (v > 0), 0.0, v)
-        v = np.where((nxt < self.robot.lower) & (v < 0), 0.0, v)
+        past = ((nxt > self.robot.upper) & (v > 0)) | ((nxt < self.robot.lower) & (v < 0))
+        if past.any():
+            v = np.where(past, 0.0, v)
         self._send_velocity(v)
         return v
 

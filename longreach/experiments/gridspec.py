@@ -163,12 +163,13 @@ class GridSpec:
         ``parallel`` chunks when there are trials enough (one per worker), in a fixed order.
 
         A lockstep chunk costs about its longest trial's ticks (a fixed cost per tick)
-        plus a small cost per trial and tick, so within a design the trials are sorted by
-        duration (slowest speed first) and cut into contiguous pieces of ``batch``
-        (trials of one speed stay together); a piece split further for ``parallel``
-        deals its trials round-robin, so every part has the same mix of durations (the
-        same ticks: balanced workers). Which chunk a trial lands in never changes its
-        numbers (``gridchunk``; the plant's noise streams are per trial)."""
+        plus a small cost per trial and tick while the trial runs (an ended trial is
+        retired), so within a design the trials are sorted by duration (slowest speed
+        first) and cut into contiguous pieces of ``batch`` (trials of one speed stay
+        together); a piece split further for ``parallel`` is cut into contiguous parts of
+        equal estimated cost (``_balanced``): the slowest trials share one part's long run
+        of ticks, the others more trials in fewer ticks. Which chunk a trial lands in never
+        changes its numbers (``gridchunk``; the plant's noise streams are per trial)."""
         groups: dict = {}
         for t in trials:
             groups.setdefault(t.design, []).append(t)
@@ -181,9 +182,49 @@ class GridSpec:
         split = max(1, math.ceil(int(parallel) / max(1, len(pieces))))
         out = []
         for piece in pieces:
-            m = min(split, len(piece))
-            out += [piece[i::m] for i in range(m)]
+            out += self._balanced(piece, min(split, len(piece)))
         return out
+
+    #: a lockstep tick's fixed cost in running trials' ticks (measured on the 375 grid, CPU:
+    #: ~0.4 ms a tick for the trial loop and the plant, ~7 µs a running trial and tick) and a
+    #: trial's own (its noise streams, its results table, sending them: ~1.3 ms) in seconds of
+    #: a running trial
+    TICK_COST_TRIALS = 60.0
+    TRIAL_COST_S = 2.0
+
+    def _balanced(self, piece: list[Trial], m: int) -> list[list[Trial]]:
+        """``piece`` (sorted slowest first) cut into ``m`` contiguous non-empty parts whose largest
+        estimated cost — ``TICK_COST_TRIALS`` × its longest trial + Σ (hold + lap + ``TRIAL_COST_S``) —
+        is smallest (a greedy cut under a threshold found by bisection)."""
+        if m <= 1:
+            return [piece]
+        run = [self.timing.hold_s + self.trial_duration_s(t) for t in piece]
+        own = [r + self.TRIAL_COST_S for r in run]
+
+        def cuts(limit: float) -> list[int] | None:
+            starts, i = [], 0
+            while i < len(piece):
+                if len(starts) == m or len(piece) - i < m - len(starts):
+                    return None
+                starts.append(i)
+                cost = self.TICK_COST_TRIALS * run[i] + own[i]
+                i += 1
+                # leave a trial for each part still to come
+                while i < len(piece) and len(piece) - i > m - len(starts) and cost + own[i] <= limit:
+                    cost += own[i]
+                    i += 1
+            return starts if len(starts) == m else None
+
+        lo, hi = 0.0, self.TICK_COST_TRIALS * run[0] + sum(own)
+        best = cuts(hi) or list(range(m))
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            c = cuts(mid)
+            if c is None:
+                lo = mid
+            else:
+                hi, best = mid, c
+        return [piece[a:b] for a, b in zip(best, best[1:] + [len(piece)])]
 
     def trial_duration_s(self, trial: Trial) -> float:
         """The lap's duration (s) at the trial's speed."""

@@ -66,15 +66,23 @@ def test_the_papers_grid_spec():
     assert sorted({t.pitch_deg for t in trials}) == [0, 45, 90]
     assert sorted({t.speed_mm_s for t in trials}) == [17, 33, 50, 67, 80]
     assert spec.motion_time_s(trials) == pytest.approx(68.3 * 60, rel=0.01)  # "about 68 minutes"
-    # one lockstep chunk (batch = 375) on one worker; on two, two chunks of the same mix of
-    # speeds (the same ticks: balanced); every trial once
+    # one lockstep chunk (batch = 375) on one worker; on two, the duration-sorted trials cut in
+    # two of equal estimated cost (a tick's fixed cost × the longest lap + each trial's running
+    # time): the slowest speed's long run of ticks in one, more trials in fewer ticks in the
+    # other; every trial once
     assert [len(c) for c in spec.chunks(trials)] == [375]
     two = spec.chunks(trials, parallel=2)
     assert sorted(t.trial_id for c in two for t in c) == sorted(t.trial_id for t in trials)
-    assert [len(c) for c in two] == [188, 187]
-    for speed in (17, 33, 50, 67, 80):
-        n = [sum(t.speed_mm_s == speed for t in c) for c in two]
-        assert abs(n[0] - n[1]) <= 1
+    assert {t.speed_mm_s for t in two[0]} == {17, 33} and 17 not in {t.speed_mm_s for t in two[1]}
+
+    def cost(chunk):
+        run = [spec.timing.hold_s + spec.trial_duration_s(t) for t in chunk]
+        return spec.TICK_COST_TRIALS * max(run) + sum(r + spec.TRIAL_COST_S for r in run)
+
+    t33 = next(t for t in trials if t.speed_mm_s == 33)
+    assert abs(cost(two[0]) - cost(two[1])) <= spec.timing.hold_s + spec.trial_duration_s(t33) + spec.TRIAL_COST_S
+    dealt = sorted(trials, key=lambda t: t.speed_mm_s)  # round-robin halves: each runs every speed's ticks
+    assert max(map(cost, two)) < 0.93 * max(cost(dealt[0::2]), cost(dealt[1::2]))
     # a batch cap cuts the duration-sorted trials: chunks of 75 are the five speeds
     capped = GridSpec.from_dict(spec.raw | {"run": {"batch": 75}}).chunks(trials)
     assert [{t.speed_mm_s for t in c} for c in capped] == [{17}, {33}, {50}, {67}, {80}]
