@@ -18,6 +18,7 @@ Rows:
 from __future__ import annotations
 
 import os
+import resource
 import tempfile
 import time
 import timeit
@@ -78,12 +79,22 @@ def _controller_tick(robot, arm, B):
     return t_tick, t_kin
 
 
+def _cpu() -> tuple[float, float]:
+    """CPU s (user + system) of this process and of its children that have ended (getrusage)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
+
+
 def _grid_rtf(spec, **kw) -> tuple[float, float]:
-    """(real-time factor, wall s) of one run of ``spec``."""
+    """(real-time factor, wall s) of one run of ``spec``; ``_grid_rtf.cpu``: (this process's CPU s,
+    its ended children's: the local workers) during it."""
     with tempfile.TemporaryDirectory() as tmp:
+        c0 = _cpu()
         t0 = time.perf_counter()
         res = run_grid(spec, Path(tmp) / "run", seed=0, **kw)
         wall = time.perf_counter() - t0
+        c1 = _cpu()
+    _grid_rtf.cpu = (c1[0] - c0[0], c1[1] - c0[1])
     assert res.n_run == len(spec.trials(0))
     return res.motion_s / wall, wall
 
@@ -99,13 +110,21 @@ def _sweep_rows() -> list[dict]:
     grid = dict(raw["grid"], repetitions=reps, g_m_s2=[9.81, 1.62], end_mass_kg=[0.25, 0.5, 0.75, 1.0])
     spec = GridSpec.from_dict(dict(raw, grid=grid), "design sweep")
     n = len(spec.trials(0))
-    walls = {}
+    walls, cpu = {}, {}
     for workers in (1, 2):
+        c0 = _cpu()
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
             walls[workers] = _grid_rtf(spec, scheduler=cl.scheduler_address)[1]
-    return [{"name": f"design sweep {n} trials on Dask: 1 → 2 workers speed-up", "value": walls[1] / walls[2],
+            client = _grid_rtf.cpu[0]
+        cpu[workers] = (client, _cpu()[1] - c0[1])  # the workers (and nannies) end with the cluster
+    rows = [{"name": f"design sweep {n} trials on Dask: 1 → 2 workers speed-up", "value": walls[1] / walls[2],
              "unit": "x", "baseline": walls[1], "ratio": walls[1] / walls[2],
              "target": ">= 1.7x (baseline: 1 worker's wall time, s)"}]
+    for workers in (1, 2):
+        rows.append({"name": f"  design sweep, {workers} worker(s): wall s; CPU s of the client (run) / workers",
+                     "value": walls[workers], "unit": "s", "baseline": None, "ratio": None,
+                     "target": f"client {cpu[workers][0]:.2f} s, workers + nannies {cpu[workers][1]:.2f} s (getrusage)"})
+    return rows
 
 
 def run() -> list[dict]:
@@ -120,11 +139,19 @@ def run() -> list[dict]:
     spec = GridSpec.load(ROOT / "experiments" / "grid_375.toml")
     old = GridSpec.from_dict(dict(spec.raw, run={"batch": 75}), spec.source)  # one speed per chunk, as before
     base, _ = _grid_rtf(old)
+    base_cpu = sum(_grid_rtf.cpu)
     for workers in (1, 2):
         rtf, wall = _grid_rtf(spec, workers=workers)
+        parent, kids = _grid_rtf.cpu
         rows.append({"name": f"run-grid 375 trials, sim, workers={workers}: real-time factor", "value": rtf,
                      "unit": "x", "baseline": base, "ratio": rtf / base,
                      "target": ">= 1000x with 2 workers (baseline: per-speed chunks, serial)"})
         rows.append({"name": f"run-grid 375 trials, sim, workers={workers}: wall time", "value": wall, "unit": "s",
                      "baseline": None, "ratio": None, "target": "<= 60 s"})
+        rows.append({"name": f"run-grid 375 trials, sim, workers={workers}: CPU s, parent + workers",
+                     "value": parent + kids, "unit": "s", "baseline": base_cpu, "ratio": (parent + kids) / base_cpu,
+                     "target": f"parent {parent:.2f} s, workers {kids:.2f} s (getrusage; baseline: per-speed "
+                               "chunks' CPU)"})
+    rows.append({"name": "machine load average during the grid rows (2 cores)", "value": os.getloadavg()[0],
+                 "unit": "", "baseline": None, "ratio": None, "target": "wall rows mean something at ~1"})
     return rows + _sweep_rows()
