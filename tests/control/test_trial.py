@@ -74,6 +74,36 @@ def test_batched_trials_equal_the_same_trials_alone(robot):
         assert res.samples.equals(alone.samples)
 
 
+def test_a_retired_robot_holds_and_the_others_step_as_before(robot):
+    # the trial loop retires a batch's ended trials: the sim stops stepping them; the others'
+    # joints, boom, motion capture and camera are the same bits as in a batch that never retires
+    q0 = np.array([[0.0, 0.3, 1.2, *WRIST], [0.1, 0.8, 0.9, *WRIST], [-0.1, 1.2, 1.5, *WRIST]])
+    v = np.array([0.05, -0.04, 0.02, 0.0, 0.0, 0.0])
+    runs = []
+    for retire in (False, True):
+        with SimRobot(robot, batch=3) as d:
+            d.prepare_trial(q_start=q0, seed=np.array([1, 2, 3]))
+            seen = []
+            for k in range(60):
+                if retire and k == 20:
+                    d.retire(np.array([False, True, False]))
+                    held = d.read_state().q[1].copy()
+                d.command_velocity(np.tile(v, (3, 1)) * np.array([[1.0], [0.0 if retire and k >= 20 else 1.0], [1.0]]))
+                d.wait_tick()
+                se = d.read_sensors()
+                seen.append((d.read_state().q.copy(), se.boom_wheel_m.copy(), se.mocap_m,
+                             None if not se.tag_poses else np.stack([se.tag_poses[i] for i in sorted(se.tag_poses)], 1)))
+        runs.append(seen)
+    for (q_a, w_a, m_a, t_a), (q_b, w_b, m_b, t_b) in zip(*runs):
+        live = [0, 2]
+        assert np.array_equal(q_a[live], q_b[live]) and np.array_equal(w_a[live], w_b[live])
+        assert (m_a is None) == (m_b is None) and (m_a is None or np.array_equal(m_a[live], m_b[live]))
+        assert (t_a is None) == (t_b is None) and (t_a is None or np.array_equal(t_a[live], t_b[live], equal_nan=True))
+    q_end, _, m_end, _ = runs[1][-1]
+    assert np.array_equal(q_end[1], held) and not np.array_equal(runs[0][-1][0][1], held)
+    assert m_end is not None and np.isnan(m_end[1]).all() and np.isfinite(m_end[[0, 2]]).all()
+
+
 def test_lost_tags_fail_the_trial_safely(robot):
     arm = FastArm(Arm(robot, None))
     with SimRobot(robot, truth="rigid", camera_occlusion_p=1.0, camera_recovery_p=0.0) as d:
