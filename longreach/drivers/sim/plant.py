@@ -168,13 +168,14 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
                play, preload, comp, zeta_s, rho, mass, zexp, bexp, bshape, bgain, bslip, bsexp,
                yaw_j, comp_y, zeta_y, play_y, comp_l, zeta_l, coup_l,
                vcmd, dist, delta_s, phi_s, qm, vm, sig, u, r, z, zd, po, eps, epsd, poy, epsy, epsyd, epsl, epsld,
-               sample_slot, out):
+               sample_slot, live, out):
     """Advance every trial by ``nsub`` plant steps of ``h`` s under the velocity command ``vcmd``.
 
     ``sample_slot[k]`` ≥ 0 stores the state after substep k in ``out[b, slot]``:
     (true joint vector with the real boom d3, the real pitch behind the shoulder's play
     and spring and the real yaw behind the yaw axis's play and spring, total δ, total φ,
     and the root's rotation across the pitch plane when ``comp_l`` > 0).
+    A trial not ``live[b]`` (retired: its trial has ended) is not stepped; its slots are NaN.
     """
     B, n = qm.shape
     nw = w2_tab.shape[0]
@@ -183,6 +184,11 @@ def plant_tick(nsub, h, pitch_j, boom_j, loff, tau, beta, slack, tau_b,
         lag[j] = 1.0 - math.exp(-h / tau[j]) if tau[j] > 0.0 else 1.0
     lag_b = 1.0 - math.exp(-h / tau_b)
     for b in range(B):
+        if not live[b]:
+            for k in range(nsub):
+                if sample_slot[k] >= 0:
+                    out[b, sample_slot[k], :] = np.nan
+            continue
         s_p = math.sin(qm[b, pitch_j])
         c_p = math.cos(qm[b, pitch_j])
         # gravity holds a horizontal boom on one flank of the gear: the play left open
@@ -413,6 +419,13 @@ class Plant:
         self.wheel_v = np.zeros(B)
         self.frames: list[tuple[float, float, np.ndarray]] = []  # (arrival, capture, poses)
         self.new_mocap: list[tuple[float, np.ndarray]] = []
+        self.live = np.ones(B, dtype=bool)  # trials still stepped (``retire``)
+
+    def retire(self, ended) -> None:
+        """Stop stepping the trials ``ended`` (B,) marks until the next reset: their joints and
+        boom hold where they are, their motion capture and camera see nothing (NaN). The other
+        trials' numbers are the same (each trial is stepped on its own and has its own noise)."""
+        self.live &= ~np.broadcast_to(np.asarray(ended, bool), (self.B,))
 
     def _static(self, pitch, d3):
         out = self.table.evaluate(pitch, self.robot.cantilever_length(d3))
@@ -458,7 +471,7 @@ class Plant:
                    p.lateral_compliance_rad_Nm, p.lateral_zeta, p.lateral_coupling,
                    self.vcmd, dist, delta_s, phi_s, self.qm, self.vm, self.sig, self.u,
                    self.r, self.z, self.zd, self.po, self.eps, self.epsd, self.poy, self.epsy, self.epsyd,
-                   self.epsl, self.epsld, slots, out)
+                   self.epsl, self.epsld, slots, self.live, out)
         self.step_count += self.nsub
         self.tick_count += 1
         self.t = self.tick_count * self.period_s
@@ -482,9 +495,9 @@ class Plant:
         T = np.empty((B * k, 4, 4))  # the pose alone (no Jacobian), times T_tb, in one kernel
         if self.p.lateral_compliance_rad_Nm > 0.0:
             pre = np.ascontiguousarray(np.repeat(self.T_tb, k, axis=0) @ self._lateral_motion(q, states[..., self.n + 2]))
-            fk_batch_pre(*self._arr, q, delta, phi, pre, 1, T)
+            fk_batch_pre(*self._arr, q, delta, phi, pre, 1, np.repeat(self.live, k), T)
         else:
-            fk_batch_pre(*self._arr, q, delta, phi, np.ascontiguousarray(self.T_tb), k, T)
+            fk_batch_pre(*self._arr, q, delta, phi, np.ascontiguousarray(self.T_tb), k, self.live, T)
         return T.reshape(B, k, 4, 4)
 
     def _lateral_motion(self, q, eps):
