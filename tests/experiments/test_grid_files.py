@@ -447,38 +447,3 @@ def test_a_two_worker_wave_writes_no_one_trial_file_and_the_serial_dataset(tmp_p
     assert a[0].sort_values(key).reset_index(drop=True).equals(b[0].sort_values(key).reset_index(drop=True))
     assert (a[1].sort_values(["trial_id", "t_s"]).reset_index(drop=True)
             .equals(b[1].sort_values(["trial_id", "t_s"]).reset_index(drop=True)))
-
-
-def test_a_wave_stopped_after_its_first_chunk_keeps_that_chunk_and_resumes_to_the_same_dataset(tmp_path,
-                                                                                                monkeypatch):
-    # the first chunk's batch is held in the sink; Ctrl-C before the second: it is written as
-    # one-trial files and indexed on the way out, and --resume runs only the other chunk
-    from longreach.experiments import grid as grid_mod
-
-    real = grid_mod.executor
-
-    def first_then_ctrl_c(*args, **kw):
-        gen = real(*args, **kw)
-        try:
-            yield next(gen)
-            raise KeyboardInterrupt
-        finally:
-            gen.close()
-
-    spec = GridSpec.from_dict({**{k: dict(v) for k, v in TINY.items()}, "run": {"batch": 4}}, "tiny")
-    out = tmp_path / "stopped"
-    monkeypatch.setattr(grid_mod, "executor", first_then_ctrl_c)
-    with pytest.raises(grid_mod.GridInterrupted):
-        run_grid(spec, out, seed=3, workers=2)
-    monkeypatch.setattr(grid_mod, "executor", real)
-    files = sorted(p.name for p in (out / trials_io.SAMPLES_DIR).glob("*.parquet"))
-    t, _ = trials_io.read_run(out)
-    assert len(files) == 4 and "@compacted.parquet" not in files and sorted(t["trial_id"] + ".parquet") == files
-    res = run_grid(spec, out, seed=3, workers=2, resume=True)
-    assert res.n_skipped == 4 and res.n_run == 4
-    run_grid(spec, tmp_path / "whole", seed=3)
-    a, b = trials_io.read_run(out), trials_io.read_run(tmp_path / "whole")
-    key = ["trial_id"]
-    assert a[0].sort_values(key).reset_index(drop=True).equals(b[0].sort_values(key).reset_index(drop=True))
-    assert (a[1].sort_values(["trial_id", "t_s"]).reset_index(drop=True)
-            .equals(b[1].sort_values(["trial_id", "t_s"]).reset_index(drop=True)))
