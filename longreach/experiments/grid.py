@@ -324,8 +324,7 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
     n_skipped = len(all_trials) - len(todo)
     if limit is not None:
         todo = todo[: int(limit)]
-    parallel = parallelism(workers, scheduler)
-    chunks = spec.chunks(todo, parallel=parallel)
+    chunks = spec.chunks(todo, parallel=parallelism(workers, scheduler))
     _start_files(spec, out, cfg)
     t0 = time.perf_counter()
     counts = _Progress(progress, len(todo), spec.motion_time_s(todo))
@@ -334,11 +333,7 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
     sink = trials_io.compaction_sink(out) if fresh else None  # the compacted samples file, along the way
     try:
         whole = len(todo) if sink is not None and len(todo) == len(all_trials) else None
-        # one wave of lockstep chunks (each one batch, all running at once): the batches that end
-        # before the last wait in the sink for it (no one-trial files the compaction would delete)
-        hold = (whole is not None and 1 < len(chunks) <= parallel
-                and registry.resolve(ctx.backend, dict(ctx.backend_options))[1].supports_batch)
-        stopped = _write_as_they_finish(gen, out, counts, ctx.on_fault, prov, sink, whole, hold)
+        stopped = _write_as_they_finish(gen, out, counts, ctx.on_fault, prov, sink, whole)
     except BaseException as exc:
         if sink is not None:
             sink.discard()
@@ -360,18 +355,16 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
 
 
 def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov: dict, sink=None,
-                          whole: int | None = None, hold: bool = False) -> dict | None:
+                          whole: int | None = None) -> dict | None:
     """Write each finished batch (one writer thread, in the order they finish; each trial's write
     atomic); ``on_fault="stop"``: end at the first failed trial ({trial_id, reason}). ``whole``:
     the number of trials that make the run whole (a fresh run with its ``sink``): the batch
-    that completes it goes straight into the compacted samples file. ``hold``: the batches
-    before it wait in the sink and go there with it (``write_trials(hold=True)``); a run
-    that ends before it writes them as one file each (``release_held``)."""
+    that completes it goes straight into the compacted samples file."""
     import concurrent.futures as cf
 
     def write(results, last):
         trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov, sink=sink,
-                               last=last, hold=hold)
+                               last=last)
         counts.written([row for row, _ in results])
 
     writer = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="run-grid-writer")
@@ -392,7 +385,6 @@ def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov
         gen.close()  # a stopped run cancels what is still queued (workers, Dask)
         # finish what was computed (a Ctrl-C keeps every finished trial), then re-raise
         writer.shutdown(wait=True)
-        trials_io.release_held(out, sink, prov)  # a run that did not get to its last batch
     for f in pending:
         f.result()
     return stopped

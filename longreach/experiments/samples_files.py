@@ -233,7 +233,6 @@ class Sink:
         self.pending: list[pa.Table] = []
         self.n_pending = 0
         self.ok = True
-        self.held: list[tuple[list[dict], list[pa.Table]]] = []  # batches only here (trials.write_trials' hold)
 
     def add(self, rows: list[dict], tables: list[pa.Table]) -> None:
         if not self.ok:

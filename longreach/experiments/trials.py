@@ -210,7 +210,7 @@ def write_trial(run_dir: str | os.PathLike, trial_row: dict, samples_df: pd.Data
 
 def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_list: list,
                  provenance: dict | None = None, sink: samples_files.Sink | None = None,
-                 last: bool = False, hold: bool = False) -> list[dict]:
+                 last: bool = False) -> list[dict]:
     """Write many trials at once: every samples file, then the index rewritten once.
 
     Each trial is as atomic and crash-safe as with :func:`write_trial`: its samples
@@ -225,11 +225,6 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     file is put in place with it instead of one file per trial of the batch (then the
     index): still each trial on disk whole or not at all — the file is renamed into place
     whole, and an index lost after it is rebuilt from its metadata (``repair_index``).
-    ``hold=True`` (with a ``sink``, not ``last``): the batch goes into the sink only and is
-    held there (``sink.held``), neither its own files nor the index written: the next batch
-    writes it with its own (into the compacted file when that one is ``last``), or
-    :func:`release_held` does when the run ends early. A kill meanwhile loses the held
-    trials (``--resume`` runs them again), as it loses a lockstep chunk that has not ended.
     """
     run_dir = Path(run_dir)
     trial_rows = list(trial_rows)
@@ -246,55 +241,25 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
         raise DataError(f"write_trials: trial '{dup}' appears twice in one batch")
     if not rows:
         return []
-    if hold and sink is not None and sink.ok and not last:
-        sink.add([_jsonable_row(r) for r in rows], tables)
-        if sink.ok:
-            sink.held.append((rows, tables))
-            return rows
-    _write_files(run_dir, rows, tables, provenance, sink, last)
-    return rows
-
-
-def _write_files(run_dir: Path, rows: list[dict], tables: list, provenance: dict | None,
-                 sink: samples_files.Sink | None, last: bool) -> None:
-    """``write_trials``' writes: the sink's held trials and this batch's (their own files or,
-    ``last``, the sink's compacted file), then the index with all their rows."""
-    held = [] if sink is None else sink.held
-    n_held = sum(len(batch) for batch, _ in held)  # already in the sink
-    if held:
-        rows = [r for batch, _ in held for r in batch] + rows
-        tables = [t for _, batch in held for t in batch] + tables
     trials = _read_index(run_dir)
     new = pd.DataFrame(rows)
     if trials is not None and len(trials):
-        trials = trials[~trials["trial_id"].astype(str).isin({r["trial_id"] for r in rows})]
+        trials = trials[~trials["trial_id"].astype(str).isin(set(ids))]
         trials = pd.concat([trials, new], ignore_index=True)
     else:
         trials = new
     in_sink = False
     if sink is not None and last:  # the run's last batch: straight into the compacted file
-        sink.add([_jsonable_row(r) for r in rows[n_held:]], tables[n_held:])
+        sink.add([_jsonable_row(r) for r in rows], tables)
         in_sink = sink.finish(list(trials["trial_id"].astype(str))) > 0
     if not in_sink:
         for row, table in zip(rows, tables):
             with atomic_path(run_dir / SAMPLES_DIR / f"{row['trial_id']}.parquet") as tmp:
                 pq.write_table(table, tmp)
     write_parquet(trials, run_dir / TRIALS_FILE, provenance=provenance, units=UNITS)
-    if sink is not None:
-        sink.held = []
-        if not last:
-            sink.add([_jsonable_row(r) for r in rows[n_held:]], tables[n_held:])
-
-
-def release_held(run_dir: str | os.PathLike, sink: samples_files.Sink | None,
-                 provenance: dict | None = None) -> int:
-    """Write the trials ``sink`` holds (``write_trials(..., hold=True)``) as one file each and
-    into the index: a run that ends before its last batch keeps them. Returns how many."""
-    if sink is None or not sink.held:
-        return 0
-    n = sum(len(batch) for batch, _ in sink.held)
-    _write_files(Path(run_dir), [], [], provenance, sink, last=False)
-    return n
+    if sink is not None and not last:
+        sink.add([_jsonable_row(r) for r in rows], tables)
+    return rows
 
 
 def compaction_sink(run_dir: str | os.PathLike) -> samples_files.Sink:
