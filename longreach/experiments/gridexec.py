@@ -154,9 +154,19 @@ def _end_pool(pool, futs, seen) -> None:
         return
     # stopped early (Ctrl-C, --on-fault stop, an error): running chunks are abandoned
     workers_alive = list((getattr(pool, "_processes", None) or {}).values())
+    manager_thread = getattr(pool, "_executor_manager_thread", None)  # shutdown forgets it
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in workers_alive:
         proc.terminate()
+    # the pool's manager thread closes its wake-up pipe once it sees the workers gone; until it
+    # has, the interpreter's exit hook may write to that pipe as it closes ("Exception ignored
+    # ... Bad file descriptor" after a Ctrl-C on a loaded machine): wait for it, and take the
+    # pipe out of the hook's list (CPython 3.11's hook checks "closed" and writes without a lock)
+    import concurrent.futures.process as cfp
+
+    if manager_thread is not None:
+        manager_thread.join(timeout=30.0)
+        getattr(cfp, "_threads_wakeups", {}).pop(manager_thread, None)
 
 
 class _TopicSink:
