@@ -67,6 +67,10 @@ def route_cmd(
 def _check_inputs(hooks, primitive, error_map, max_error_mm, truth, model, robot_file, out, overwrite, plot) -> None:
     """Every input readable and every output writable before anything runs."""
     if not primitive.is_file():
+        if primitive == DEFAULT_PRIMITIVE and not DEFAULT_PRIMITIVE.parents[1].is_dir():
+            raise ConfigError(f"{primitive}: no such primitive file: the default one is the authors' data, and their "
+                              f"folder {DEFAULT_PRIMITIVE.parents[1]} is absent (set LONGREACH_GIRAF to it, or give "
+                              "--primitive x,y,z CSV in the hook-tag frame)")
         raise ConfigError(f"{primitive}: no such primitive file (give --primitive x,y,z CSV in the hook-tag frame)")
     from ..io.files import claim_output
     from . import checks

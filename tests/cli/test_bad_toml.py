@@ -21,6 +21,7 @@ MAPPING = (ROOT / "experiments" / "giraf_grid.toml").read_text()
 HOOKS = (ROOT / "experiments" / "hooks_paper.toml").read_text()
 PUBLISHED = str(ROOT / "experiments" / "giraf_published_errors.csv")
 CONVERTED = "0.01,0.02,-0.27\n0.011,0.021,-0.27\n0.012,0.022,-0.27\n"
+PRIMITIVE = "x,y,z\n-0.36,-0.057,-0.222\n-0.30,-0.050,-0.200\n"
 
 DESIGN = "[deflection]\nlengths_m = [0.5, 1.0]\nloads_n = [0.0, 2.0]\n[poses]\npitches_deg = [0, 30]\n" \
          "lengths_m = [0.8, 1.2]\nloads_n = [0.0]\nwrists = 1\n"
@@ -179,7 +180,10 @@ def command(kind: str, bad: Path, d: Path) -> list[str]:
         log.write_text(CONVERTED)
         return ["import-trials", str(log), "--mapping", str(bad), "--out", str(d / "RUN")]
     if kind == "hooks":
-        return ["route", "--hooks", str(bad), "--out", str(d / "ROUTE")]
+        # a primitive of its own: route's default one is in the authors' data folder, absent on a bare clone
+        prim = d / "primitive.csv"
+        prim.write_text(PRIMITIVE)
+        return ["route", "--hooks", str(bad), "--primitive", str(prim), "--out", str(d / "ROUTE")]
     if kind == "speed_hooks":
         return ["pick-speed", "--map", PUBLISHED, "--max-error-mm", "15", "--hooks", str(bad)]
     if kind == "design_static":

@@ -50,6 +50,8 @@ def world(tmp_path_factory):
     (d / "evil.py").write_text(EVIL)
     (d / "cal.toml").write_text(CAL)
     (d / "grid.toml").write_text(GRID)
+    # route's default primitive is in the authors' data folder, absent on a bare clone
+    (d / "primitive.csv").write_text("x,y,z\n-0.36,-0.057,-0.222\n-0.30,-0.050,-0.200\n")
     res = runner.invoke(app, ["simulate", "deflection", str(ROOT / "experiments" / "hidden_shoulder.toml"),
                               "--out", str(d / "data.csv")])
     assert res.exit_code == 0, res.output
@@ -66,7 +68,7 @@ def commands(d: Path) -> dict[str, list[str]]:
         "run-grid --model": ["run-grid", "--spec", str(d / "grid.toml"), "--model", cal, "--out", str(d / "RUN")],
         "run-grid --truth": ["run-grid", "--spec", str(d / "grid.toml"), "--truth", cal, "--out", str(d / "RUN2")],
         "boom-test --truth": ["boom-test", "--truth", cal, "--laps", "1"],
-        "route --model": ["route", "--model", cal],
+        "route --model": ["route", "--model", cal, "--primitive", str(d / "primitive.csv")],
         "loop --truth": ["loop", "--truth", cal, "--out", str(d / "LOOP")],
     }
 

@@ -187,13 +187,24 @@ def one_line_error(res, *words):
         assert w in err, err
 
 
+def shipped_mapping_with_goal(d: Path, ref: np.ndarray) -> Path:
+    """The shipped mapping with its goals replaced by ``ref`` (the authors' goals are in their
+    data folder, which a bare clone has not): a bad-input test needs no real data."""
+    np.savetxt(d / "square_goal.csv", ref, delimiter=",")
+    text = re.sub(r'reference = "[^"]*"', 'reference = "square_goal.csv"', MAPPING.read_text())
+    assert text.count("square_goal.csv") == 2
+    (d / "giraf_grid.toml").write_text(text)
+    return d / "giraf_grid.toml"
+
+
 def test_bad_input(tmp_path):
     ref = square_path(0.1, [0, 0, 0], "xy", 200)
+    mapping = shipped_mapping_with_goal(tmp_path, ref)
     good = tmp_path / "0722_length_24in_speed_2X_CONVERTED.csv"
     np.savetxt(good, ref[np.arange(600) % 200], delimiter=",")
     bad_name = tmp_path / "my_trajectory.csv"
     np.savetxt(bad_name, ref, delimiter=",")
-    res = runner.invoke(app, ["import-trials", str(good), str(bad_name), "--mapping", str(MAPPING), "--out", str(tmp_path / "R")])
+    res = runner.invoke(app, ["import-trials", str(good), str(bad_name), "--mapping", str(mapping), "--out", str(tmp_path / "R")])
     one_line_error(res, "my_trajectory.csv", "matches no pattern")
     assert not (tmp_path / "R").exists()
     # a mapping whose reference file has the wrong shape
@@ -208,15 +219,15 @@ def test_bad_input(tmp_path):
     pts = ref[np.arange(600) % 200].copy()
     pts[[10, 11, 12]] = np.nan
     np.savetxt(good, pts, delimiter=",")
-    res = runner.invoke(app, ["import-trials", str(good), "--mapping", str(MAPPING), "--out", str(tmp_path / "R"), "--json"])
+    res = runner.invoke(app, ["import-trials", str(good), "--mapping", str(mapping), "--out", str(tmp_path / "R"), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["n_nan_dropped"] == 3 and "3 sample(s) with NaN" in res.stderr
     # existing output is not overwritten silently
-    res = runner.invoke(app, ["import-trials", str(good), "--mapping", str(MAPPING), "--out", str(tmp_path / "R")])
+    res = runner.invoke(app, ["import-trials", str(good), "--mapping", str(mapping), "--out", str(tmp_path / "R")])
     one_line_error(res, "already exists", "--overwrite")
     # too few points
     np.savetxt(good, ref[:8], delimiter=",")
-    res = runner.invoke(app, ["import-trials", str(good), "--mapping", str(MAPPING), "--out", str(tmp_path / "R2")])
+    res = runner.invoke(app, ["import-trials", str(good), "--mapping", str(mapping), "--out", str(tmp_path / "R2")])
     one_line_error(res, "only 8 usable", "24in")
     res = runner.invoke(app, ["tube-report", str(tmp_path / "nothing")])
     one_line_error(res, "no such RUN")
