@@ -46,7 +46,7 @@ from ..experiments.grid import GridSpec, controller_model, run_grid
 from ..experiments.poses import load_design as load_pose_design, poses_from_frame, simulate_poses, write_poses
 from ..experiments.tube import METRIC_TEXT, TubeReport, evaluate_run, read_for_tubes
 from ..io import provenance, write_parquet
-from ..io.files import MARKER, dir_marker, mark_dir
+from ..io.files import MARKER, atomic_path, dir_marker, mark_dir
 from ..physics.arm import Arm
 from ..physics.model import BoomModel, load_static_model, save_model
 from ..robot import Robot
@@ -318,7 +318,8 @@ def run_loop(truth, spec, out, robot_file=None, start_model=None, seed: int = 0,
         comparison = compare_maps(before_map, after_map)
         if repeat_map is not None:
             comparison = with_run_spread(comparison, before_map, repeat_map)
-        comparison.to_csv(out / "compare.csv", index=False, float_format="%.6g")
+        with atomic_path(out / "compare.csv") as tmp:  # never half a table, even on a crash
+            comparison.to_csv(tmp, index=False, float_format="%.6g")
         acc = acceptance(comparison, region, min_reduction)
         if oracle:
             _, oracle_map = waited(oracle_job, "oracle", out / "oracle")

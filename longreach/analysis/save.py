@@ -37,6 +37,9 @@ def save_calibration(diag: Diagnosis, path, data_path=None, command: str = "diag
         if Path(data_path).is_file():
             entry["data_sha256"] = file_sha256(data_path)
     fit_table[data.kind] = entry
-    save_model(path, final, extra={"fit": fit_table})
-    hist = append_history(path, diag.final, data_path, command=command)
+    from ..io.files import ctrl_c_held
+
+    with ctrl_c_held():  # the calibration and its history's new version, both or neither
+        save_model(path, final, extra={"fit": fit_table})
+        hist = append_history(path, diag.final, data_path, command=command)
     return {"saved": str(path), "history": str(history_path(path)), "history_version": int(hist["version"].iloc[-1])}

@@ -62,13 +62,12 @@ def calibrate_ei(
         summary["plots"] = [str(p) for p in __import__("longreach.calibration.plots", fromlist=["x"])
                             .plot_deflection_fit(measurements, result, plot)]
     if save:
-        save_model(save, result.model, extra={"fit": {"static": {
-            "data": str(data), "data_sha256": file_sha256(data), "rms_m": result.rms, "n": result.n}}})
-        try:
-            from ..analysis.history import append_history
-        except ImportError:  # history arrives with the explain loop
-            append_history = None
-        if append_history is not None:
+        from ..analysis.history import append_history
+        from ..io.files import ctrl_c_held
+
+        with ctrl_c_held():  # the calibration and its history's new version, both or neither
+            save_model(save, result.model, extra={"fit": {"static": {
+                "data": str(data), "data_sha256": file_sha256(data), "rms_m": result.rms, "n": result.n}}})
             append_history(save, result, data)
         summary["saved"] = str(save)
     if json_out:

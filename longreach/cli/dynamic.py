@@ -214,14 +214,17 @@ def fit_plant_cmd(
         else:
             fit = pf.fit_plant(target, t0, keys, reps, seed, spec, max_evals, scan=max(scan, 1),
                                scan_passes=int(scan > 1))
-    pf.save_truth(out, fit, base_file=truth, data_file=None, note=f"fit-plant {' '.join(str(r) for r in runs)}")
-    payload = {"out": str(out), "runs": [str(r) for r in runs], **fit.to_dict()}
-    if fit.spec is not None:   # fitted controller settings: a grid spec beside the truth (run-grid --spec)
-        from ..io import save_toml
+    from ..io.files import ctrl_c_held
 
-        payload["spec_out"] = str(out.with_name(out.stem + "_grid.toml"))
-        save_toml(payload["spec_out"], fit.spec.raw, header="longreach fit-plant: the grid spec with the fitted "
-                  f"[controller] settings of the experiment; use with --truth {out.name}")
+    payload = {"out": str(out), "runs": [str(r) for r in runs], **fit.to_dict()}
+    with ctrl_c_held():  # the truth, its history's new version and its grid spec: all or none cut off
+        pf.save_truth(out, fit, base_file=truth, data_file=None, note=f"fit-plant {' '.join(str(r) for r in runs)}")
+        if fit.spec is not None:   # fitted controller settings: a grid spec beside the truth (run-grid --spec)
+            from ..io import save_toml
+
+            payload["spec_out"] = str(out.with_name(out.stem + "_grid.toml"))
+            save_toml(payload["spec_out"], fit.spec.raw, header="longreach fit-plant: the grid spec with the "
+                      f"fitted [controller] settings of the experiment; use with --truth {out.name}")
     if held is not None:
         payload["held_out"] = _held_summary(held, hold_out)
     _warn("fit-plant", fit.warnings)
