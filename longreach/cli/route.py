@@ -46,8 +46,13 @@ def route_cmd(
     """Route a cable through hooks: pick s* per hook from the error map, replay the primitive there."""
     use_effects(effects_file, trust_effects)
     _check_inputs(hooks, primitive, error_map, max_error_mm, truth, model, robot_file, out, overwrite, plot)
-    results, trials, prim = _route(hooks, primitive, error_map, max_error_mm, backend, truth, model, robot_file,
-                                   seed, extrapolate)
+    from ..experiments.routing import RouteInterrupted
+
+    try:
+        results, trials, prim = _route(hooks, primitive, error_map, max_error_mm, backend, truth, model,
+                                       robot_file, seed, extrapolate)
+    except RouteInterrupted as exc:  # the hooks that ended are kept (a RUN with --out), exit 130
+        _interrupted(exc, out, overwrite, primitive, backend, seed, hooks)
     payload = {"hooks": [r.as_dict() for r in results], "max_error_m": max_error_mm / 1e3, "backend": backend,
                "all_success": all(r.success for r in results),
                "measured_below_predicted": all(r.measured_e_m is not None and r.predicted_e_m is not None
@@ -62,6 +67,24 @@ def route_cmd(
         emit_json(payload)
         return
     _print_table(results, payload, backend, max_error_mm)
+
+
+def _interrupted(exc, out, overwrite, primitive, backend, seed, hooks):
+    """Ctrl-C during the routing: write the hooks that ended (with --out), say what was kept."""
+    from ..experiments.routing import load_primitive
+    from ..io.files import ctrl_c_held
+    from .app import err_console
+
+    n = exc.n_ended
+    if out is not None and n:
+        with ctrl_c_held():  # a second Ctrl-C does not cut the RUN short
+            _write_run(out, overwrite, exc.results, exc.trials, load_primitive(primitive), backend, seed, hooks,
+                       primitive)
+        said = f"the {n} hook trial(s) that ended are kept in {out} (the one running then: failed, interrupted)"
+    else:
+        said = "no hook trial had ended" if not n else f"{n} hook trial(s) had ended (no --out: not written)"
+    err_console.print(f"longreach route: interrupted: {said}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(130)
 
 
 def _check_inputs(hooks, primitive, error_map, max_error_mm, truth, model, robot_file, out, overwrite, plot) -> None:

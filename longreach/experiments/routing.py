@@ -175,6 +175,15 @@ class HookResult:
         return dict(self.__dict__)
 
 
+class RouteInterrupted(KeyboardInterrupt):
+    """Ctrl-C during ``route``: ``results`` and ``trials`` as far as they went, ``n_ended`` of
+    them whole (a hook running then is the last trial, failed with reason ``INTERRUPTED``)."""
+
+    def __init__(self, results: list, trials: list, n_ended: int):
+        super().__init__()
+        self.results, self.trials, self.n_ended = results, trials, n_ended
+
+
 def route(hooks: list[Hook], primitive: np.ndarray, emap, max_error_m: float, arm, backend: str = "sim",
           robot=None, backend_options: dict | None = None, seed: int = 0, gains=None, timing=None,
           q_home=None, extrapolate: bool = False):
@@ -185,10 +194,9 @@ def route(hooks: list[Hook], primitive: np.ndarray, emap, max_error_m: float, ar
     ([HookResult], [TrialResult]).
     """
     from ..control.reference import BatchPath
-    from ..control.trial import TrialPlan, TrialTiming, run_trials
+    from ..control.trial import INTERRUPTED, TrialPlan, TrialsInterrupted, TrialTiming
     from ..drivers.base import open_robot
     from .speed import pick_speed
-    from .tube import nearest_reference
 
     robot = robot or arm.robot
     q0 = np.asarray(q_home if q_home is not None else _home(robot), float)
@@ -214,26 +222,42 @@ def route(hooks: list[Hook], primitive: np.ndarray, emap, max_error_m: float, ar
         timing = timing or TrialTiming()
         options = dict(backend_options or {})
         with open_robot(backend, robot, **options) as driver:
-            for res, hook, plan in plans:
-                out = run_trials(driver, [plan], arm, gains, timing)[0]
-                trials.append(out)
-                res.status, res.reason = out.status, out.reason
-                pts = out.samples[["x_m", "y_m", "z_m"]].to_numpy(float) if len(out.samples) else np.zeros((0, 3))
-                if out.status != "ok" or len(pts) < 10:
-                    res.success = False
-                    continue
-                ref = _dense(primitive)
-                dist, _ = nearest_reference(pts, ref)
-                res.measured_e_m = float(np.percentile(dist, 95))
-                res.max_deviation_m = float(dist.max())
-                res.capture_miss_m = float(np.linalg.norm(pts - cap, axis=1).min())
-                res.success = bool(res.capture_miss_m <= hook.capture_radius_m and res.max_deviation_m <= hook.clearance_m)
-                if not res.success:
-                    res.reason = (f"missed the capture region by {res.capture_miss_m * 1e3:.1f} mm"
-                                  if res.capture_miss_m > hook.capture_radius_m else
-                                  f"strayed {res.max_deviation_m * 1e3:.1f} mm from the demonstrated path "
-                                  f"(clearance {hook.clearance_m * 1e3:.0f} mm)")
+            try:
+                _run_hooks(driver, plans, trials, arm, gains, timing, primitive, cap)
+            except TrialsInterrupted as exc:  # Ctrl-C: the robot stopped; the hooks that ended are kept
+                trials.append(exc.results[0])
+                plans[len(trials) - 1][0].status = "failed"
+                plans[len(trials) - 1][0].reason = INTERRUPTED
+                raise RouteInterrupted(results, trials, len(trials) - 1) from None
+            except KeyboardInterrupt:  # between two hooks
+                raise RouteInterrupted(results, trials, len(trials)) from None
     return results, trials
+
+
+def _run_hooks(driver, plans, trials, arm, gains, timing, primitive, cap) -> None:
+    """Run each planned hook on ``driver`` in turn, appending its trial to ``trials``."""
+    from ..control.trial import run_trials
+    from .tube import nearest_reference
+
+    for res, hook, plan in plans:
+        out = run_trials(driver, [plan], arm, gains, timing)[0]
+        trials.append(out)
+        res.status, res.reason = out.status, out.reason
+        pts = out.samples[["x_m", "y_m", "z_m"]].to_numpy(float) if len(out.samples) else np.zeros((0, 3))
+        if out.status != "ok" or len(pts) < 10:
+            res.success = False
+            continue
+        ref = _dense(primitive)
+        dist, _ = nearest_reference(pts, ref)
+        res.measured_e_m = float(np.percentile(dist, 95))
+        res.max_deviation_m = float(dist.max())
+        res.capture_miss_m = float(np.linalg.norm(pts - cap, axis=1).min())
+        res.success = bool(res.capture_miss_m <= hook.capture_radius_m and res.max_deviation_m <= hook.clearance_m)
+        if not res.success:
+            res.reason = (f"missed the capture region by {res.capture_miss_m * 1e3:.1f} mm"
+                          if res.capture_miss_m > hook.capture_radius_m else
+                          f"strayed {res.max_deviation_m * 1e3:.1f} mm from the demonstrated path "
+                          f"(clearance {hook.clearance_m * 1e3:.0f} mm)")
 
 
 def _home(robot) -> np.ndarray:
