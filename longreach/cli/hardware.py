@@ -126,7 +126,7 @@ def measure_poses_cmd(
 
     from ..drivers import open_robot
     from ..errors import ConfigError
-    from ..experiments.measure import MeasureSettings, measure_poses
+    from ..experiments.measure import MeasureInterrupted, MeasureSettings, measure_poses
     from ..experiments.poses import write_poses
     from ..io import provenance
     from ..robot import Robot
@@ -156,13 +156,28 @@ def measure_poses_cmd(
         sys.stdin.readline()
 
     interactive = sys.stdin is not None and sys.stdin.isatty()
-    with open_robot(backend, robot, **opts) as driver:
-        res = measure_poses(driver, poses, settings, on_fault=on_fault,
-                            change_payload=ask_payload if interactive else None)
-    files = []
-    if res.n_ok:
+    def write(res) -> None:
         write_poses(res.poses, out, robot, provenance([p for p in (design, truth) if p], command="measure-poses",
                                                       backend=backend, seed=seed, record_s=record_s))
+
+    try:
+        with open_robot(backend, robot, **opts) as driver:
+            res = measure_poses(driver, poses, settings, on_fault=on_fault,
+                                change_payload=ask_payload if interactive else None)
+    except MeasureInterrupted as exc:  # Ctrl-C: the poses measured are kept, exit 130
+        from ..io.files import ctrl_c_held
+
+        n = exc.result.n_ok
+        if n:
+            with ctrl_c_held():
+                write(exc.result)
+        said = f"the {n} of {exc.result.n_design} poses measured are kept in {out}" if n else "no pose was measured"
+        err_console.print(f"longreach measure-poses: interrupted: {said}", markup=False, highlight=False,
+                          soft_wrap=True)
+        raise typer.Exit(130) from None
+    files = []
+    if res.n_ok:
+        write(res)
         files.append(str(out))
     payload = {"out": files[0] if files else None, "backend": backend, "n_design": res.n_design, "n_ok": res.n_ok,
                "n_failed": len(res.failed), "failed": res.failed, "stopped": res.stopped,

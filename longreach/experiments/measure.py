@@ -125,9 +125,29 @@ def measure_poses(driver, design: pd.DataFrame, settings: MeasureSettings | None
         raise ConfigError("measure-poses drives one robot (a lockstep batch backend is not supported)")
     # a simulator starts at the first pose; a real robot ignores this and drives there
     driver.prepare_trial(q_start=design.loc[0, cols].to_numpy(float))
-    rows, failed, stopped = [], [], None
-    load = 0.0
+    rows, failed, stopped_box = [], [], [None]
     Q = design[cols].to_numpy(float)
+    try:
+        _measure_all(driver, design, Q, s, on_fault, change_payload, progress, rows, failed, stopped_box)
+    except KeyboardInterrupt:  # Ctrl-C: the robot stops; the poses measured are kept
+        driver.safe_stop()
+        raise MeasureInterrupted(PoseMeasurement(_pose_frame(rows, robot), failed, None, len(design))) from None
+    driver.safe_stop()
+    return PoseMeasurement(_pose_frame(rows, robot), failed, stopped_box[0], len(design))
+
+
+class MeasureInterrupted(KeyboardInterrupt):
+    """Ctrl-C during ``measure_poses``: ``result`` holds the poses measured before it (whole)."""
+
+    def __init__(self, result: PoseMeasurement):
+        super().__init__()
+        self.result = result
+
+
+def _measure_all(driver, design, Q, s, on_fault, change_payload, progress, rows, failed, stopped_box) -> None:
+    """Each pose of ``design`` in turn: its row appended to ``rows`` (a failure to ``failed``;
+    ``on_fault="stop"``: the pose that stopped the routine in ``stopped_box[0]``)."""
+    load = 0.0
     for i in range(len(design)):
         pid = design["pose_id"].iloc[i]
         pid = pid.item() if hasattr(pid, "item") else pid
@@ -149,12 +169,10 @@ def measure_poses(driver, design: pd.DataFrame, settings: MeasureSettings | None
             failed.append({"pose_id": pid, "reason": reason})
             driver.safe_stop(f"pose {pid}: {reason}")
             if on_fault == "stop":
-                stopped = {"pose_id": pid, "reason": reason}
+                stopped_box[0] = {"pose_id": pid, "reason": reason}
                 break
         if progress is not None:
             progress(i + 1, len(design))
-    driver.safe_stop()
-    return PoseMeasurement(_pose_frame(rows, robot), failed, stopped, len(design))
 
 
 def _pose_frame(rows: list[dict], robot) -> pd.DataFrame:

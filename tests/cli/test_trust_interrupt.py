@@ -27,7 +27,7 @@ import pytest
 from longreach.io import load_toml
 
 ROOT = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, PYTHONHASHSEED="0", PYTHONWARNINGS="ignore")
+ENV = dict(os.environ, PYTHONHASHSEED="0", PYTHONWARNINGS="ignore", LR_DEBUG="/tmp/lr_interrupt_debug.log")
 
 HOOK = textwrap.dedent("""
     import importlib, os, signal, sys, threading, time
@@ -47,6 +47,9 @@ HOOK = textwrap.dedent("""
                         state["stage"], state["calls"] = stage + 1, 0
                         fire = stage + 1 == len(stages)
             if fire:
+                if os.environ.get("LR_DEBUG"):  # where it fired, for a test that failed
+                    with open(os.environ["LR_DEBUG"], "a") as fh:
+                        fh.write(f"{sys.argv[1:3]} {target_of[stage]} {args[:2]} {threading.current_thread().name}\n")
                 os.kill(os.getpid(), sig)
                 if threading.current_thread() is threading.main_thread():
                     for _ in range(2000):  # Python's handler raises here, before the call
@@ -55,6 +58,7 @@ HOOK = textwrap.dedent("""
         return hooked
 
     os_replace = os.replace
+    target_of = [t for t, _ in stages]
     for i, (target, _) in enumerate(stages):
         mod, _, attr = target.partition(":")
         owner = importlib.import_module(mod)
@@ -201,3 +205,147 @@ def test_route_ctrl_c_keeps_the_hooks_that_ended(tmp_path):
     assert res.returncode == 0, res.stderr
     t, smp = _run(d / "R")
     assert t.equals(ct) and smp.equals(cs)
+
+
+# -- loop --resume: an interrupted loop finishes as the uninterrupted one ----------------------
+
+LOOP_SPEC = """\
+[grid]
+name = "loop_interrupt"
+pitch_deg = [0]
+length_m = [1.8]
+speed_mm_s = [50]
+repetitions = 2
+
+[path]
+size_m = 0.10
+standoff_m = 0.278
+wrist_deg = [90, 120, 0]
+
+[controller]
+fusion_tau_s = 0.5
+vibration_damping = 1.0
+"""
+
+
+def _loop_result(d: Path) -> dict:
+    """What a loop leaves, without the times it was made at: each RUN's trials and samples, the
+    maps, the poses, the corrected calibration's tables and the comparison."""
+    from longreach.experiments import trials as trials_io
+
+    out = {}
+    for run in ("before", "repeat", "after", "oracle"):
+        t, smp = trials_io.read_run(d / run)
+        out[run] = (t.sort_values("trial_id").reset_index(drop=True),
+                    smp.sort_values(["trial_id", "t_s"]).reset_index(drop=True))
+    for f in ("before_map.parquet", "after_map.parquet", "poses.parquet", "corrected.history.parquet"):
+        out[f] = pd.read_parquet(d / f).drop(columns=["time_utc"], errors="ignore")
+    out["corrected.toml"] = load_toml(d / "corrected.toml")
+    out["compare.csv"] = (d / "compare.csv").read_bytes()
+    return out
+
+
+def _same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], tuple):
+            assert a[k][0].equals(b[k][0]) and a[k][1].equals(b[k][1]), k
+        elif isinstance(a[k], pd.DataFrame):
+            assert a[k].equals(b[k]), k
+        else:
+            assert a[k] == b[k], k
+
+
+def test_loop_ctrl_c_then_crash_then_resume_is_the_uninterrupted_loop(tmp_path):
+    (tmp_path / "tiny.toml").write_text(LOOP_SPEC)
+    args = ["loop", "--truth", ROOT / "experiments" / "hidden_shoulder.toml", "--spec", "tiny.toml",
+            "--workers", "1", "--json"]
+    res = lr([*args, "--out", "clean"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    clean = _loop_result(tmp_path / "clean")
+
+    # Ctrl-C as the nominal grid's map is written (its 9th output): a one-line stop, the RUN kept
+    interrupted(lr([*args, "--out", "L"], tmp_path, at=9), "loop")
+    assert (tmp_path / "L" / "before" / "trials.parquet").is_file()
+    # a crash in the resumed loop, between the corrected grid's samples and its index
+    # (the 7th output after the calibration is saved: corrected.toml, its history, after/'s
+    # marker, run.toml, reference, compacted samples, then the index)
+    killed(lr([*args, "--out", "L", "--resume"], tmp_path, at="longreach.analysis.loop:save_calibration@1,"
+              "os:replace@7", sig="SIGKILL"))
+    assert (tmp_path / "L" / "after" / "samples").is_dir()
+    res = lr([*args, "--out", "L", "--resume"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    _same(_loop_result(tmp_path / "L"), clean)
+    assert "Traceback" not in res.stderr
+
+
+# -- measure-poses: the poses measured are kept -------------------------------------------------
+
+POSES = "[poses]\npitches_deg = [0, 30]\nlengths_m = [0.8, 1.2]\nloads_n = [0.0]\nwrists = 1\n"
+
+
+def test_measure_poses_ctrl_c_keeps_the_poses_measured(tmp_path):
+    (tmp_path / "design.toml").write_text(POSES)
+    args = ["measure-poses", "--design", "design.toml", "--record-s", "0.2", "--json"]
+    res = lr([*args, "--out", "clean.parquet"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    clean = pd.read_parquet(tmp_path / "clean.parquet")
+    assert len(clean) == 4
+    # Ctrl-C as the third pose is begun: the two measured are written, the robot stopped
+    res = lr([*args, "--out", "cut.parquet"], tmp_path, at="longreach.experiments.measure:_measure_one@3")
+    interrupted(res, "measure-poses")
+    assert "the 2 of 4 poses measured are kept in cut.parquet" in res.stderr
+    cut = pd.read_parquet(tmp_path / "cut.parquet")
+    assert cut.equals(clean.iloc[:2])  # the uninterrupted run's first two, to the bit
+    # before any pose: nothing written
+    res = lr([*args, "--out", "none.parquet"], tmp_path, at="longreach.experiments.measure:_measure_one@1")
+    interrupted(res, "measure-poses")
+    assert "no pose was measured" in res.stderr and not (tmp_path / "none.parquet").exists()
+    # a crash as the table is written: only a temporary file, and the re-run writes it whole
+    killed(lr([*args, "--out", "kill.parquet"], tmp_path, at=1, sig="SIGKILL"))
+    assert "kill.parquet" not in final(tmp_path)
+    assert lr([*args, "--out", "kill.parquet"], tmp_path).returncode == 0
+    assert pd.read_parquet(tmp_path / "kill.parquet").equals(clean)
+
+
+# -- boom-test and import-trials: one output, whole or absent -----------------------------------
+
+def test_boom_test_ctrl_c_mid_lap_and_crash_at_the_write(tmp_path):
+    args = ["boom-test", "--laps", "2", "--out", "log.parquet"]
+    # mid-lap (the trial is the unit of work: a lap cut short is not kept)
+    interrupted(lr(args, tmp_path, at="longreach.control.trial:_TrialLoop.record@200"), "boom-test")
+    assert final(tmp_path) == [] and not temps(tmp_path)
+    killed(lr(args, tmp_path, at=1, sig="SIGKILL"))
+    assert final(tmp_path) == []
+    res = lr(args, tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert final(tmp_path) == ["log.parquet"] and len(pd.read_parquet(tmp_path / "log.parquet")) > 100
+
+
+def test_import_trials_ctrl_c_and_crash_leave_no_partial_run(tmp_path):
+    import numpy as np
+
+    from longreach.experiments import trials as trials_io
+    from longreach.experiments.tube import square_path
+
+    ref = square_path(0.1, [0, 0, 0], "xy", 200)
+    np.savetxt(tmp_path / "square_goal.csv", ref, delimiter=",")
+    mapping = (ROOT / "experiments" / "giraf_grid.toml").read_text()
+    import re
+
+    (tmp_path / "m.toml").write_text(re.sub(r'reference = "[^"]*"', 'reference = "square_goal.csv"', mapping))
+    logs = []
+    for length in (24, 36, 48):
+        logs.append(f"0722_length_{length}in_speed_2X_CONVERTED.csv")
+        np.savetxt(tmp_path / logs[-1], ref[np.arange(600) % 200] + 1e-4 * length, delimiter=",")
+    args = ["import-trials", *logs, "--mapping", "m.toml", "--out", "R"]
+    for at in (2, 4):  # in the middle of the RUN's files, and before the folder is renamed into place
+        left = set(temps(tmp_path))  # by the crash before
+        interrupted(lr(args, tmp_path, at=at), "import-trials")
+        assert not (tmp_path / "R").exists() and set(temps(tmp_path)) == left
+        killed(lr(args, tmp_path, at=at, sig="SIGKILL"))
+        assert not (tmp_path / "R").exists()
+    res = lr(args, tmp_path)  # what a crash left does not stand in the way
+    assert res.returncode == 0, res.stderr
+    t, _ = trials_io.read_run(tmp_path / "R")
+    assert len(t) == 9  # three laps of three files
