@@ -49,7 +49,7 @@ HOOK = textwrap.dedent("""
             if fire:
                 if os.environ.get("LR_DEBUG"):  # where it fired, for a test that failed
                     with open(os.environ["LR_DEBUG"], "a") as fh:
-                        fh.write(f"{sys.argv[1:3]} {target_of[stage]} {args[:2]} {threading.current_thread().name}\n")
+                        fh.write(f"{sys.argv[1:3]} {target_of[stage]} {args[:2]} {threading.current_thread().name}\\n")
                 os.kill(os.getpid(), sig)
                 if threading.current_thread() is threading.main_thread():
                     for _ in range(2000):  # Python's handler raises here, before the call

@@ -1,7 +1,7 @@
 """Hardware-driver tests run against emulators; none may hang.
 
 Every test here is armed with ``faulthandler.dump_traceback_later``: a test still
-running after HANG_S seconds dumps every thread's stack and ends the run (a deadlock
+running after HANG_S seconds (times the load per core, ``hang_s``) dumps every thread's stack and ends the run (a deadlock
 on a pty or the virtual CAN bus shows up as a failure with a traceback, never as a
 stuck CI job). No plugin needed.
 """
@@ -56,9 +56,18 @@ def _real_stderr(config):
     return sys.stderr
 
 
+def hang_s() -> float:
+    """HANG_S in this machine's time: stretched by the run queue per core (a test that gets a
+    sixth of a core is slow, not hung — a CPU-bound test, the tag detector's, ran past 60 s
+    beside two busy loops on the 2-core box and the timer ended the whole run)."""
+    import os
+
+    return HANG_S * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+
+
 @pytest.fixture(autouse=True)
 def _never_hang(request):
-    faulthandler.dump_traceback_later(HANG_S, exit=True, file=_real_stderr(request.config))
+    faulthandler.dump_traceback_later(hang_s(), exit=True, file=_real_stderr(request.config))
     yield
     faulthandler.cancel_dump_traceback_later()
 
