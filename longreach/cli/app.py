@@ -143,6 +143,12 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
                 # read-only disk): still one line naming the path, never a traceback
                 _error_line(label, f"{exc.filename or ''}: {exc.strerror or exc}")
                 raise typer.Exit(2) from None
+            except OSError as exc:
+                # what the system refused on the way (a full disk, a folder that another
+                # process filled meanwhile): one line naming the path, never a traceback
+                where = f"{exc.filename}: " if exc.filename else ""
+                _error_line(label, f"{where}{exc.strerror or exc}")
+                raise typer.Exit(2) from None
             except KeyboardInterrupt:
                 err_console.print(f"longreach {label}: interrupted", markup=False)
                 raise typer.Exit(130) from None
