@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -82,7 +83,14 @@ def lr(args, cwd: Path, at: int | str | None = None, sig: str = "SIGINT") -> sub
         at = f"os:replace@{at}"
     env = dict(ENV, LR_AT=at, LR_SIG=sig)
     return subprocess.run([sys.executable, "-c", HOOK, *map(str, args)], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=900)
+                          text=True, timeout=900, preexec_fn=ctrl_c_default)
+
+
+def ctrl_c_default() -> None:
+    """The child takes Ctrl-C as a terminal's command does, even when the tests run where SIGINT
+    is ignored (a background job of a non-interactive shell: its children inherit SIG_IGN, and
+    Python then installs no KeyboardInterrupt handler)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def interrupted(res, cmd: str) -> None:
@@ -256,6 +264,7 @@ def _same(a: dict, b: dict) -> None:
             assert a[k] == b[k], k
 
 
+@pytest.mark.slow
 def test_loop_ctrl_c_then_crash_then_resume_is_the_uninterrupted_loop(tmp_path):
     (tmp_path / "tiny.toml").write_text(LOOP_SPEC)
     args = ["loop", "--truth", ROOT / "experiments" / "hidden_shoulder.toml", "--spec", "tiny.toml",
@@ -277,6 +286,24 @@ def test_loop_ctrl_c_then_crash_then_resume_is_the_uninterrupted_loop(tmp_path):
     assert res.returncode == 0, res.stderr
     _same(_loop_result(tmp_path / "L"), clean)
     assert "Traceback" not in res.stderr
+
+    # two workers (a side process runs the repeat and the oracle grids): a Ctrl-C from the
+    # terminal (SIGINT to the whole process group) once the nominal grid's index is on disk
+    two = [a if a != "1" else "2" for a in args]
+    proc = subprocess.Popen([sys.executable, "-m", "longreach", *map(str, two), "--out", "W"], cwd=tmp_path,
+                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=ctrl_c_default)
+    index = tmp_path / "W" / "before" / "trials.parquet"
+    t_end = time.time() + 900  # a last guard only: the wait is for the file
+    while proc.poll() is None and not index.exists() and time.time() < t_end:
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=600)
+    interrupted(subprocess.CompletedProcess(proc.args, proc.returncode, "", err), "loop")
+    res = lr([*two, "--out", "W", "--resume"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    _same(_loop_result(tmp_path / "W"), clean)
 
 
 # -- measure-poses: the poses measured are kept -------------------------------------------------
