@@ -14,6 +14,7 @@ nothing and means the same on a loaded machine. Then:
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -247,8 +248,11 @@ def _loop_result(d: Path) -> dict:
         out[run] = (t.sort_values("trial_id").reset_index(drop=True),
                     smp.sort_values(["trial_id", "t_s"]).reset_index(drop=True))
     for f in ("before_map.parquet", "after_map.parquet", "poses.parquet", "corrected.history.parquet"):
-        out[f] = pd.read_parquet(d / f).drop(columns=["time_utc"], errors="ignore")
-    out["corrected.toml"] = load_toml(d / "corrected.toml")
+        df = pd.read_parquet(d / f).drop(columns=["time_utc"], errors="ignore")
+        if "data_file" in df:  # the poses' path names the loop's folder
+            df["data_file"] = df["data_file"].str.replace(f"{d.name}/", "OUT/", regex=False)
+        out[f] = df
+    out["corrected.toml"] = json.dumps(load_toml(d / "corrected.toml"), sort_keys=True).replace(f"{d.name}/", "OUT/")
     out["compare.csv"] = (d / "compare.csv").read_bytes()
     return out
 

@@ -179,7 +179,7 @@ def test_resume_after_kills_at_random_points_gives_the_uninterrupted_dataset(tmp
         proc = subprocess.Popen(_cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
         # wait until this run has written something new, then kill it at a random moment
         before = len(list((out / "samples").glob("*.parquet"))) if (out / "samples").is_dir() else 0
-        t_end = time.time() + 60
+        t_end = time.time() + 600  # a last guard: the wait is for the file (a loaded machine starts slowly)
         while proc.poll() is None and time.time() < t_end:
             n = len(list((out / "samples").glob("*.parquet"))) if (out / "samples").is_dir() else 0
             if n > before:
@@ -189,10 +189,10 @@ def test_resume_after_kills_at_random_points_gives_the_uninterrupted_dataset(tmp
         if proc.poll() is None:
             proc.send_signal(signal.SIGKILL)
             kills += 1
-        proc.communicate(timeout=60)
+        proc.communicate(timeout=600)
     assert kills >= 1
     done = subprocess.run(_cli("run-grid", "--spec", str(spec_file), "--out", str(out), "--seed", "5", "--resume",
-                               "--json"), capture_output=True, text=True, timeout=120, env=env)
+                               "--json"), capture_output=True, text=True, timeout=900, env=env)
     assert done.returncode == 0, done.stderr
     payload = json.loads(done.stdout)
     assert payload["n_skipped"] + payload["n_run"] == 8

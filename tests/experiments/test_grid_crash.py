@@ -51,6 +51,12 @@ KILL_AT_INDEX = textwrap.dedent("""
 """)
 
 
+def _ctrl_c_default() -> None:
+    """The child takes Ctrl-C as from a terminal even where the tests run with SIGINT ignored (a
+    background job: its children inherit SIG_IGN and Python installs no KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _n_samples(out: Path) -> int:
     d = out / trials_io.SAMPLES_DIR
     return len(list(d.glob("*.parquet"))) if d.is_dir() else 0
@@ -121,7 +127,7 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
     n_before = _n_samples(out)
     proc = subprocess.Popen([sys.executable, "-m", "longreach", *args, "--resume", "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_ctrl_c_default)
     t_end = time.time() + 120
     while proc.poll() is None and time.time() < t_end and len(_children(proc.pid)) < 2:
         time.sleep(0.005)
@@ -165,7 +171,7 @@ def test_ctrl_c_in_a_serial_run_keeps_every_finished_trial_and_says_so(tmp_path)
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "longreach", "run-grid", "--spec", str(spec_file), "--out", str(out),
                              "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_ctrl_c_default)
     t_end = time.time() + 120
     while proc.poll() is None and time.time() < t_end and _n_samples(out) < 2:
         time.sleep(0.005)
