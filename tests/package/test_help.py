@@ -59,9 +59,11 @@ def test_toml_table_names_in_help_survive_rich_rendering():
 def test_shell_completion_is_offered():
     text = _help("")
     assert "--install-completion" in text
-    # the shell is named, so the script must not depend on what shell (if any) started the tests
+    # --show-completion takes no value: it detects the shell from its parent processes, so bash
+    # runs it (a suite started by no shell — a background job's, a CI runner's — detected none:
+    # "Shell  not supported.")
     env = {**os.environ, "SHELL": "/bin/bash"}
-    r = subprocess.run([sys.executable, "-m", "longreach", "--show-completion", "bash"],
+    r = subprocess.run(["bash", "-c", f"'{sys.executable}' -m longreach --show-completion; exit $?"],
                        capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL)
     assert r.returncode == 0, r.stderr
     assert "complete -o default -F" in r.stdout and "COMPREPLY" in r.stdout  # a bash completion script
