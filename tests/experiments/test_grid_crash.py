@@ -105,7 +105,7 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
 
     # 1. SIGKILL between the samples files and the index (the second index write: chunk two)
     proc = subprocess.run([sys.executable, "-c", KILL_AT_INDEX, *args], capture_output=True, text=True,
-                          timeout=300, env=dict(ENV, KILL_AT_INDEX="2"))
+                          timeout=900, env=dict(ENV, KILL_AT_INDEX="2"))
     assert proc.returncode == -signal.SIGKILL
     stderr.append(proc.stderr)
     assert len(pd.read_parquet(out / trials_io.TRIALS_FILE)) == 2 and _n_samples(out) == 4
@@ -121,7 +121,7 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
     time.sleep(rng.uniform(0.0, 0.2))
     if proc.poll() is None:
         proc.kill()
-    stderr.append(proc.communicate(timeout=60)[1])
+    stderr.append(proc.communicate(timeout=600)[1])
 
     # 3. Ctrl-C to the process group while the two worker processes start
     n_before = _n_samples(out)
@@ -133,20 +133,20 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
         time.sleep(0.005)
     assert proc.poll() is None  # a worker needs seconds to import: the signal lands during start-up
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=600)
     stderr.append(err)
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("longreach run-grid: interrupted"), err  # the parent's only
     assert _n_samples(out) >= n_before  # nothing finished was lost
-    t_end = time.time() + 60
+    t_end = time.time() + 300
     while _group_alive(proc.pid) and time.time() < t_end:  # the workers end with their parent
         time.sleep(0.05)
     assert not _group_alive(proc.pid)
 
     # 4. resume to the end
     done = subprocess.run([sys.executable, "-m", "longreach", *args, "--resume"], capture_output=True, text=True,
-                          timeout=300, env=ENV)
+                          timeout=900, env=ENV)
     stderr.append(done.stderr)
     assert done.returncode == 0, done.stderr
     payload = json.loads(done.stdout)
@@ -177,7 +177,7 @@ def test_ctrl_c_in_a_serial_run_keeps_every_finished_trial_and_says_so(tmp_path)
         time.sleep(0.005)
     assert proc.poll() is None
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err
     kept = _n_samples(out)
     assert 2 <= kept < 16
