@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -248,11 +249,13 @@ def _loop_result(d: Path) -> dict:
         out[run] = (t.sort_values("trial_id").reset_index(drop=True),
                     smp.sort_values(["trial_id", "t_s"]).reset_index(drop=True))
     for f in ("before_map.parquet", "after_map.parquet", "poses.parquet", "corrected.history.parquet"):
-        df = pd.read_parquet(d / f).drop(columns=["time_utc"], errors="ignore")
-        if "data_file" in df:  # the poses' path names the loop's folder
+        # not when, nor the poses file's path (the loop's folder) and hash (its provenance's time)
+        df = pd.read_parquet(d / f).drop(columns=["time_utc", "data_sha256"], errors="ignore")
+        if "data_file" in df:
             df["data_file"] = df["data_file"].str.replace(f"{d.name}/", "OUT/", regex=False)
         out[f] = df
-    out["corrected.toml"] = json.dumps(load_toml(d / "corrected.toml"), sort_keys=True).replace(f"{d.name}/", "OUT/")
+    text = json.dumps(load_toml(d / "corrected.toml"), sort_keys=True).replace(f"{d.name}/", "OUT/")
+    out["corrected.toml"] = re.sub(r'"data_sha256": "[0-9a-f]*"', "", text)
     out["compare.csv"] = (d / "compare.csv").read_bytes()
     return out
 
@@ -362,7 +365,6 @@ def test_import_trials_ctrl_c_and_crash_leave_no_partial_run(tmp_path):
     ref = square_path(0.1, [0, 0, 0], "xy", 200)
     np.savetxt(tmp_path / "square_goal.csv", ref, delimiter=",")
     mapping = (ROOT / "experiments" / "giraf_grid.toml").read_text()
-    import re
 
     (tmp_path / "m.toml").write_text(re.sub(r'reference = "[^"]*"', 'reference = "square_goal.csv"', mapping))
     logs = []
