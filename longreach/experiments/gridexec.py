@@ -154,9 +154,15 @@ def _end_pool(pool, futs, seen) -> None:
         return
     # stopped early (Ctrl-C, --on-fault stop, an error): running chunks are abandoned
     workers_alive = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in workers_alive:
         proc.terminate()
+    # the pool's manager thread ends once its workers are gone: waited for here, it has closed
+    # its wake-up pipe before the interpreter's exit hook writes to it (else, after a Ctrl-C as
+    # the workers started: "Exception ignored … OSError: Bad file descriptor" on stderr)
+    if manager is not None:
+        manager.join(timeout=60)
 
 
 class _TopicSink:
