@@ -30,7 +30,7 @@ import pytest
 from longreach.io import load_toml
 
 ROOT = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, PYTHONHASHSEED="0", PYTHONWARNINGS="ignore", LR_DEBUG="/tmp/lr_interrupt_debug.log")
+ENV = dict(os.environ, PYTHONHASHSEED="0", PYTHONWARNINGS="ignore")  # LR_DEBUG=FILE: where each hook fired
 
 HOOK = textwrap.dedent("""
     import importlib, os, signal, sys, threading, time
