@@ -46,6 +46,8 @@ from scipy import stats
 
 log = logging.getLogger(__name__)
 
+ORDER = "reading order"  # the rows' order in the file: when in the session each reading was taken
+ORDER_COLLINEAR_R2 = 0.95  # an order this well predicted by the conditions cannot be told from them
 ALPHA = 0.01  # family-wise level of every adequacy test
 RATIO_TOLERANCE = 1.2  # a residual within 20% of the noise is the noise (the estimate is not better)
 FLEX_GAIN = 0.25  # held-out MSE of the flexible residual model below 75% of zero's: structure
@@ -57,6 +59,7 @@ _WORDS = {
     "load_n": ("load", "high loads", "low loads"),
     "pitch_deg": ("pitch", "steep pitches", "shallow pitches"),
     "tip_mass_kg": ("tip mass", "heavy tip masses", "light tip masses"),
+    ORDER: ("reading order", "late readings (a drift over the session)", "early readings"),
 }
 
 
@@ -330,6 +333,51 @@ def structure_tests(residuals: np.ndarray, design: pd.DataFrame,
     return out, count
 
 
+def order_separable(order: np.ndarray, design: pd.DataFrame) -> bool:
+    """Whether the reading order is not (nearly) a smooth function of the conditions: R² of the
+    order on the quadratic surface of the recorded variables below 0.95. A file read length by
+    length, load by load has an order that *is* the design: a drift then cannot be told from physics."""
+    o = np.asarray(order, dtype=float)
+    if o.size < 12 or np.ptp(o) == 0:
+        return False
+    X = _surface(design) if design.shape[1] else np.ones((o.size, 1))
+    coef, *_ = np.linalg.lstsq(X, o, rcond=None)
+    res = o - X @ coef
+    r2 = 1.0 - float(res @ res) / float(np.sum((o - o.mean()) ** 2))
+    return r2 < ORDER_COLLINEAR_R2
+
+
+def order_tests(residuals: np.ndarray, design: pd.DataFrame, order: np.ndarray,
+                jacobian: np.ndarray | None = None) -> tuple[float, int]:
+    """p-value of structure along the reading order beyond what the conditions explain.
+
+    The null model holds one mean per condition when conditions were repeated (any function of
+    the conditions, i.e. any missing *physical* term), else an intercept, the fit's sensitivities
+    and the quadratic surface of the recorded variables; the alternative adds a drift
+    (linear, quadratic in the order) or a step (a change between the first and second half of the
+    session, e.g. a bumped camera). Residuals that are noise are exchangeable, so any fixed order
+    gives a valid test. Returns (p, number of tests); (1, 0) when the order is not separable.
+    """
+    r = np.asarray(residuals, dtype=float)
+    if not order_separable(order, design):
+        return 1.0, 0
+    o = _scaled(np.asarray(order, dtype=float) - float(np.min(order)))
+    keys = _design_keys(design)
+    cells = pd.unique(keys)
+    if r.size - cells.size >= 5:
+        # repeated conditions: one mean per condition absorbs ANY function of the conditions,
+        # so only a change between repeats of one condition can count (a pure drift test)
+        X0 = (keys[:, None] == cells[None, :]).astype(float)
+    else:
+        X0 = _surface(design) if design.shape[1] else np.ones((r.size, 1))
+        if jacobian is not None and np.size(jacobian):
+            J = np.asarray(jacobian, dtype=float)
+            X0 = np.column_stack([X0, J[:, np.all(np.isfinite(J), axis=0)]])
+    step = (o > np.median(o)).astype(float)
+    tests = [np.column_stack([X0, o]), np.column_stack([X0, o, o**2]), np.column_stack([X0, step])]
+    return min(_f_test(r, X, X0) for X in tests), len(tests)
+
+
 def _surface(design: pd.DataFrame) -> np.ndarray:
     cols = [c for c in design.columns if design[c].nunique() > 1]
     Z = [_z(design[c].to_numpy(float)) for c in cols]
@@ -359,10 +407,13 @@ def flexible_cv_gain(residuals: np.ndarray, design: pd.DataFrame, folds: int = 5
     return 1.0 - err / zero if zero > 0 else 0.0
 
 
-def _where(r: np.ndarray, design: pd.DataFrame) -> str:
-    """Where the residual is concentrated: 'at long lengths' when one half of a variable holds it."""
+def _where(r: np.ndarray, design: pd.DataFrame, structured: list[str] | None = None) -> str:
+    """Where the residual is concentrated: 'at long lengths' when one half of a variable holds it
+    (the reading order is only named when it is itself structured)."""
     best = ("", 1.0)
     for c in design.columns:
+        if c == ORDER and ORDER not in (structured or []):
+            continue
         x = design[c].to_numpy(float)
         if np.unique(x).size < 3:
             continue
@@ -382,7 +433,7 @@ def _where(r: np.ndarray, design: pd.DataFrame) -> str:
 
 def assess(residuals, design: pd.DataFrame, n_params: int, measured=None, noise: float | None = None,
            unit: str = "m", duplicates: list[list[int]] | None = None, alpha: float = ALPHA,
-           jacobian: np.ndarray | None = None) -> Adequacy:
+           jacobian: np.ndarray | None = None, order: np.ndarray | None = None) -> Adequacy:
     """Is ``residuals`` (measured − model, one per row of ``design``) noise?
 
     ``design``: the recorded variables (length_m, load_n, pitch_deg, …), one row per
@@ -390,7 +441,8 @@ def assess(residuals, design: pd.DataFrame, n_params: int, measured=None, noise:
     their resolution and copied rows); ``noise``: σ from the user (data units: m, or
     relative for frequencies, ``unit="rel"``); ``duplicates``: groups of identical rows
     (default: found from the design and the readings); ``jacobian``: ∂residual/∂parameter of the fit
-    (n × k; see :func:`sensitivities`), which sharpens the structure tests.
+    (n × k; see :func:`sensitivities`), which sharpens the structure tests; ``order``: when each
+    reading was taken (its row in the file), tested for a drift the conditions do not explain.
     """
     r = np.asarray(residuals, dtype=float).ravel()
     design = design.reset_index(drop=True).astype(float)
@@ -399,6 +451,7 @@ def assess(residuals, design: pd.DataFrame, n_params: int, measured=None, noise:
         r, design = r[ok], design[ok].reset_index(drop=True)
         measured = None if measured is None else np.asarray(measured, dtype=float)[ok]
         jacobian = None if jacobian is None else np.asarray(jacobian, dtype=float)[ok]
+        order = None if order is None else np.asarray(order, dtype=float)[ok]
     n, k = r.size, int(n_params)
     if duplicates is None:  # a copied row repeats the reading too; without readings nothing can tell
         duplicates = [] if measured is None else duplicate_groups(design.assign(_y=np.asarray(measured, dtype=float)))
@@ -421,13 +474,18 @@ def assess(residuals, design: pd.DataFrame, n_params: int, measured=None, noise:
         F, p = math.nan, math.nan
     ratio = rms / est.sigma if math.isfinite(est.sigma) and est.sigma > 0 else math.nan
     sp, n_tests = structure_tests(r, design, jacobian)
+    if order is not None:
+        p_order, n_order = order_tests(r, design, order, jacobian)
+        if n_order:
+            sp[ORDER], n_tests = p_order, n_tests + n_order
     level = alpha / max(n_tests, 1)
     structured = [v for v, pv in sorted(sp.items(), key=lambda t: t[1]) if pv < level]
     gain = flexible_cv_gain(r, design)
     too_big = math.isfinite(p) and p < alpha and ratio > RATIO_TOLERANCE
     flex = gain is not None and gain > FLEX_GAIN
     adequate = not (too_big or structured or flex)
-    where = _where(r, design) if structured else ""
+    where = _where(r, design if order is None else design.assign(**{ORDER: np.asarray(order, float)}),
+                   structured) if structured else ""
     scatter = None
     if est.source != "model-free":
         mf = model_free_noise(r, design)
@@ -480,7 +538,7 @@ def assess_fit(data, result, noise: float | None = None) -> Adequacy:
     design = data.frame[list(data.variables)].reset_index(drop=True)
     r = data.residuals(result.model)
     return assess(r, design, result.k, measured=data.measured, noise=noise, unit=data.unit,
-                  jacobian=sensitivities(data, result.model))
+                  jacobian=sensitivities(data, result.model), order=np.arange(len(design), dtype=float))
 
 
 def assess_deflection_fit(deflection, result, noise: float | None = None) -> Adequacy:

@@ -437,10 +437,13 @@ def _assess(diag: Diagnosis, start_model: BoomModel, noise, candidates, threshol
                              "once for the noise (not independent repeats); remove the copies")
     if not a.adequate and data.kind == "static":
         diag.form = _best_form(data, diag, noise)
+    elif data.kind == "static" and diag.selected:
+        _rival_form(data, diag, noise, threshold)
     if diag.robust:
         return
     # judged after the missing term when one was found: a structured residual is not an outlier
-    diag.outliers = outlier_rows(data, final, residuals=diag.form.corrected_residuals if diag.form else None)
+    diag.outliers = outlier_rows(data, final, residuals=diag.form.corrected_residuals
+                                 if diag.form is not None and diag.form.found else None)
     if diag.outliers:
         rows = ", ".join(f"{o['row']} ({o['studentised']:+.1f}σ)" for o in diag.outliers)
         text = (f"outliers in {data.source}: row(s) {rows} have studentised residuals beyond ±{OUTLIER_T:g}; "
@@ -456,11 +459,46 @@ def _assess(diag: Diagnosis, start_model: BoomModel, noise, candidates, threshol
         diag.warnings.append(text)
 
 
+def _form_bic(fit: FitResult, form) -> float:
+    n = form.corrected_residuals.size
+    k = fit.k + len(form.chosen) + sum(c.term.family == "root_tanh" for c in form.chosen)
+    return n * math.log(max(form.rms_after**2, 1e-300)) + k * math.log(n)
+
+
+RIVAL_DELTA_BIC = 2.0  # "positive evidence" on the Kass–Raftery scale (DELTA_BIC's 10 is "very strong")
+
+
+def _rival_form(data: Measurements, diag: Diagnosis, noise, threshold: float) -> None:
+    """An adequate selection may still be stand-ins: several library effects that together mimic
+    one term outside the library (a tilted camera, ∝ L, mimicked by a pre-curvature, an offset and
+    a tip mass). The start model plus the form library's best term is one more rival model, and the
+    selection is only the answer when it is the best of the models compared: the rival wins when its
+    BIC is lower by ≥ 10 (``threshold``), or by ≥ 2 with fewer parameters (the same fit to the noise
+    with fewer terms: BIC's own preference, beyond a tie such as a shoulder spring, which *is* the
+    form library's root term)."""
+    from .form import find_form
+
+    try:
+        form = find_form(data, diag.start, noise=noise)
+    except (FitError, ValueError, np.linalg.LinAlgError) as exc:
+        log.info("rival form search failed: %s", exc)
+        return
+    if not form.found:
+        return
+    r = data.residuals(diag.final.model)
+    n = r.size
+    bic_sel = n * math.log(max(float(r @ r) / n, 1e-300)) + diag.final.k * math.log(n)
+    gain = bic_sel - _form_bic(diag.start, form)
+    fewer = diag.start.k + len(form.chosen) < diag.final.k
+    if gain >= threshold or (fewer and gain >= RIVAL_DELTA_BIC):
+        diag.form, diag.rival_delta_bic = form, float(gain)
+
+
 def _best_form(data: Measurements, diag: Diagnosis, noise):
     """The missing term from the start model's residual or the final one's, whichever explains more."""
     from .form import find_form
 
-    best, best_bic = None, math.inf
+    best, best_bic, unfound = None, math.inf, None
     fits = [diag.start] + ([diag.final] if diag.final is not diag.start else [])
     for fit in fits:
         try:
@@ -468,10 +506,10 @@ def _best_form(data: Measurements, diag: Diagnosis, noise):
         except (FitError, ValueError, np.linalg.LinAlgError) as exc:
             log.info("form search on %s failed: %s", fit.model.effects, exc)
             continue
-        n = form.corrected_residuals.size
-        k = fit.k + len(form.chosen)
-        bic = n * math.log(max(form.rms_after**2, 1e-300)) + k * math.log(n)
+        bic = _form_bic(fit, form)
         if form.found and bic < best_bic:
             best, best_bic = form, bic
-    return best
+        elif not form.found:
+            unfound = form  # no term fits: its shape statement, along the final model's residual
+    return best if best is not None else unfound
 

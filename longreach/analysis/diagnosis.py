@@ -107,6 +107,9 @@ class Diagnosis:
     adequacy: "Adequacy | None" = None  # does the final model explain the data to the noise?
     implausible: dict[str, str] = field(default_factory=dict)  # selected effects outside their physical range
     form: "MissingForm | None" = None  # the missing term's scaling law, when the model is inadequate
+    # a term outside the library that explains the data better than the selection (BIC lower by
+    # rival_delta_bic ≥ threshold, with the start model alone): the selection stands in for it
+    rival_delta_bic: float | None = None
     outliers: list[dict] = field(default_factory=list)  # {row, residual, studentised}
     robust: bool = False
 
@@ -114,6 +117,8 @@ class Diagnosis:
     def verdict(self) -> str:
         """'explained' (adequate, plausible), 'inadequate' (still missing something) or 'implausible'."""
         if self.adequacy is not None and not self.adequacy.adequate:
+            return "inadequate"
+        if self.rival_delta_bic is not None:
             return "inadequate"
         return "implausible" if self.implausible else "explained"
 
@@ -125,8 +130,12 @@ class Diagnosis:
         if self.verdict == "implausible":
             why = "; ".join(self.implausible.values())
             return (f"implausible: {chosen} fits, but {why}: it stands in for something else, not the answer")
+        if self.adequacy is not None and self.adequacy.adequate and self.rival_delta_bic is not None:
+            return (f"inadequate — {chosen} fits to the noise, but one term outside the library explains the data "
+                    f"better with fewer parameters (BIC lower by {self.rival_delta_bic:.0f}): {chosen} stands in "
+                    f"for it, not the answer. The residual's form: {self.form.summary()}")
         text = (f"inadequate — {self.adequacy.summary()}; {chosen} is the best the library offers, not the answer")
-        if self.form is not None and self.form.found:
+        if self.form is not None:
             text += f". The residual's form: {self.form.summary()}"
         return text
 
@@ -181,10 +190,13 @@ class Diagnosis:
             "verdict": self.verdict, "verdict_text": self.verdict_text(),
             "implausible": dict(self.implausible), "outliers": list(self.outliers), "robust": self.robust,
             "missing_term": self.form.to_dict() if self.form is not None else None,
+            "rival_delta_bic": self.rival_delta_bic,
         }
         if self.adequacy is not None:
             a = self.adequacy.to_dict()
-            out.update({"adequate": a["adequate"], self.adequacy.noise_key: a[self.adequacy.noise_key],
+            # adequate: to the noise AND with no simpler rival outside the library (the "adequacy"
+            # entry keeps the noise test's own answer)
+            out.update({"adequate": a["adequate"] and self.rival_delta_bic is None, self.adequacy.noise_key: a[self.adequacy.noise_key],
                         "noise_source": a["noise_source"], "lack_of_fit": a["lack_of_fit"], "adequacy": a})
         if self.data.kind == "poses":  # the fit's RMS is over x, y, z: the 3-D tip error RMS is √3 of it
             out["tip_rms_before_m"] = self.rms_before * math.sqrt(3)

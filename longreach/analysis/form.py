@@ -14,7 +14,18 @@ by dimensional analysis and printed) is attached:
 - **root rotations** δ = L·θ(T), T = cos θ2·(F L + w L²/2) the root moment:
   θ ∝ T^a (a root spring, nonlinear for a > 1) or θb·tanh(T/T0) (play at the root
   taken up by the moment; T0 found by a 1-D search);
-- **tip terms** δ ∝ F^a independent of L (a compliance at the gripper).
+- **tip terms** δ ∝ F^a independent of L (a compliance at the gripper);
+- **large deflection** δ ∝ δ₁³/L², δ₁ the linear beam's deflection: the elastica's
+  shortening of the lever arms as the boom bends (the inextensible elastica under a tip
+  load gives the coefficient −36/35 exactly to this order: a measured one near −1 *is*
+  geometric nonlinearity, not a material softening);
+- **frame terms** independent of the load: δ ∝ L (a rotation of the measurement frame or of
+  the clamp: a tilted camera, a mount at an angle) and δ ∝ reading order (a drift over the
+  session: temperature, creep, a settling mount; only where the order is not the design's).
+
+When no term fits, the summary says so and describes the residual's shape along each
+variable instead (:func:`residual_shape`): where it lives, whether it grows with the
+load or not, how it changes from one length to the next.
 
 Every term is fitted together with the start model's own sensitivities (the
 Jacobian: EI and any start effects re-adjust, as they would in a refit), ranked by
@@ -59,7 +70,7 @@ def _unit(n_exp: int, m_exp: int, extra: str = "") -> str:
 class Term:
     """One candidate term: its family, exponents and what it means."""
 
-    family: str  # curvature | root | root_tanh | tip
+    family: str  # curvature | root | root_tanh | tip | large_deflection | tilt | drift
     a: int = 1
     m: int = 0
     T0: float | None = None  # root_tanh: the moment at which the play is taken up (N·m)
@@ -77,6 +88,12 @@ class Term:
             return f"L·T{str(self.a).translate(_SUP) if self.a > 1 else ''} ({_pow('F', self.a)}·{_pow('L', self.a + 1)})"
         if self.family == "root_tanh":
             return "L·tanh(T/T0)"
+        if self.family == "large_deflection":
+            return "δ₁³/L² (F³·L⁷/EI³)"
+        if self.family == "tilt":
+            return "L (independent of load)"
+        if self.family == "drift":
+            return "reading order (independent of the conditions)"
         return _pow("F", self.a) or "1"
 
     @property
@@ -88,6 +105,10 @@ class Term:
             return self.a, self.a + 1
         if self.family == "tip":
             return self.a, 0
+        if self.family == "large_deflection":
+            return 3, 7
+        if self.family == "tilt":
+            return 0, 1
         return None
 
     def reading(self, coef: float) -> str:
@@ -105,6 +126,15 @@ class Term:
             return ("a root spring " + ("" if self.a == 1 else f"that {'softens' if up else 'stiffens'} with moment"))
         if self.family == "root_tanh":
             return "∝ L, saturating in load: play at the root, taken up by the joint torque"
+        if self.family == "large_deflection":
+            return ("large deflection: the boom's lever arms shorten as it bends (geometric nonlinearity; the "
+                    "library's beam theory is linear)" if not up else
+                    "growing with the cube of the deflection (a softening the elastica does not give)")
+        if self.family == "tilt":
+            return ("a rotation of the measurement frame or of the clamp (a tilted camera, a mount at an angle): "
+                    "δ grows as L and does not depend on load")
+        if self.family == "drift":
+            return "a drift over the session (temperature, creep, a settling mount or camera): a measurement effect"
         return "a compliance at the tip that does not grow with length (wrist, gripper, sensor mount)"
 
     def coef_unit(self) -> str:
@@ -112,12 +142,24 @@ class Term:
             return _unit(1 - self.a, 1 - self.a - self.m)
         if self.family == "root":  # δ = C·L·T^a: C in rad/(N·m)^a
             return f"rad/(N*m)^{self.a}" if self.a > 1 else "rad/(N*m)"
-        if self.family == "root_tanh":
+        if self.family in ("root_tanh", "tilt"):
             return "rad"
+        if self.family == "large_deflection":
+            return "1"
+        if self.family == "drift":
+            return "m"
         return f"m/N^{self.a}" if self.a > 1 else "m/N"
 
-    def values(self, L, F, w, c, EI) -> np.ndarray:
+    def values(self, L, F, w, c, EI, order=None) -> np.ndarray:
+        """The term per measurement (``order``: when each was read, 0…1; only the drift uses it)."""
         L, F = np.asarray(L, float), np.asarray(F, float)
+        if self.family == "large_deflection":
+            d1 = c * (F * L**3 / 3 + w * L**4 / 8) / EI
+            return d1**3 / L**2
+        if self.family == "tilt":
+            return L.copy()
+        if self.family == "drift":
+            return np.zeros_like(L) if order is None else np.asarray(order, float)
         if self.family == "curvature":
             a = self.a
             s = sum(comb(a, k) * F ** (a - k) * (w / 2) ** k * L ** (a + k + 2) / (a + k + 2) for k in range(a + 1))
@@ -137,6 +179,12 @@ class Term:
             return f"κ = M/EI·(1 + (M/Mc)²) with Mc = 1/√C = {coef ** -0.5:.3g} N·m"
         if self.family == "root_tanh":
             return f"play θb = {coef:.3g} rad, taken up at a root moment T0 = {self.T0:.3g} N·m"
+        if self.family == "large_deflection":
+            return f"C = {coef:.3g}; the inextensible elastica gives −36/35 ≈ −1.03 under a tip load"
+        if self.family == "tilt":
+            return f"a frame rotated by {coef * 1e3:.3g} mrad"
+        if self.family == "drift":
+            return f"the readings drift by {coef * 1e3:.3g} mm from the first to the last"
         if self.family == "root" and self.a == 1 and coef > 0:
             return f"a root spring k = 1/C = {1 / coef:.3g} N·m/rad"
         return ""
@@ -160,6 +208,13 @@ class Term:
             return f"{coef_name} * b.L * {pw(T, self.a)}"
         if self.family == "root_tanh":
             return f"{coef_name} * b.L * np.tanh(b.c * (b.F * b.L + b.w * b.L**2 / 2) / T0)"
+        if self.family == "large_deflection":
+            return f"{coef_name} * (b.c * (b.F * b.L**3 / 3 + b.w * b.L**4 / 8) / b.EI) ** 3 / b.L**2"
+        if self.family == "tilt":
+            return f"{coef_name} * b.L"
+        if self.family == "drift":
+            raise ConfigError("the missing term is a drift with reading order, a measurement effect and not the "
+                              "boom's: correct the readings or measure again in a shuffled order")
         return f"{coef_name} * b.c * {pw('b.F', self.a)}"
 
 
@@ -169,6 +224,7 @@ def library() -> list[Term]:
     terms += [Term("root", a) for a in (1, 2, 3)]
     terms += [Term("tip", a) for a in (1, 2)]
     terms.append(Term("root_tanh", T0=1.0))
+    terms += [Term("large_deflection"), Term("tilt"), Term("drift")]
     return terms
 
 
@@ -198,6 +254,7 @@ class MissingForm:
     corrected_residuals: np.ndarray
     adequacy_after: object | None = None
     notes: list[str] = field(default_factory=list)
+    shape: dict = field(default_factory=dict)  # the residual's shape along each variable (residual_shape)
 
     @property
     def found(self) -> bool:
@@ -209,33 +266,45 @@ class MissingForm:
 
     def summary(self) -> str:
         if not self.chosen:
-            return "no term of the library explains the residual (ΔBIC < 10 for every one)"
+            text = "no term of the form library explains the residual (ΔBIC < 10 for every one)"
+            return text + (f"; its shape: {self.shape['text']}" if self.shape.get("text") else "")
         best = self.chosen[0]
         text = f"residual ∝ {best.term.scaling}: {best.term.reading(best.coef)}"
         if best.term.meaning(best.coef):
             text += f" [{best.term.meaning(best.coef)}]"
         for s in self.chosen[1:]:
             text += f"; + ∝ {s.term.scaling} ({s.term.reading(s.coef)})"
-        return text + f" (ΔBIC {best.delta_bic:+.0f}; RMS {self.rms_before * 1e3:.3g} → {self.rms_after * 1e3:.3g} mm)"
+        text += f" (ΔBIC {best.delta_bic:+.0f}; RMS {self.rms_before * 1e3:.3g} → {self.rms_after * 1e3:.3g} mm)"
+        a = self.adequacy_after
+        if a is not None and not a.adequate:
+            ratio = f"{a.ratio:.1f}× the noise" if math.isfinite(a.ratio) else "structure"
+            text += (f"; with it {ratio} is left: the term is only part of the answer"
+                     + (f"; what is left: {self.shape['text']}" if self.shape.get("text") else ""))
+        return text
 
     def to_dict(self) -> dict:
         return {"found": self.found, "scaling": self.scaling if self.chosen else None, "summary": self.summary(),
                 "terms": [s.to_dict() for s in self.chosen], "ranking": [s.to_dict() for s in self.ranking[:8]],
                 "rms_before_m": self.rms_before, "rms_after_m": self.rms_after,
                 "adequate_after": None if self.adequacy_after is None else bool(self.adequacy_after.adequate),
-                "notes": list(self.notes)}
+                "notes": list(self.notes), "shape": dict(self.shape)}
 
 
 # ---- the search ------------------------------------------------------------------------------
 
 def _conditions(data, model):
-    """L, F, w, c per measurement after the model's length and load stages (what its base sees)."""
+    """L, F, w, c per measurement after the model's length and load stages (what its base sees),
+    EI, and the reading order 0…1 (None where the order is the design's: a drift cannot be told)."""
+    from .adequacy import order_separable  # late: adequacy is independent of this module
+
     fr = data.frame
     b = model.staged_conditions(data.free_length_m, fr["load_n"].to_numpy(float),
                                 np.radians(fr["pitch_deg"].to_numpy(float)))
     n = len(data)
+    order = np.arange(n, dtype=float) / max(n - 1, 1)
+    design = fr[list(data.variables)].reset_index(drop=True).astype(float)
     return (np.broadcast_to(b.L, (n,)), np.broadcast_to(b.F, (n,)), float(b.w),
-            np.broadcast_to(b.c, (n,)), model.EI)
+            np.broadcast_to(b.c, (n,)), model.EI, order if order_separable(order, design) else None)
 
 
 def _jacobian(data, model) -> np.ndarray:
@@ -278,7 +347,7 @@ def _score(term: Term, cond, J, r, base_bic, n, folds, extra=None) -> TermScore 
 
 
 def _best_tanh(cond, J, r, base_bic, n, folds, extra=None) -> TermScore | None:
-    L, F, w, c, EI = cond
+    L, F, w, c, EI, _ = cond
     T = np.abs(c * (F * L + w * L**2 / 2))
     pos = T[T > 0]
     if pos.size < 3:
@@ -360,8 +429,88 @@ def find_form(data, fit, max_terms: int = 2, threshold: float = DELTA_BIC, noise
         if runner is not None and chosen[0].delta_bic - runner.delta_bic < threshold:
             notes.append(f"{runner.term.scaling} explains the residual almost as well (ΔBIC {runner.delta_bic:+.0f} "
                          f"against {chosen[0].delta_bic:+.0f}): the design does not separate the two scalings")
+    shape = {}
+    if not chosen or not after.adequate:  # nothing fits, or the term leaves structure: describe what is left
+        shape = residual_shape(corrected, design, cond[5], J)
     return MissingForm(chosen, scores, math.sqrt(float(r @ r) / n), math.sqrt(float(corrected @ corrected) / n),
-                       corrected, after, notes)
+                       corrected, after, notes, shape)
+
+
+# ---- the shape of a residual no term fits ---------------------------------------------------
+
+SHAPE_P = 0.01  # level of each shape test
+
+
+def _anova_p(r: np.ndarray, X1: np.ndarray, X0: np.ndarray) -> float:
+    from .adequacy import _f_test  # late: adequacy is independent of this module
+
+    return _f_test(r, X1, X0)
+
+
+def _factor(x: np.ndarray) -> np.ndarray:
+    levels = np.unique(np.round(x, 9))
+    return (np.round(x, 9)[:, None] == levels[None, :]).astype(float)
+
+
+def residual_shape(r: np.ndarray, design, order: np.ndarray | None = None,
+                   jacobian: np.ndarray | None = None) -> dict:
+    """What a residual that no term fits looks like, in words and numbers (for the user who must
+    write the missing physics): per recorded variable, whether it changes along it at all, and if
+    so smoothly (a quadratic in it) or from one level to the next (one mean per level beats the
+    quadratic: a shape along the boom such as seams or a local defect); whether it grows with the
+    load at a given length or not (an unloaded shape or a measurement offset); along the reading
+    order when that is not the design's. Each statement is an F-test at level 0.01, given the fit's
+    ``jacobian`` (what a refit of the model's own parameters, e.g. EI, would absorb)."""
+    r = np.asarray(r, dtype=float)
+    n = r.size
+    one = np.ones((n, 1))
+    if jacobian is not None and np.size(jacobian):
+        one = np.column_stack([one, jacobian])
+    out: dict = {"along": {}}
+    words = []
+    for v in [c for c in design.columns if design[c].nunique() > 1]:
+        x = design[v].to_numpy(float)
+        z = (x - x.mean()) / (x.std() or 1.0)
+        levels = np.unique(np.round(x, 9)).size
+        quad = np.column_stack([one, z, z**2]) if levels > 2 else np.column_stack([one, z])
+        fac = np.column_stack([_factor(x), one[:, 1:]])
+        quad = np.column_stack([quad, one[:, 1:]])
+        p_any = _anova_p(r, fac, one)
+        p_step = _anova_p(r, fac, quad) if levels > 3 else 1.0
+        means = {float(lv): float(np.mean(r[np.round(x, 9) == lv])) for lv in np.unique(np.round(x, 9))}
+        out["along"][v] = {"p_any": p_any, "p_beyond_smooth": p_step, "mean_residual_per_level": means}
+        name = {"length_m": "length", "load_n": "load", "pitch_deg": "pitch"}.get(v, v)
+        if p_any >= SHAPE_P:
+            continue
+        m = np.array(list(means.values()))
+        signs = int(np.sum(np.diff(np.sign(m[np.abs(m) > 0])) != 0))
+        if p_step < SHAPE_P:
+            words.append(f"it changes from one {name} to the next, not smoothly ({signs} sign changes over "
+                         f"{levels} {name}s, one mean per {name} explains it, a quadratic does not): a shape along "
+                         "the boom (seams, a local defect, a straightness error) or a condition-by-condition error")
+        else:
+            lo, hi = min(means), max(means)
+            words.append(f"it varies smoothly along {name} ({means[lo] * 1e3:+.2g} mm at {lo:g} → "
+                         f"{means[hi] * 1e3:+.2g} mm at {hi:g})")
+    if "length_m" in design and "load_n" in design and design["load_n"].nunique() > 1:
+        fl = _factor(design["length_m"].to_numpy(float))
+        F = design["load_n"].to_numpy(float)
+        f0 = np.column_stack([fl, one[:, 1:]])
+        p_load = _anova_p(r, np.column_stack([f0, fl * F[:, None]]), f0)
+        out["grows_with_load_p"] = p_load
+        if p_load < SHAPE_P:
+            words.append("at a given length it changes with the load (a compliance, not an offset)")
+        elif out["along"].get("length_m", {}).get("p_any", 1.0) < SHAPE_P:
+            words.append("at a given length it does not change with the load: an unloaded shape (straightness, "
+                         "a pre-bend) or a measurement offset, not a stiffness")
+    if order is not None:
+        o = np.asarray(order, float)
+        p_o = _anova_p(r, np.column_stack([one, o, o**2]), one)
+        out["along"]["reading order"] = {"p_any": p_o}
+        if p_o < SHAPE_P:
+            words.append("it drifts with the reading order")
+    out["text"] = "; ".join(words) if words else "no structure along any recorded variable (reading scatter)"
+    return out
 
 
 # ---- the written effect ------------------------------------------------------------------------
