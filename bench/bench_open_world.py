@@ -1,6 +1,9 @@
 """diagnose in the open world: rates on hidden effects in and out of its library (`make bench`).
 
-    .venv/bin/python bench/bench_open_world.py [SEEDS]      (default 10; OPEN_WORLD_SEEDS for make bench)
+    .venv/bin/python bench/bench_open_world.py [SEEDS [EFFECT,…]]   (default 10 seeds, every effect;
+                                                                    OPEN_WORLD_SEEDS for make bench)
+
+EFFECT names one hidden effect, or ``library`` for the in-library ones (to split the run).
 
 Every dataset is generated from the physics, independently of longreach.physics
 (examples/open_world.py, examples/open_world_more.py: solve_ivp curvature integration,
@@ -127,14 +130,14 @@ def form_right(kind: str, d, repeats: int, design: str) -> bool:
     return t is not None or bool(shape)  # cable: some statement of the form
 
 
-def run(seeds: int | None = None) -> list[dict]:
+def run(seeds: int | None = None, only: list[str] | None = None) -> list[dict]:
     seeds = seeds or int(os.environ.get("OPEN_WORLD_SEEDS", "10"))
     sig = noises(seeds)
     rows = []
     print(f"{'effect':22s} {'design':10s} {'flagged':>8s} {'conf.wrong':>10s} {'form right':>10s} "
           f"{'written→noise':>13s}", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="open_world_bench_"))
-    for kind in list(ow.GENERATORS) + owm.KINDS:
+    for kind in [k for k in list(ow.GENERATORS) + owm.KINDS if not only or k in only]:
         for design, rep in DESIGNS:
             flagged = wrong = right = fixed = found = 0
             for s in range(seeds):
@@ -158,7 +161,7 @@ def run(seeds: int | None = None) -> list[dict]:
             for name, v, n in (("flagged", flagged, seeds), ("confidently wrong", wrong, seeds),
                                ("form right", right, seeds), ("written effect → noise", fixed, max(found, 1))):
                 rows.append({"name": f"open world {kind} {tag}: {name}", "value": v / n, "unit": "share"})
-    for effect in IN_LIBRARY:
+    for effect in IN_LIBRARY if not only or "library" in only else []:
         for design, rep in DESIGNS:
             ok = 0
             for s in range(seeds):
@@ -173,4 +176,4 @@ def run(seeds: int | None = None) -> list[dict]:
 
 
 if __name__ == "__main__":
-    run(int(sys.argv[1]) if len(sys.argv) > 1 else None)
+    run(int(sys.argv[1]) if len(sys.argv) > 1 else None, sys.argv[2].split(",") if len(sys.argv) > 2 else None)

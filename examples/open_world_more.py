@@ -40,7 +40,7 @@ import pandas as pd
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from open_world import CAP_N, DESIGN, EI0, END_MASS, RHO, W  # noqa: F401  (END_MASS, RHO: for callers)
+from open_world import CAP_N, DESIGN, EI0, W
 
 KINDS = ["elastica", "seams", "camera_tilt", "camera_scale", "drift", "drift_sorted", "twist", "cable"]
 # whether an effect of the form library can take the error to the noise (for the bench's rate (d))

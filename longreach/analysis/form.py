@@ -538,7 +538,7 @@ def effect_source(form: MissingForm, name: str = "missing_term") -> str:
     readings = "; ".join(f"∝ {s.term.scaling}: {s.term.reading(s.coef)}" for s in form.chosen)
     meanings = [s.term.meaning(s.coef) for s in form.chosen if s.term.meaning(s.coef)]
     lines = [
-        f'"""A user effect written by longreach diagnose --write-effect: the missing term it found.',
+        '"""A user effect written by longreach diagnose --write-effect: the missing term it found.',
         "",
         f"Scaling: δ {readings}.",
     ] + ([f"Read as: {'; '.join(meanings)}."] if meanings else []) + [

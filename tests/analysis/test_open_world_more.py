@@ -160,3 +160,19 @@ def test_in_library_effects_are_not_taken_for_stand_ins(effect):
     assert set(diag.selected) == {effect}
     assert diag.verdict == "explained", diag.verdict_text()
     assert diag.rival_delta_bic is None
+
+
+def test_cli_names_the_drift_and_writes_no_effect_for_it(tmp_path):
+    from typer.testing import CliRunner
+
+    from longreach.cli import app
+
+    df, _ = owm.dataset("drift", 0, 0.3e-3, "authors", 2)
+    csv = tmp_path / "drift.csv"
+    df.to_csv(csv, index=False)
+    eff = tmp_path / "drift_term.py"
+    res = CliRunner().invoke(app, ["diagnose", str(csv), "--tip-mass-kg", str(END_MASS), "--rho-kg-m", str(RHO),
+                                   "--write-effect", str(eff)])
+    assert res.exit_code == 2, res.output
+    assert "drift" in res.output and not eff.exists()
+    assert len(res.output.strip().splitlines()) == 1
