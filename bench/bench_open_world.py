@@ -3,7 +3,8 @@
     .venv/bin/python bench/bench_open_world.py [SEEDS [EFFECT,…]]   (default 10 seeds, every effect;
                                                                     OPEN_WORLD_SEEDS for make bench)
 
-EFFECT names one hidden effect, or ``library`` for the in-library ones (to split the run).
+EFFECT names one hidden effect, one in-library effect, or ``library`` for all in-library ones
+(to split the run).
 
 Every dataset is generated from the physics, independently of longreach.physics
 (examples/open_world.py, examples/open_world_more.py: solve_ivp curvature integration,
@@ -55,7 +56,9 @@ IN_LIBRARY = {
     "precurvature": ("kappa0", 0.002, 0.008, True),
     "zero_offset": ("c0", 0.001, 0.004, True),
     "length_offset": ("L0", 0.02, 0.06, False),
-    "tip_mass_offset": ("dm", 0.02, 0.08, True),
+    # within the plausibility module's range (|dm| ≤ 2× the declared end mass, 25 g here): a larger
+    # planted dm is refused as implausible, rightly, and would measure that prior instead
+    "tip_mass_offset": ("dm", 0.3 * ow.END_MASS, 1.5 * ow.END_MASS, True),
 }
 
 
@@ -161,7 +164,7 @@ def run(seeds: int | None = None, only: list[str] | None = None) -> list[dict]:
             for name, v, n in (("flagged", flagged, seeds), ("confidently wrong", wrong, seeds),
                                ("form right", right, seeds), ("written effect → noise", fixed, max(found, 1))):
                 rows.append({"name": f"open world {kind} {tag}: {name}", "value": v / n, "unit": "share"})
-    for effect in IN_LIBRARY if not only or "library" in only else []:
+    for effect in [e for e in IN_LIBRARY if not only or "library" in only or e in only]:
         for design, rep in DESIGNS:
             ok = 0
             for s in range(seeds):
