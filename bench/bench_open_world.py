@@ -1,7 +1,9 @@
 """diagnose in the open world: rates on hidden effects in and out of its library (`make bench`).
 
-    .venv/bin/python bench/bench_open_world.py [SEEDS [EFFECT,…]]   (default 10 seeds, every effect;
-                                                                    OPEN_WORLD_SEEDS for make bench)
+    .venv/bin/python bench/bench_open_world.py [SEEDS [EFFECT,…]]   (default 10 seeds, every effect:
+                                                                    about an hour on 2 loaded cores;
+                                                                    make bench runs OPEN_WORLD_SEEDS,
+                                                                    default 3)
 
 EFFECT names one hidden effect, one in-library effect, or ``library`` for all in-library ones
 (to split the run).
@@ -134,7 +136,7 @@ def form_right(kind: str, d, repeats: int, design: str) -> bool:
 
 
 def run(seeds: int | None = None, only: list[str] | None = None) -> list[dict]:
-    seeds = seeds or int(os.environ.get("OPEN_WORLD_SEEDS", "10"))
+    seeds = seeds or int(os.environ.get("OPEN_WORLD_SEEDS", "3"))  # make bench: the rates of docs/open_world.md are 10
     sig = noises(seeds)
     rows = []
     print(f"{'effect':22s} {'design':10s} {'flagged':>8s} {'conf.wrong':>10s} {'form right':>10s} "
@@ -179,4 +181,4 @@ def run(seeds: int | None = None, only: list[str] | None = None) -> list[dict]:
 
 
 if __name__ == "__main__":
-    run(int(sys.argv[1]) if len(sys.argv) > 1 else None, sys.argv[2].split(",") if len(sys.argv) > 2 else None)
+    run(int(sys.argv[1]) if len(sys.argv) > 1 else 10, sys.argv[2].split(",") if len(sys.argv) > 2 else None)
