@@ -205,7 +205,7 @@ def _claim(out: Path, resume: bool):
     if out.is_dir() and any(p.name != LOCK for p in out.iterdir()):
         if not resume:
             raise ConfigError(f"{out}: already holds a run; pass --resume to finish it, or choose another --out")
-        if not _is_grid_run(out):
+        if not _is_grid_run(out) and not _only_own_leftovers(out):
             raise ConfigError(f"--out {out}: holds files but is not a run-grid RUN (no {MARKER} or {RUN_FILE}); "
                               "nothing in it is touched: choose another --out")
     created = not out.exists()
@@ -217,6 +217,21 @@ def _claim(out: Path, resume: bool):
             _rmdir_quietly(out)
         raise
     return lock, created
+
+
+def _only_own_leftovers(out: Path) -> bool:
+    """A folder holding only what a run-grid stopped before it finished any trial can leave when
+    it is killed in the middle of undoing its start: its lock, its writer's temporary files
+    (``.<name>.<random>.tmp``) and its empty ``samples``/``references`` folders. ``--resume``
+    starts it afresh (the temporary files are cleared as in any resumed RUN)."""
+    for p in out.iterdir():
+        if p.name == LOCK or (p.is_file() and p.name.startswith(".") and p.name.endswith(".tmp")):
+            continue
+        if p.is_dir() and p.name in (trials_io.SAMPLES_DIR, trials_io.REFERENCES_DIR):
+            if all(c.is_file() and c.name.startswith(".") and c.name.endswith(".tmp") for c in p.iterdir()):
+                continue
+        return False
+    return True
 
 
 def _is_grid_run(out: Path) -> bool:
@@ -317,7 +332,11 @@ def _start_files(spec: GridSpec, out: Path, cfg: dict) -> None:
 
 def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress, limit, ignored,
                 prov) -> GridRunResult:
-    fresh = not any(p.name != LOCK for p in out.iterdir())
+    fresh = _only_own_leftovers(out)
+    if fresh:  # a killed start's temporary files (_claim let only those through)
+        for d in (out, out / trials_io.SAMPLES_DIR, out / trials_io.REFERENCES_DIR):
+            for stale in (d.glob(".*.tmp") if d.is_dir() else ()):
+                stale.unlink(missing_ok=True)
     done = set() if fresh else _trials_done(out, cfg, prov)
     all_trials = spec.trials(seed)  # (refused specs write nothing)
     todo = [t for t in all_trials if t.trial_id not in done]

@@ -135,6 +135,29 @@ def test_run_grid_resume_on_a_foreign_folder_touches_nothing(tmp_path):
     assert (tmp_path / "f").read_text() == "x"
 
 
+def test_resume_takes_a_folder_holding_only_a_killed_starts_leftovers(tmp_path):
+    """A run killed while it undid its start (a Ctrl-C to the loop's process group, then the
+    side process ended) leaves its lock and a trial's temporary file, no marker: --resume
+    starts it afresh and clears them; a user's file beside them still refuses it."""
+    clean = run_grid(tiny_spec(), tmp_path / "clean", seed=1)
+    out = tmp_path / "left"
+    (out / trials_io.SAMPLES_DIR).mkdir(parents=True)
+    (out / trials_io.SAMPLES_DIR / ".p0_L1.8_s50_r0.parquet.sm5jju7x.tmp").write_bytes(b"half")
+    with pytest.raises(ConfigError, match="already holds"):
+        run_grid(tiny_spec(), out, seed=1)
+    res = run_grid(tiny_spec(), out, seed=1, resume=True)
+    assert res.n_ok == clean.n_ok > 0 and res.n_skipped == 0
+    assert not list((out / trials_io.SAMPLES_DIR).glob("*.tmp"))
+    assert trials_io.read_run(out)[1].equals(trials_io.read_run(tmp_path / "clean")[1])
+    mine = tmp_path / "mine"
+    (mine / trials_io.SAMPLES_DIR).mkdir(parents=True)
+    (mine / trials_io.SAMPLES_DIR / ".x.parquet.abc.tmp").write_bytes(b"")
+    (mine / "notes.txt").write_text("a user's")
+    with pytest.raises(ConfigError, match="not a run-grid RUN"):
+        run_grid(tiny_spec(), mine, seed=1, resume=True)
+    assert (mine / "notes.txt").read_text() == "a user's"
+
+
 def test_a_failed_start_leaves_a_folder_as_it_was(tmp_path, monkeypatch):
     def no_robot(ctx, trials, *rest):
         raise HardwareError("hardware: no motor answered on can0")
