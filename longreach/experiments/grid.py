@@ -219,17 +219,26 @@ def _claim(out: Path, resume: bool):
     return lock, created
 
 
+def _own_temp_files(out: Path) -> list[Path]:
+    """The temporary files run-grid's writers leave in ``out`` when killed: only the names they
+    give them (``.<name>.<random>.tmp`` of its index, run.toml and marker; samples and references
+    ``.<file>.parquet.<random>.tmp``)."""
+    top = [f".{name}.*.tmp" for name in (trials_io.TRIALS_FILE, RUN_FILE, MARKER)]
+    return [*(p for pat in top for p in out.glob(pat)), *(out / trials_io.SAMPLES_DIR).glob(".*.parquet.*.tmp"),
+            *(out / trials_io.REFERENCES_DIR).glob(".*.parquet.*.tmp")]
+
+
 def _only_own_leftovers(out: Path) -> bool:
     """A folder holding only what a run-grid stopped before it finished any trial can leave when
-    it is killed in the middle of undoing its start: its lock, its writer's temporary files
-    (``.<name>.<random>.tmp``) and its empty ``samples``/``references`` folders. ``--resume``
-    starts it afresh (the temporary files are cleared as in any resumed RUN)."""
+    it is killed in the middle of undoing its start: its lock, its writers' temporary files and
+    its ``samples``/``references`` folders holding nothing else. ``--resume`` starts it afresh."""
+    temp = set(_own_temp_files(out))
     for p in out.iterdir():
-        if p.name == LOCK or (p.is_file() and p.name.startswith(".") and p.name.endswith(".tmp")):
+        if p.name == LOCK or p in temp:
             continue
-        if p.is_dir() and p.name in (trials_io.SAMPLES_DIR, trials_io.REFERENCES_DIR):
-            if all(c.is_file() and c.name.startswith(".") and c.name.endswith(".tmp") for c in p.iterdir()):
-                continue
+        if p.is_dir() and p.name in (trials_io.SAMPLES_DIR, trials_io.REFERENCES_DIR) \
+                and all(c in temp for c in p.iterdir()):
+            continue
         return False
     return True
 
@@ -269,9 +278,7 @@ def _trials_done(out: Path, cfg: dict, prov: dict) -> set[str]:
         _same_start(validate("run", load_toml(cfg_path), cfg_path), cfg, out, cfg_path)
     # a killed writer leaves its temporary file (never a half-written trial): clear them;
     # only run-grid's own folders, only the names its writer gives them (.<name>.<random>.tmp)
-    top = [f".{name}.*.tmp" for name in (trials_io.TRIALS_FILE, RUN_FILE, MARKER)]
-    for stale in [*(p for pat in top for p in out.glob(pat)), *(out / trials_io.SAMPLES_DIR).glob(".*.parquet.*.tmp"),
-                  *(out / trials_io.REFERENCES_DIR).glob(".*.parquet.*.tmp")]:
+    for stale in _own_temp_files(out):
         stale.unlink(missing_ok=True)
     if not ((out / trials_io.SAMPLES_DIR).is_dir() or (out / trials_io.TRIALS_FILE).is_file()):
         return set()
@@ -334,9 +341,8 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
                 prov) -> GridRunResult:
     fresh = _only_own_leftovers(out)
     if fresh:  # a killed start's temporary files (_claim let only those through)
-        for d in (out, out / trials_io.SAMPLES_DIR, out / trials_io.REFERENCES_DIR):
-            for stale in (d.glob(".*.tmp") if d.is_dir() else ()):
-                stale.unlink(missing_ok=True)
+        for stale in _own_temp_files(out):
+            stale.unlink(missing_ok=True)
     done = set() if fresh else _trials_done(out, cfg, prov)
     all_trials = spec.trials(seed)  # (refused specs write nothing)
     todo = [t for t in all_trials if t.trial_id not in done]

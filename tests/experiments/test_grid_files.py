@@ -156,6 +156,13 @@ def test_resume_takes_a_folder_holding_only_a_killed_starts_leftovers(tmp_path):
     with pytest.raises(ConfigError, match="not a run-grid RUN"):
         run_grid(tiny_spec(), mine, seed=1, resume=True)
     assert (mine / "notes.txt").read_text() == "a user's"
+    # a hidden .tmp of a name run-grid never gives is the user's, not a leftover
+    draft = tmp_path / "draft"
+    draft.mkdir()
+    (draft / ".my_notes.tmp").write_text("a user's")
+    with pytest.raises(ConfigError, match="not a run-grid RUN"):
+        run_grid(tiny_spec(), draft, seed=1, resume=True)
+    assert (draft / ".my_notes.tmp").read_text() == "a user's"
 
 
 def test_a_failed_start_leaves_a_folder_as_it_was(tmp_path, monkeypatch):
