@@ -15,7 +15,8 @@ Two task errors are offered, and they are not the same number:
              paper's text describes. It is larger, since each radius is a maximum.
 
 Everything here works on arrays in metres; one KD-tree per reference path serves
-all the trials that use it (scipy ``cKDTree``, queried on all cores).
+all the trials that use it (scipy ``cKDTree``, queried on all cores, imported when first
+needed: the path helpers re-exported here are imported by commands that never query).
 """
 
 from __future__ import annotations
@@ -23,13 +24,17 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
-from scipy.spatial import cKDTree
 
 from ..errors import DataError
 from .defaults import DEFAULT_MIN_POINTS  # beside the CLI, which shows it
 from .paths import check_reference, load_reference, path_frame, path_size, square_path  # noqa: F401 (re-exported)
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 log = logging.getLogger(__name__)
 
@@ -54,10 +59,16 @@ def suspect_text(rec: dict, size_m: float) -> str:
             "path in the mapping, laps not found, another frame or unit?); this e is not a task error")
 
 
+def _kdtree(points: np.ndarray):
+    from scipy.spatial import cKDTree  # here: 0.45 s of import that the path helpers' users do not need
+
+    return cKDTree(points)
+
+
 def nearest_reference(points: np.ndarray, reference: np.ndarray, workers: int = -1,
                       tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Distance (m) and index of the nearest goal point for every point (batched)."""
-    tree = tree or cKDTree(reference)
+    tree = tree or _kdtree(reference)
     d, i = tree.query(np.asarray(points, dtype=float), workers=workers)
     return d, np.asarray(i, dtype=np.int64)
 
@@ -87,7 +98,7 @@ def group_tubes(points: np.ndarray, dist: np.ndarray, idx: np.ndarray, groups: n
             pts = points[bounds[g]:bounds[g + 1]] if ordered else points[order[bounds[g]:bounds[g + 1]]]
             empty = np.flatnonzero(counts[g] == 0)
             if len(empty) * len(pts) > 2_000:
-                fd, _ = cKDTree(pts).query(reference[empty])   # (thousands of trials: no distance matrix each)
+                fd, _ = _kdtree(pts).query(reference[empty])   # (thousands of trials: no distance matrix each)
             else:
                 fd = np.sqrt(((reference[empty, None, :] - pts[None, :, :]) ** 2).sum(-1)).min(axis=1)
             fallback[g, empty] = fd
@@ -154,7 +165,7 @@ def fit_offset(points: np.ndarray, reference: np.ndarray, metric: str = "point95
     if len(points) > max_points:
         points = points[:: int(np.ceil(len(points) / max_points))]
     _, u, v = path_frame(reference)
-    tree = cKDTree(reference)
+    tree = _kdtree(reference)
 
     def cost(ab):
         shifted = points - ab[0] * u - ab[1] * v
@@ -397,24 +408,59 @@ def _distances_and_tubes(pts: _TrialPoints, trials, references, workers: int):
     return dist, (radii_of, counts_of, fallback_of)
 
 
+def _segment_p95(values: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``point95`` and the largest value of every segment ``values[bounds[g]:bounds[g + 1]]`` of
+    finite values (NaN when empty): numpy's default (linear) percentile, the same number, from
+    one partition per segment (``np.percentile``'s own machinery costs ~0.2 ms a call: 0.7 s
+    over the 3,460 trials of the real data ×10)."""
+    n_seg = len(bounds) - 1
+    p95, top = np.full(n_seg, np.nan), np.full(n_seg, np.nan)
+    for g in range(n_seg):
+        a, b = int(bounds[g]), int(bounds[g + 1])
+        n = b - a
+        if n == 0:
+            continue
+        seg = values[a:b]
+        virtual = (n - 1) * 0.95                   # numpy: (n − 1) · q, q = 95 / 100
+        if n == 1:
+            p95[g] = top[g] = seg[0]
+            continue
+        k = int(np.floor(virtual))
+        part = np.partition(seg, (k, k + 1, n - 1))
+        lo, hi, top[g] = part[k], part[k + 1], part[n - 1]
+        gamma = virtual - k
+        diff = hi - lo                             # numpy's _lerp
+        p95[g] = hi - diff * (1 - gamma) if gamma >= 0.5 else lo + diff * gamma
+    return p95, top
+
+
+def _rows_p95(radii: list[np.ndarray]) -> np.ndarray:
+    """``tube95`` of every one of ``radii`` (its finite radii)."""
+    finite = [r[np.isfinite(r)] for r in radii]
+    bounds = np.concatenate([[0], np.cumsum([len(r) for r in finite])]).astype(np.int64)
+    return _segment_p95(np.concatenate(finite) if finite else np.empty(0), bounds)[0]
+
+
 def _trial_table(trials, pts: _TrialPoints, dist, tubes, offsets, metric: str, min_points: int,
                  warnings: list[str]) -> pd.DataFrame:
     """One row per trial: its point95/tube95 (NaN with too few points) and its counts."""
     rows = []
+    p95_all, max_all = _segment_p95(dist, pts.bounds)
+    t95_all = _rows_p95(tubes[0])
     for r, rec in enumerate(trials.to_dict("records")):
-        d = dist[pts.bounds[r]:pts.bounds[r + 1]]
+        n = int(pts.n_pts[r])
         reason = str(rec.get("reason", "") or "")
-        enough = len(d) >= min_points
+        enough = n >= min_points
         if not enough:
-            note = f"too few points for a per-trial metric ({len(d)} < {min_points})"
+            note = f"too few points for a per-trial metric ({n} < {min_points})"
             reason = f"{reason}; {note}" if reason else note
-        p95, t95 = (point95(d), tube95(tubes[0][r])) if enough else (np.nan, np.nan)
+        p95, t95 = (float(p95_all[r]), float(t95_all[r])) if enough else (np.nan, np.nan)
         rows.append({
             "trial_id": rec["trial_id"], "pitch_deg": rec["pitch_deg"], "length_m": rec["length_m"],
             "speed_mm_s": rec["speed_mm_s"], "rep": int(rec.get("rep", 0)), "status": rec["status"],
             "reason": reason, "reference_id": rec["reference_id"], "metric": metric,
             "e_m": p95 if metric == "point95" else t95, "point95_m": p95, "tube95_m": t95,
-            "max_m": float(d.max()) if len(d) else np.nan, "n_points": int(len(d)),
+            "max_m": float(max_all[r]) if n else np.nan, "n_points": n,
             "n_nan_dropped": int(pts.n_nan[r]), "n_not_ground_truth": int(pts.n_foreign[r]), "n_trials": 1,
             "offset_x_m": offsets[r, 0], "offset_y_m": offsets[r, 1], "offset_z_m": offsets[r, 2],
         })
@@ -437,6 +483,9 @@ def _condition_table(trials, pts: _TrialPoints, dist, tubes, offsets, cond_index
     radii_all, counts_all, fallback_all = (np.stack(part) for part in tubes)
     members = np.argsort(cond_index, kind="stable")
     bounds = np.searchsorted(cond_index[members], np.arange(int(cond_index.max()) + 2))
+    # every condition's points' distances one after the other (a percentile is blind to their order)
+    d_cond = np.concatenate([dist[pts.bounds[r]:pts.bounds[r + 1]] for r in members]) if len(members) else dist
+    p95_all, max_all = _segment_p95(d_cond, np.concatenate([[0], np.cumsum(pts.n_pts[members])])[bounds])
     for c in range(int(cond_index.max()) + 1):
         rows = members[bounds[c]:bounds[c + 1]]
         first = {k: v[rows[0]] for k, v in cols.items()}
@@ -444,20 +493,20 @@ def _condition_table(trials, pts: _TrialPoints, dist, tubes, offsets, cond_index
         if len(ref_ids) > 1:
             raise DataError(f"condition pitch {first['pitch_deg']}°, length {first['length_m']} m, speed "
                             f"{first['speed_mm_s']} mm/s mixes references {', '.join(ref_ids)}; one tube needs one reference")
-        d = np.concatenate([dist[pts.bounds[r]:pts.bounds[r + 1]] for r in rows])
+        n = int(pts.n_pts[rows].sum())
         radii = merge_tubes(radii_all[rows], counts_all[rows], fallback_all[rows])
         full = e_m[rows][full_ok[rows]]
-        ok = len(d) >= min_points
-        p95, t95 = (point95(d, overwrite=len(rows) > 1), tube95(radii)) if ok else (np.nan, np.nan)
+        ok = n >= min_points
+        p95, t95 = (float(p95_all[c]), tube95(radii)) if ok else (np.nan, np.nan)
         if not ok:
             warnings.append(f"condition pitch {first['pitch_deg']:g}°, length {first['length_m']:g} m, speed "
-                            f"{first['speed_mm_s']:g} mm/s has only {len(d)} points (< {min_points}): no task error")
+                            f"{first['speed_mm_s']:g} mm/s has only {n} points (< {min_points}): no task error")
         cond_rows.append({
             "trial_id": "", "pitch_deg": float(first["pitch_deg"]), "length_m": float(first["length_m"]),
             "speed_mm_s": float(first["speed_mm_s"]), "rep": -1, "status": "ok" if ok else "too_few_points",
-            "reason": "" if ok else f"only {len(d)} points", "reference_id": ref_ids[0], "metric": metric,
+            "reason": "" if ok else f"only {n} points", "reference_id": ref_ids[0], "metric": metric,
             "e_m": p95 if metric == "point95" else t95, "point95_m": p95, "tube95_m": t95,
-            "max_m": float(d.max()) if len(d) else np.nan, "n_points": int(len(d)),
+            "max_m": float(max_all[c]) if n else np.nan, "n_points": n,
             "n_nan_dropped": int(pts.n_nan[rows].sum()), "n_not_ground_truth": int(pts.n_foreign[rows].sum()),
             "n_trials": int(len(rows)),
             "n_full_trials": int(len(full)),

@@ -121,6 +121,35 @@ def test_percentile_helpers():
     assert np.isnan(point95(np.array([])))
 
 
+def test_segment_percentiles_are_numpys_to_the_bit():
+    """The per-trial/per-condition point95 and max come from one partition per segment: each is
+    numpy's np.percentile(segment, 95) and segment.max(), the same float (sizes 0-299 and large,
+    ties and repeated values included), so every published e reproduces as before."""
+    from longreach.experiments.tube import _segment_p95
+
+    rng = np.random.default_rng(3)
+    sizes = np.r_[np.arange(300), rng.integers(300, 30_000, 40)]
+    segs = [(rng.random(n), rng.integers(0, 4, n) * 1e-3, rng.exponential(0.01, n))[n % 3] for n in sizes]
+    p95, top = _segment_p95(np.concatenate(segs), np.r_[0, np.cumsum(sizes)])
+    want = np.array([np.percentile(v, 95) if len(v) else np.nan for v in segs])
+    assert np.array_equal(p95, want, equal_nan=True)
+    assert np.array_equal(top, [v.max() if len(v) else np.nan for v in segs], equal_nan=True)
+    assert np.isnan(p95[0]) and p95[1] == segs[1][0]
+
+
+def test_the_path_helpers_import_no_kd_tree():
+    """importers, figures and the mapping import tube.py for its path helpers: scipy.spatial
+    (0.45 s) is imported only when a KD-tree is queried."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import longreach.experiments.tube as t; a = 'scipy.spatial' in sys.modules; "
+            "import numpy as np; t.task_error(np.zeros((5, 3)), t.square_path(0.1, [0, 0, 0], 'xy', 8)); "
+            "print(a, 'scipy.spatial' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "True"]
+
+
 def test_reference_shape_is_checked(tmp_path):
     with pytest.raises(DataError, match="N×3"):
         check_reference(np.zeros((10, 2)))
