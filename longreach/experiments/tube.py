@@ -59,10 +59,10 @@ def suspect_text(rec: dict, size_m: float) -> str:
             "path in the mapping, laps not found, another frame or unit?); this e is not a task error")
 
 
-def _kdtree(points: np.ndarray):
+def _kdtree(points: np.ndarray, **build):
     from scipy.spatial import cKDTree  # here: 0.45 s of import that the path helpers' users do not need
 
-    return cKDTree(points)
+    return cKDTree(points, **build)
 
 
 def nearest_reference(points: np.ndarray, reference: np.ndarray, workers: int = -1,
@@ -98,7 +98,9 @@ def group_tubes(points: np.ndarray, dist: np.ndarray, idx: np.ndarray, groups: n
             pts = points[bounds[g]:bounds[g + 1]] if ordered else points[order[bounds[g]:bounds[g + 1]]]
             empty = np.flatnonzero(counts[g] == 0)
             if len(empty) * len(pts) > 2_000:
-                fd, _ = _kdtree(pts).query(reference[empty])   # (thousands of trials: no distance matrix each)
+                # (thousands of trials: no distance matrix each.) A quick tree of big leaves: built for
+                # a few goal points, and its nearest distance is the exact minimum whatever its shape
+                fd, _ = _kdtree(pts, leafsize=128, balanced_tree=False, compact_nodes=False).query(reference[empty])
             else:
                 fd = np.sqrt(((reference[empty, None, :] - pts[None, :, :]) ** 2).sum(-1)).min(axis=1)
             fallback[g, empty] = fd
