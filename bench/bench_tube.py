@@ -12,6 +12,10 @@ tubes.parquet) on the same 3.75 M points written as a finished ``run-grid`` leav
 (one compacted samples file), against a bare ``cKDTree(reference).query(points,
 workers=-1)`` of those points in this process: target ≤ 2×. The same command on the
 one-file-per-trial form (runs of older versions, a run still going) is reported beside it.
+The acceptance row also gives the command's CPU time (user + sys of the child, from
+``getrusage``: what a loaded machine does not inflate as much as the wall) against the
+query's, and the CPU split of the same steps in a fresh process (``SPLIT``: the command's
+imports, reading the RUN, the metric, writing tubes.parquet).
 
 Baseline of the in-process rows, in the same run: brute force on a subset — the full point × goal distance
 matrix in numpy for the nearest goal, then the tube as the authors' per-goal-point
@@ -20,6 +24,8 @@ loop — timed per point and scaled to the same 3.75 M points.
 
 from __future__ import annotations
 
+import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -106,10 +112,63 @@ def write_grid_run(run_dir: Path, trials, samples, refs, compacted: bool = True)
     return run_dir
 
 
-def _command_s(run_dir: Path, repeat: int = 3) -> float:
-    """Best wall time of ``longreach tube-report RUN`` as a new process."""
-    return _best(lambda: subprocess.run([sys.executable, "-m", "longreach", "tube-report", str(run_dir), "--overwrite"],
-                                        check=True, capture_output=True), repeat=repeat)
+def _command_s(run_dir: Path, repeat: int = 3) -> tuple[float, float]:
+    """Best wall time and best CPU time (user + sys) of ``longreach tube-report RUN`` as a new process."""
+    wall = cpu = np.inf
+    for _ in range(repeat):
+        r0, t = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+        subprocess.run([sys.executable, "-m", "longreach", "tube-report", str(run_dir), "--overwrite"],
+                       check=True, capture_output=True)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        wall = min(wall, time.perf_counter() - t)
+        cpu = min(cpu, r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return wall, cpu
+
+
+# tube-report's steps, in its order, in a fresh process: CPU (user + sys) of each
+SPLIT = """
+import json, resource, sys
+from pathlib import Path
+def cpu():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+t = [cpu()]
+import longreach.cli
+from longreach.experiments.tube import evaluate_run, read_for_tubes
+from longreach.experiments.paths import run_references
+from longreach.io import write_parquet
+t.append(cpu())
+run = Path(sys.argv[1])
+trials, samples = read_for_tubes(run, sample_references=True)
+t.append(cpu())
+trials, refs = run_references(run, trials, samples, None, None, "xy", None)
+report = evaluate_run(trials, samples, refs)
+t.append(cpu())
+write_parquet(report.table(), run / "tubes_split.parquet")
+t.append(cpu())
+print(json.dumps(dict(zip(("imports", "read", "metric", "write"), [b - a for a, b in zip(t, t[1:])]))))
+"""
+
+
+def _split(run_dir: Path, repeat: int = 3) -> dict:
+    """The least CPU of each step over ``repeat`` fresh processes."""
+    best: dict = {}
+    for _ in range(repeat):
+        out = subprocess.run([sys.executable, "-c", SPLIT, str(run_dir)], check=True, capture_output=True, text=True)
+        for k, v in json.loads(out.stdout.splitlines()[-1]).items():
+            best[k] = min(best.get(k, np.inf), v)
+    return best
+
+
+def _query_cpu(points: np.ndarray, ref: np.ndarray, repeat: int = 3) -> float:
+    from scipy.spatial import cKDTree
+
+    best = np.inf
+    for _ in range(repeat):
+        c = time.process_time()   # the process's CPU over its threads
+        cKDTree(ref).query(points, workers=-1)
+        best = min(best, time.process_time() - c)
+    return best
 
 
 def command_rows(trials, samples, refs) -> list[dict]:
@@ -118,17 +177,26 @@ def command_rows(trials, samples, refs) -> list[dict]:
 
     pts = samples[["x_m", "y_m", "z_m"]].to_numpy(float)
     query = _best(lambda: cKDTree(refs["sq"]).query(pts, workers=-1), repeat=3)
+    query_cpu = _query_cpu(pts, refs["sq"])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for compacted, label in ((True, "one compacted file, as a finished run-grid"),
                                  (False, "one file per trial (older runs)")):
             run_dir = write_grid_run(Path(tmp) / f"run{int(compacted)}", trials, samples, refs, compacted)
-            t = _command_s(run_dir)
+            t, cpu = _command_s(run_dir)
             rows.append({"name": f"tube-report command, {len(pts) / 1e6:.2f} M points, {label}", "value": t,
                          "unit": "s", "baseline": query, "ratio": t / query,
                          "target": "<= 2x the bare query" if compacted else None})
+            if compacted:
+                rows.append({"name": "  same, CPU (user+sys) against the query's CPU", "value": cpu, "unit": "s",
+                             "baseline": query_cpu, "ratio": cpu / query_cpu, "target": None})
+                for step, v in _split(run_dir).items():
+                    rows.append({"name": f"    CPU split: {step}", "value": v, "unit": "s", "baseline": cpu,
+                                 "ratio": v / cpu, "target": None})
     rows.append({"name": "  baseline: bare cKDTree query of the same points (workers=-1)", "value": query,
                  "unit": "s", "baseline": query, "ratio": 1.0, "target": None})
+    rows.append({"name": "  baseline: the same query, CPU over its threads", "value": query_cpu, "unit": "s",
+                 "baseline": query_cpu, "ratio": 1.0, "target": None})
     return rows
 
 
@@ -194,9 +262,11 @@ def real_x10_rows(res) -> list[dict]:
     query = _best(lambda: cKDTree(res.references["0722_OPTIMAL_SQUARE"]).query(pts, workers=-1), repeat=3)
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = trials_io.write_run(Path(tmp) / "real10", trials, samples, dict(res.references))
-        t = _command_s(run_dir, repeat=2)
+        t, cpu = _command_s(run_dir, repeat=2)
     return [{"name": f"tube-report command, real runs x10 ({len(trials)} files, {len(pts) / 1e6:.2f} M points)",
-             "value": t, "unit": "s", "baseline": query, "ratio": t / query, "target": None}]
+             "value": t, "unit": "s", "baseline": query, "ratio": t / query, "target": None},
+            {"name": "  same, CPU (user+sys)", "value": cpu, "unit": "s", "baseline": None, "ratio": None,
+             "target": None}]
 
 
 if __name__ == "__main__":
