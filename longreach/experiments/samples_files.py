@@ -80,10 +80,12 @@ def layout(sdir: Path) -> Layout:
 
 def _parquet(path: Path, dictionary: tuple) -> pq.ParquetFile:
     """The file opened with those of the ``dictionary`` columns it has dictionary-encoded
-    (its footer parsed once)."""
-    pf = pq.ParquetFile(path)
+    (its footer parsed once). Without pyarrow's pre-buffering: its asynchronous coalesced
+    reads cost more CPU than they save on a local disk (3,460 one-trial files: 1.85 → 1.04 s;
+    the 90 MB compacted file's three columns: about half), and the table read is the same."""
+    pf = pq.ParquetFile(path, pre_buffer=False)
     enc = [c for c in dictionary if c in pf.schema_arrow.names]
-    return pq.ParquetFile(path, read_dictionary=enc, metadata=pf.metadata) if enc else pf
+    return pq.ParquetFile(path, read_dictionary=enc, metadata=pf.metadata, pre_buffer=False) if enc else pf
 
 
 def _open(path: Path, want: list[str] | None, dictionary: tuple = ()) -> pa.Table:
