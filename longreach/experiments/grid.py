@@ -353,7 +353,7 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
     _start_files(spec, out, cfg)
     t0 = time.perf_counter()
     counts = _Progress(progress, len(todo), spec.motion_time_s(todo))
-    gen = executor(ctx, chunks, workers, scheduler, counts.on_motion if progress is not None else None)
+    gen = executor(ctx, chunks, workers, scheduler, counts.on_motion if progress is not None else None, prov)
     counts.report()  # the totals are known before the first trial ends
     sink = trials_io.compaction_sink(out) if fresh else None  # the compacted samples file, along the way
     try:
@@ -379,6 +379,11 @@ def _run_locked(spec, out, ctx, cfg, seed, created, workers, scheduler, progress
                          wall, stopped, ignored)
 
 
+def _rows(results) -> list[dict]:
+    """The trial rows of a finished batch: [(row, samples)] or ``trials.EncodedTrials``."""
+    return results.rows if isinstance(results, trials_io.EncodedTrials) else [row for row, _ in results]
+
+
 def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov: dict, sink=None,
                           whole: int | None = None) -> dict | None:
     """Write each finished batch (one writer thread, in the order they finish; each trial's write
@@ -388,20 +393,23 @@ def _write_as_they_finish(gen, out: Path, counts: _Progress, on_fault: str, prov
     import concurrent.futures as cf
 
     def write(results, last):
-        trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov, sink=sink,
-                               last=last)
-        counts.written([row for row, _ in results])
+        if isinstance(results, trials_io.EncodedTrials):  # encoded where it ran (Dask)
+            trials_io.write_encoded(out, results, provenance=prov, sink=sink, last=last)
+        else:
+            trials_io.write_trials(out, [r for r, _ in results], [s for _, s in results], provenance=prov,
+                                   sink=sink, last=last)
+        counts.written(_rows(results))
 
     writer = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="run-grid-writer")
     pending, stopped, queued = [], None, 0
     try:
         for _, results in gen:
-            if results:
-                queued += len(results)
+            if _rows(results):
+                queued += len(_rows(results))
                 pending.append(writer.submit(write, results, whole is not None and queued == whole))
             while pending and pending[0].done():  # surface write errors early
                 pending.pop(0).result()
-            bad = [row for row, _ in results if row["status"] == "failed"]
+            bad = [row for row in _rows(results) if row["status"] == "failed"]
             if bad and on_fault == "stop":
                 stopped = {"trial_id": bad[0]["trial_id"], "reason": bad[0]["reason"]}
                 log.warning("run-grid: stopping after trial %s failed (%s)", stopped["trial_id"], stopped["reason"])

@@ -7,6 +7,13 @@ is queued. ``on_motion(trial_id, seconds)`` hears the lap motion of running tria
 finished ones — from the chunk in this process, or from the workers through a queue
 (a ``multiprocessing`` manager queue read by a thread here; Dask's worker events, a topic
 the client subscribes to).
+
+A Dask worker hands its chunk back encoded (``trials.encode_trials``: every trial's samples
+file as parquet bytes, its samples as arrow): the conversion and encoding run where the
+trials ran, in parallel, and the run's one writer (on the client) only writes bytes, so a
+second worker is not held back by a client that converts and encodes every trial alone.
+The client still writes every file (temporary name, then rename) and the index: a worker
+never writes into the RUN, so a cancelled run has no writer left behind.
 """
 
 from __future__ import annotations
@@ -182,7 +189,15 @@ class _TopicSink:
         get_worker().log_event(self.topic, list(msg))
 
 
-def _dask(ctx, chunks, address, on_motion=None):
+def _encoded_chunk(ctx, trials, events=None, provenance=None):
+    """A Dask task: run the chunk and encode its trials here, on the worker (see the module)."""
+    from . import trials as trials_io
+
+    results = run_chunk(ctx, trials, events)
+    return trials_io.encode_trials([r for r, _ in results], [s for _, s in results], provenance)
+
+
+def _dask(ctx, chunks, address, on_motion=None, provenance=None):
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -198,8 +213,8 @@ def _dask(ctx, chunks, address, on_motion=None):
         if on_motion is not None:
             client.subscribe_topic(topic, lambda event: on_motion(*event[1]))
             events = _TopicSink(topic)
-        futs = [client.submit(run_chunk, ctx, ch, events, pure=False, key=f"longreach-chunk-{i}-{tag}")
-                for i, ch in enumerate(chunks)]
+        futs = [client.submit(_encoded_chunk, ctx, ch, events, provenance, pure=False,
+                              key=f"longreach-chunk-{i}-{tag}") for i, ch in enumerate(chunks)]
         index = {f.key: i for i, f in enumerate(futs)}
         try:
             for f in as_completed(futs):
@@ -230,10 +245,11 @@ def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
         raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
 
 
-def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None):
-    """The generator of finished chunks for this run (see the module)."""
+def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None, provenance=None):
+    """The generator of finished chunks for this run (see the module): lists of (trial row,
+    samples), or on Dask ``trials.EncodedTrials`` (``provenance`` goes into each file)."""
     if scheduler:
-        return _dask(ctx, chunks, scheduler, on_motion)
+        return _dask(ctx, chunks, scheduler, on_motion, provenance)
     if workers > 1 and len(chunks) > 1:
         return _processes(ctx, chunks, workers, on_motion)
     return _serial(ctx, chunks, on_motion)

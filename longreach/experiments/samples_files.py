@@ -199,6 +199,24 @@ def compact(run_dir: Path, index_ids: list[str], write_table) -> int:
     return len(lay.files)
 
 
+def parquet_options(schema: pa.Schema) -> dict:
+    """How a samples table is written (every samples file, one-trial or compacted): dictionary
+    pages for its text columns only. A trajectory's floats hardly ever repeat, and pyarrow's
+    default tries a dictionary for every column before it falls back to plain pages: on a sim
+    chunk (98 k rows × 16 columns) that took 85 ms of CPU for 10.2 MB, text-only 27 ms for
+    8.7 MB, read back in 14 ms instead of 30 (the same values)."""
+    text = [f.name for f in schema
+            if pa.types.is_string(f.type) or pa.types.is_large_string(f.type) or pa.types.is_dictionary(f.type)]
+    return {"use_dictionary": text}
+
+
+def encode(table: pa.Table) -> pa.Buffer:
+    """``table`` as the bytes of a parquet file (``parquet_options``), for an atomic write."""
+    out = pa.BufferOutputStream()
+    pq.write_table(table, out, **parquet_options(table.schema))
+    return out.getvalue()
+
+
 def _conform(table: pa.Table, schema: pa.Schema) -> pa.Table | None:
     """``table`` with ``schema``'s columns (missing ones null), or None when it cannot have them."""
     if table.schema.equals(schema):
@@ -262,7 +280,7 @@ class Sink:
             fd, tmp = tempfile.mkstemp(prefix=f".{COMPACTED}.", suffix=".tmp", dir=self.sdir)
             os.close(fd)
             self.tmp = Path(tmp)
-            self.writer = pq.ParquetWriter(self.tmp, self.schema)
+            self.writer = pq.ParquetWriter(self.tmp, self.schema, **parquet_options(self.schema))
         if self.pending:
             self.writer.write_table(pa.concat_tables(self.pending))
         self.pending, self.n_pending = [], 0

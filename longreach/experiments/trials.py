@@ -225,8 +225,39 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     file is put in place with it instead of one file per trial of the batch (then the
     index): still each trial on disk whole or not at all — the file is renamed into place
     whole, and an index lost after it is rebuilt from its metadata (``repair_index``).
+
+    The same as ``write_encoded(run_dir, encode_trials(trial_rows, samples_list, provenance), …)``.
     """
-    run_dir = Path(run_dir)
+    return write_encoded(run_dir, encode_trials(trial_rows, samples_list, provenance), provenance, sink, last)
+
+
+class EncodedTrials:
+    """A batch of trials checked and encoded, ready for :func:`write_encoded`: the normalised
+    rows, each trial's samples file as parquet bytes and its samples as an arrow table (for the
+    run's compacted file). Made where the trials ran (a Dask worker encodes its chunk, so the
+    run's one writer only writes bytes); it travels as bytes (pickle sends each table as an
+    arrow IPC stream of its own rows, not the batch's buffers a slice points into)."""
+
+    def __init__(self, rows: list[dict], files: list, tables: list):
+        self.rows, self.files, self.tables = rows, files, tables
+
+    def __getstate__(self):
+        def ipc(table):
+            out = pa.BufferOutputStream()
+            with pa.ipc.new_stream(out, table.schema) as w:
+                w.write_table(table)
+            return out.getvalue()
+
+        return {"rows": self.rows, "files": self.files, "tables": [ipc(t) for t in self.tables]}
+
+    def __setstate__(self, state):
+        self.rows, self.files = state["rows"], state["files"]
+        self.tables = [pa.ipc.open_stream(b).read_all() for b in state["tables"]]
+
+
+def encode_trials(trial_rows: list[dict], samples_list: list, provenance: dict | None = None) -> EncodedTrials:
+    """Check and encode a batch of trials (no file touched): see :class:`EncodedTrials`. Bad
+    input (a row, a samples table, a trial twice) raises ``DataError`` here, before any write."""
     trial_rows = list(trial_rows)
     samples_list = list(samples_list)
     if len(trial_rows) != len(samples_list):
@@ -239,6 +270,16 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
     if len(set(ids)) != len(ids):
         dup = next(t for t in ids if ids.count(t) > 1)
         raise DataError(f"write_trials: trial '{dup}' appears twice in one batch")
+    return EncodedTrials(rows, [samples_files.encode(t) for t in tables], tables)
+
+
+def write_encoded(run_dir: str | os.PathLike, enc: EncodedTrials, provenance: dict | None = None,
+                  sink: samples_files.Sink | None = None, last: bool = False) -> list[dict]:
+    """Write an encoded batch (:func:`encode_trials`) as :func:`write_trials` does: each trial's
+    samples file renamed into place whole, then the index once; returns the rows."""
+    run_dir = Path(run_dir)
+    rows, tables = enc.rows, enc.tables
+    ids = [r["trial_id"] for r in rows]
     if not rows:
         return []
     trials = _read_index(run_dir)
@@ -253,9 +294,10 @@ def write_trials(run_dir: str | os.PathLike, trial_rows: list[dict], samples_lis
         sink.add([_jsonable_row(r) for r in rows], tables)
         in_sink = sink.finish(list(trials["trial_id"].astype(str))) > 0
     if not in_sink:
-        for row, table in zip(rows, tables):
+        for row, data in zip(rows, enc.files):
             with atomic_path(run_dir / SAMPLES_DIR / f"{row['trial_id']}.parquet") as tmp:
-                pq.write_table(table, tmp)
+                with open(tmp, "wb") as fh:
+                    fh.write(data)
     write_parquet(trials, run_dir / TRIALS_FILE, provenance=provenance, units=UNITS)
     if sink is not None and not last:
         sink.add([_jsonable_row(r) for r in rows], tables)
@@ -300,7 +342,9 @@ def write_run(run_dir: str | os.PathLike, trials_df: pd.DataFrame, samples_df: p
             s = _check_samples(groups.get(row["trial_id"]), row["trial_id"])
             row["n_samples"] = int(len(s))
             # plain writes inside the fresh hidden folder: it is renamed into place whole
-            pq.write_table(_samples_table(s, row, provenance), _mkparent(tmp / SAMPLES_DIR / f"{row['trial_id']}.parquet"))
+            table = _samples_table(s, row, provenance)
+            pq.write_table(table, _mkparent(tmp / SAMPLES_DIR / f"{row['trial_id']}.parquet"),
+                           **samples_files.parquet_options(table.schema))
         for ref_id, pts in (references or {}).items():
             write_reference(tmp, ref_id, pts)
         write_parquet(pd.DataFrame(rows), tmp / TRIALS_FILE, provenance=provenance, units=UNITS)
@@ -451,7 +495,7 @@ def compact_samples(run_dir: str | os.PathLike, sink: samples_files.Sink | None 
 
     def write(table, path):
         with atomic_path(path) as tmp:
-            pq.write_table(table, tmp)
+            pq.write_table(table, tmp, **samples_files.parquet_options(table.schema))
 
     return samples_files.compact(run_dir, ids, write)
 
