@@ -11,8 +11,9 @@ Rows:
   chunk, ``[run] batch = 75``) run serially in the same run;
 * a design sweep (g_m_s2 = [9.81, 1.62] × end_mass_kg = 4 values × the 375 grid =
   3,000 trials; ``LONGREACH_BENCH_SWEEP_REPS`` repetitions instead of 5 for a shorter
-  one) on a Dask LocalCluster of 1 and of 2 worker processes: the speed-up from 1 to 2
-  (target ≥ 1.7×).
+  one) on a Dask LocalCluster of 1 and of 2 worker processes, started and warmed (one
+  short trial on each worker) before the timed run, as a user's running cluster is: the
+  wall speed-up from 1 to 2 (target ≥ 1.7×) and the CPU of the client and of each worker.
 """
 
 from __future__ import annotations
@@ -99,31 +100,64 @@ def _grid_rtf(spec, **kw) -> tuple[float, float]:
     return res.motion_s / wall, wall
 
 
+def _proc_cpu(procs) -> dict:
+    """CPU s (user + system) of each live process in ``procs`` (psutil), by pid."""
+    out = {}
+    for proc in procs:
+        try:
+            t = proc.cpu_times()
+            out[proc.pid] = t.user + t.system
+        except Exception:  # ended meanwhile
+            pass
+    return out
+
+
 def _sweep_rows() -> list[dict]:
+    """The design sweep on a LocalCluster of 1 and of 2 workers, each started and warmed before
+    its timed run (``gridexec.warm_workers``: one short trial on every worker, so each has
+    imported longreach and loaded the compiled kernels, as a user's running cluster has; the
+    cluster with ``gridexec.CLUSTER_CONFIG``). Timed: ``run_grid`` alone, the same way for both."""
     try:
-        from distributed import LocalCluster
+        import dask
+        import psutil
+        from distributed import Client, LocalCluster
     except ImportError as exc:
         print(f"  (skipped the Dask sweep: {exc}; pip install 'longreach[cluster]')")
         return []
+    from longreach.experiments.gridchunk import RunContext
+    from longreach.experiments.gridexec import CLUSTER_CONFIG, warm_workers
+
     raw = GridSpec.load(ROOT / "experiments" / "grid_375.toml").raw
     reps = int(os.environ.get("LONGREACH_BENCH_SWEEP_REPS", "5"))
     grid = dict(raw["grid"], repetitions=reps, g_m_s2=[9.81, 1.62], end_mass_kg=[0.25, 0.5, 0.75, 1.0])
     spec = GridSpec.from_dict(dict(raw, grid=grid), "design sweep")
     n = len(spec.trials(0))
-    walls, cpu = {}, {}
+    warm = [t for t in GridSpec.from_dict(dict(raw, grid=dict(raw["grid"], repetitions=1)), "warm").trials(0)
+            if t.speed_mm_s == max(raw["grid"]["speed_mm_s"])][:1]  # one short trial
+    ctx = RunContext(spec=spec.raw, spec_source=spec.source)  # the sim, as run_grid's chunks
+    walls, split, loads = {}, {}, {}
     for workers in (1, 2):
-        c0 = _cpu()
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        with dask.config.set(CLUSTER_CONFIG), \
+                LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+            with Client(cl) as client:
+                warm_workers(client, ctx, warm)
+            procs = psutil.Process().children(recursive=True)  # the worker processes (the nannies run here)
+            w0 = _proc_cpu(procs)
             walls[workers] = _grid_rtf(spec, scheduler=cl.scheduler_address)[1]
-            client = _grid_rtf.cpu[0]
-        cpu[workers] = (client, _cpu()[1] - c0[1])  # the workers (and nannies) end with the cluster
-    rows = [{"name": f"design sweep {n} trials on Dask: 1 → 2 workers speed-up", "value": walls[1] / walls[2],
-             "unit": "x", "baseline": walls[1], "ratio": walls[1] / walls[2],
+            w1 = _proc_cpu(procs)
+            loads[workers] = os.getloadavg()[0]
+        worker_cpu = sorted((w1[p] - w0[p] for p in w1 if p in w0 and w1[p] - w0[p] > 0.05), reverse=True)
+        split[workers] = (_grid_rtf.cpu[0], worker_cpu)
+    rows = [{"name": f"design sweep {n} trials on Dask, warmed workers: 1 -> 2 workers speed-up (wall)",
+             "value": walls[1] / walls[2], "unit": "x", "baseline": walls[1], "ratio": walls[1] / walls[2],
              "target": ">= 1.7x (baseline: 1 worker's wall time, s)"}]
     for workers in (1, 2):
-        rows.append({"name": f"  design sweep, {workers} worker(s): wall s; CPU s of the client (run) / workers",
+        client, each = split[workers]
+        rows.append({"name": f"  design sweep, {workers} worker(s): wall s; CPU s of the client / each worker",
                      "value": walls[workers], "unit": "s", "baseline": None, "ratio": None,
-                     "target": f"client {cpu[workers][0]:.2f} s, workers + nannies {cpu[workers][1]:.2f} s (getrusage)"})
+                     "target": f"client {client:.2f} s (the run, the scheduler and nannies' thread), workers "
+                               f"{' + '.join(f'{c:.2f}' for c in each)} s (getrusage, psutil); load "
+                               f"{loads[workers]:.1f}"})
     return rows
 
 

@@ -60,8 +60,13 @@ def cluster(address: str | None):
         raise ConfigError("--scheduler needs dask.distributed: pip install 'longreach[cluster]'") from None
     lc = None
     try:
-        if where == "local":
-            lc = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+        if where == "local":  # the toolkit's own cluster: without the profiler and the fast monitors
+            import dask
+
+            from ..experiments.gridexec import CLUSTER_CONFIG
+
+            with dask.config.set(CLUSTER_CONFIG):  # the nannies hand it to their workers at start
+                lc = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
             client = Client(lc)
         else:
             client = Client(where, timeout=10)

@@ -229,6 +229,30 @@ def _dask(ctx, chunks, address, on_motion=None, provenance=None):
         client.close()
 
 
+#: Dask settings for a cluster the toolkit starts itself (``LocalCluster``: the bench,
+#: ``fit-plant --scheduler local``): a worker's statistical profiler samples the running task's
+#: stack every 10 ms (measured: ~2.7 % of a core per idle worker, and a 600-trial sweep's two
+#: workers took 29.5 s of CPU with it, 23.2 s without), and the event-loop ticks and the
+#: memory and system monitors run every 20–500 ms in the client's process (3.8 % of a core for
+#: an idle two-worker cluster, 1.2 % at these intervals): on two cores every such percent is
+#: taken from the workers. A user's own cluster keeps its settings.
+CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                  "distributed.worker.memory.monitor-interval": "1s",
+                  "distributed.admin.system-monitor.interval": "2s"}
+
+
+def warm_workers(client, ctx, trials) -> int:
+    """Run ``trials`` (a tiny chunk: one short trial) once on every worker of ``client``'s
+    cluster and drop the results: each worker then has imported longreach and loaded the
+    compiled kernels (the numba cache), as a cluster that has already run has. Returns the
+    number of workers warmed."""
+    futs = [client.submit(run_chunk, ctx, trials, workers=[w], allow_other_workers=False, pure=False)
+            for w in client.scheduler_info()["workers"]]
+    client.gather(futs)
+    client.cancel(futs)
+    return len(futs)
+
+
 def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
     """How many chunks can run at once: the local workers, or the Dask cluster's worker
     threads (asked before anything is written; no dask or no scheduler: a ConfigError)."""
