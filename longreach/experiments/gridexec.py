@@ -231,11 +231,13 @@ def _dask(ctx, chunks, address, on_motion=None, provenance=None):
 
 #: Dask settings for a cluster the toolkit starts itself (``LocalCluster``: the bench,
 #: ``fit-plant --scheduler local``): a worker's statistical profiler samples the running task's
-#: stack every 10 ms (measured: ~2.7 % of a core per idle worker, and a 600-trial sweep's two
-#: workers took 29.5 s of CPU with it, 23.2 s without), and the event-loop ticks and the
-#: memory and system monitors run every 20–500 ms in the client's process (3.8 % of a core for
-#: an idle two-worker cluster, 1.2 % at these intervals): on two cores every such percent is
-#: taken from the workers. A user's own cluster keeps its settings.
+#: stack every 10 ms, and the event-loop ticks and the memory and system monitors run every
+#: 20–500 ms in the client's process (it hosts the scheduler and the nannies). Measured (CPU,
+#: psutil): an idle two-worker cluster took 3.8 % of a core in the client's process and 5.9 % in
+#: the workers, 0.8 % and 0.7 % with these; in a 600-trial sweep on two workers the client's
+#: process took 4.7–6.5 s with the defaults and 2.0–2.7 s with these (the workers' CPU did not
+#: differ beyond the load's noise). On two cores every such percent is the workers'. A user's
+#: own cluster keeps its settings.
 CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
                   "distributed.worker.memory.monitor-interval": "1s",
                   "distributed.admin.system-monitor.interval": "2s"}
