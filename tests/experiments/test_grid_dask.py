@@ -175,3 +175,50 @@ def test_samples_files_keep_dictionaries_for_text_only():
                       "source": pa.array(["mocap"] * 10)})
     assert samples_files.parquet_options(table.schema) == {"use_dictionary": ["trial_id", "source"]}
     assert pq.read_table(pa.BufferReader(samples_files.encode(table))).equals(table)
+
+
+# run-grid with the index write replaced by a SIGKILL of the client at its Nth call: that
+# batch's samples files (the workers' bytes) are on disk, their rows never reach the index
+KILL_AT_INDEX = """
+import os, signal, sys
+from pathlib import Path
+from longreach.experiments import trials
+real, calls, kill_at = trials.write_parquet, [0], int(os.environ["KILL_AT_INDEX"])
+def write_parquet(df, path, *args, **kwargs):
+    if Path(path).name == trials.TRIALS_FILE:
+        calls[0] += 1
+        if calls[0] == kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
+    return real(df, path, *args, **kwargs)
+trials.write_parquet = write_parquet
+sys.argv = ["longreach", *sys.argv[1:]]
+from longreach.cli import main
+main()
+"""
+
+
+def test_a_killed_dask_client_loses_no_written_trial_and_resumes(tmp_path, spec, cluster):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    run_grid(spec, tmp_path / "serial", seed=3)
+    out = tmp_path / "dask"
+    env = dict(os.environ, KILL_AT_INDEX="2", PYTHONWARNINGS="ignore")
+    cmd = [sys.executable, "-c", KILL_AT_INDEX, "run-grid", "--spec", str(tmp_path / "tiny.toml"), "--out", str(out),
+           "--seed", "3", "--scheduler", cluster.scheduler_address]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
+    on_disk = {p.stem for p in (out / "samples").glob("*.parquet")}
+    assert len(on_disk) == 4  # two chunks of 2: the first indexed, the second's files only
+    assert len(trials_io.read_run(out)[0]) == 4  # the index is rebuilt from the files' own rows
+    from typer.testing import CliRunner
+
+    from longreach.cli import app
+
+    r = CliRunner().invoke(app, [*cmd[3:], "--resume", "--json"])  # as it was started, on Dask
+    assert r.exit_code == 0, r.output
+    assert (json.loads(r.stdout)["n_run"], json.loads(r.stdout)["n_skipped"]) == (4, 4)
+    assert_same(tmp_path / "serial", out)
+    assert len(pd.read_parquet(out / trials_io.TRIALS_FILE)) == 8
