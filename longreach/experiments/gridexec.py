@@ -216,11 +216,19 @@ def _dask(ctx, chunks, address, on_motion=None, provenance=None):
         futs = [client.submit(_encoded_chunk, ctx, ch, events, provenance, pure=False,
                               key=f"longreach-chunk-{i}-{tag}") for i, ch in enumerate(chunks)]
         index = {f.key: i for i, f in enumerate(futs)}
+        left = {f.key: f for f in futs}
+        del futs
         try:
-            for f in as_completed(futs):
-                yield index[f.key], f.result()
+            for f in as_completed(list(left.values())):
+                result = f.result()
+                # let go of the chunk once it is here: the worker frees its copy, and this process
+                # holds only the chunks still being written, not the whole sweep
+                del left[f.key]
+                f.release()
+                yield index[f.key], result
+                del result
         except BaseException:
-            client.cancel(futs)
+            client.cancel(list(left.values()))
             raise
     finally:
         if on_motion is not None:
