@@ -7,6 +7,13 @@ is queued. ``on_motion(trial_id, seconds)`` hears the lap motion of running tria
 finished ones — from the chunk in this process, or from the workers through a queue
 (a ``multiprocessing`` manager queue read by a thread here; Dask's worker events, a topic
 the client subscribes to).
+
+A Dask worker hands its chunk back encoded (``trials.encode_trials``: every trial's samples
+file as parquet bytes, its samples as arrow): the conversion and encoding run where the
+trials ran, in parallel, and the run's one writer (on the client) only writes bytes, so a
+second worker is not held back by a client that converts and encodes every trial alone.
+The client still writes every file (temporary name, then rename) and the index: a worker
+never writes into the RUN, so a cancelled run has no writer left behind.
 """
 
 from __future__ import annotations
@@ -182,7 +189,15 @@ class _TopicSink:
         get_worker().log_event(self.topic, list(msg))
 
 
-def _dask(ctx, chunks, address, on_motion=None):
+def _encoded_chunk(ctx, trials, events=None, provenance=None):
+    """A Dask task: run the chunk and encode its trials here, on the worker (see the module)."""
+    from . import trials as trials_io
+
+    results = run_chunk(ctx, trials, events)
+    return trials_io.encode_trials([r for r, _ in results], [s for _, s in results], provenance)
+
+
+def _dask(ctx, chunks, address, on_motion=None, provenance=None):
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -198,20 +213,54 @@ def _dask(ctx, chunks, address, on_motion=None):
         if on_motion is not None:
             client.subscribe_topic(topic, lambda event: on_motion(*event[1]))
             events = _TopicSink(topic)
-        futs = [client.submit(run_chunk, ctx, ch, events, pure=False, key=f"longreach-chunk-{i}-{tag}")
-                for i, ch in enumerate(chunks)]
+        futs = [client.submit(_encoded_chunk, ctx, ch, events, provenance, pure=False,
+                              key=f"longreach-chunk-{i}-{tag}") for i, ch in enumerate(chunks)]
         index = {f.key: i for i, f in enumerate(futs)}
+        left = {f.key: f for f in futs}
+        del futs
         try:
-            for f in as_completed(futs):
-                yield index[f.key], f.result()
+            for f in as_completed(list(left.values())):
+                result = f.result()
+                # let go of the chunk once it is here: the worker frees its copy, and this process
+                # holds only the chunks still being written, not the whole sweep
+                del left[f.key]
+                f.release()
+                yield index[f.key], result
+                del result
         except BaseException:
-            client.cancel(futs)
+            client.cancel(list(left.values()))
             raise
     finally:
         if on_motion is not None:
             with contextlib.suppress(Exception):
                 client.unsubscribe_topic(topic)
         client.close()
+
+
+#: Dask settings for a cluster the toolkit starts itself (``LocalCluster``: the bench,
+#: ``fit-plant --scheduler local``): a worker's statistical profiler samples the running task's
+#: stack every 10 ms, and the event-loop ticks and the memory and system monitors run every
+#: 20–500 ms in the client's process (it hosts the scheduler and the nannies). Measured (CPU,
+#: psutil): an idle two-worker cluster took 3.8 % of a core in the client's process and 5.9 % in
+#: the workers, 0.8 % and 0.7 % with these; in a 600-trial sweep on two workers the client's
+#: process took 4.7–6.5 s with the defaults and 2.0–2.7 s with these (the workers' CPU did not
+#: differ beyond the load's noise). On two cores every such percent is the workers'. A user's
+#: own cluster keeps its settings.
+CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                  "distributed.worker.memory.monitor-interval": "1s",
+                  "distributed.admin.system-monitor.interval": "2s"}
+
+
+def warm_workers(client, ctx, trials) -> int:
+    """Run ``trials`` (a tiny chunk: one short trial) once on every worker of ``client``'s
+    cluster and drop the results: each worker then has imported longreach and loaded the
+    compiled kernels (the numba cache), as a cluster that has already run has. Returns the
+    number of workers warmed."""
+    futs = [client.submit(run_chunk, ctx, trials, workers=[w], allow_other_workers=False, pure=False)
+            for w in client.scheduler_info()["workers"]]
+    client.gather(futs)
+    client.cancel(futs)
+    return len(futs)
 
 
 def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
@@ -230,10 +279,11 @@ def parallelism(workers: int = 1, scheduler: str | None = None) -> int:
         raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
 
 
-def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None):
-    """The generator of finished chunks for this run (see the module)."""
+def executor(ctx, chunks, workers: int = 1, scheduler: str | None = None, on_motion=None, provenance=None):
+    """The generator of finished chunks for this run (see the module): lists of (trial row,
+    samples), or on Dask ``trials.EncodedTrials`` (``provenance`` goes into each file)."""
     if scheduler:
-        return _dask(ctx, chunks, scheduler, on_motion)
+        return _dask(ctx, chunks, scheduler, on_motion, provenance)
     if workers > 1 and len(chunks) > 1:
         return _processes(ctx, chunks, workers, on_motion)
     return _serial(ctx, chunks, on_motion)
