@@ -362,10 +362,14 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     a ``board_wrist_deg`` ("a,b,c", from an import mapping's case: how that experiment's board
     faced the camera) are simulated with that wrist instead of the spec's ``[path] wrist_deg``.
     ``laps`` (e.g. ``truth_laps(truth, spec)``): continuous laps per trial instead of the spec's.
+    A truth that names the speeds its grid's laps really ran (``[experiment.drive_speed_mm_s]``,
+    written by fit-plant from the measured laps) drives each condition at that speed (``driven_speed``)
+    and labels its trials with the commanded one (the driven speed in ``drive_speed_mm_s``): the
+    corners then force the modes at the rate the robot's did.
     """
     import copy
 
-    from ..drivers.sim.truth import load_truth
+    from ..drivers.sim.truth import driven_speed, load_truth
     from ..experiments.grid import GridSpec, REFERENCE_ID, RunContext
     spec = GridSpec.load(DEFAULT_GRID) if spec is None else (GridSpec.load(spec) if not isinstance(spec, GridSpec)
                                                                else spec)
@@ -376,9 +380,19 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
         pd.Series("", index=cond_all.index)
     from .simcluster import run_chunks  # here, or on the Dask cluster fit-plant --scheduler opened
 
+    drive = tr.drive_speeds
+    # with driven speeds, one grid per (board, pitch): each pitch's commanded speeds run at its own driven ones
+    group = boards + ("|" + cond_all["pitch_deg"].astype(float).map("{:g}".format) if drive else "")
     rows, samples = [], []
-    for board in sorted(boards.unique()):
-        cond = cond_all.loc[boards == board, KEYS].astype(float)
+    for key in sorted(group.unique()):
+        board = key.partition("|")[0]
+        cond = cond_all.loc[group == key, KEYS].astype(float)
+        label = {}   # driven speed → commanded
+        if drive:
+            p = float(cond["pitch_deg"].iloc[0])
+            driven = [round(driven_speed(drive, p, v), 6) for v in cond["speed_mm_s"]]
+            label = dict(zip(driven, cond["speed_mm_s"]))
+            cond = cond.assign(speed_mm_s=driven)
         raw = copy.deepcopy(spec.raw)
         if laps:   # e.g. a twin's runs: as many continuous laps as the grid it was fitted on
             raw.setdefault("path", {})["laps"] = int(laps)
@@ -397,6 +411,9 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
                          model_file=str(model_file) if model_file else None, backend_options=(("truth", tr),))
         for done in run_chunks(ctx, gs.chunks(todo)):
             for row, s in done:
+                if label:
+                    row = {**row, "speed_mm_s": label[round(row["speed_mm_s"], 6)],
+                           "drive_speed_mm_s": row["speed_mm_s"]}
                 if board:
                     row = {**row, "board_wrist_deg": board}   # the run says how its board faced the camera
                 rows.append(row)

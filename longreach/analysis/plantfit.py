@@ -124,6 +124,35 @@ class Target:
                 out[float(p)] = [float(w) for w in b.split(",")]
         return out
 
+    def drive_speeds(self) -> dict | None:
+        """The speeds the measured laps really ran, per pitch and commanded speed (the median
+        ``lap_speed_mm_s`` of the full laps an import measured), as ``[experiment.drive_speed_mm_s]``
+        holds them; None when the trials carry no lap speeds (a simulated run) or a pitch lacks a speed."""
+        t = self.data.trials
+        if "lap_speed_mm_s" not in t:
+            return None
+        t = t[np.isfinite(pd.to_numeric(t["lap_speed_mm_s"], errors="coerce"))]
+        commanded = sorted(float(v) for v in self.cells["speed_mm_s"].unique())
+        table = {}
+        for p in sorted(float(x) for x in self.cells["pitch_deg"].unique()):
+            sub = t[np.isclose(t["pitch_deg"].astype(float), p)]
+            med = sub.groupby(sub["speed_mm_s"].astype(float))["lap_speed_mm_s"].median()
+            if not all(v in med.index for v in commanded):
+                return None
+            table[p] = [round(float(med[v]), 2) for v in commanded]
+        ok = all(np.all(np.diff(v) > 0) for v in table.values()) and len(commanded) > 0
+        return {"commanded": commanded, "pitch": table} if ok and table else None
+
+    def driven(self, truth):
+        """``truth`` driving each condition at the speed its measured laps ran (``drive_speeds``): the
+        corners force the modes at the robot's rate, not at the commanded label's. Trials without lap speeds
+        (a simulated run) ran at their commanded speeds: a table the truth carries is dropped."""
+        d = self.drive_speeds()
+        exp = {k: v for k, v in truth.experiment.items() if k != "drive_speed_mm_s"}
+        if d is not None:
+            exp["drive_speed_mm_s"] = d
+        return truth if exp == truth.experiment else replace(truth, experiment=exp)
+
     def subset(self, pitches) -> "Target":
         keep = np.isin(self.cells["pitch_deg"].round(6), np.round(np.asarray(pitches, float), 6))
         tr = self.data.trials[np.isin(self.data.trials["pitch_deg"].astype(float).round(6),
@@ -145,6 +174,8 @@ class Simulator:
     def predict(self, truth, spec=None) -> pd.DataFrame:
         self.n_evals += 1
         spec = self.spec if spec is None else spec
+        from ..drivers.sim.truth import load_truth
+        truth = self.target.driven(load_truth(truth))
         sim = simulate_conditions(truth, self.target.cells, repetitions=self.repetitions, seed=self.seed,
                                   spec=spec, laps=truth_laps(truth, spec))
         bad = sim.trials["status"].astype(str) == "failed"
@@ -323,7 +354,7 @@ def fit_plant(target: Target, truth, params, repetitions: int = 1, seed: int = 0
     from ..drivers.sim.truth import load_truth
     from . import plantfit_controller as ctl
 
-    truth = load_truth(truth)
+    truth = target.driven(load_truth(truth))   # the fitted truth keeps the measured laps' speeds
     if fixed:
         truth = with_values(truth, fixed)
     params = list(dict.fromkeys(params))
@@ -481,6 +512,11 @@ def truth_table(fit: PlantFit, base_file=None, extra: dict | None = None) -> dic
         data.setdefault("experiment", {})["boards"] = {f"{p:g}": list(w) for p, w in sorted(fit.boards.items())}
     if fit.laps and fit.laps > 1:   # its runs were that many continuous laps (a resonance builds up over them)
         data.setdefault("experiment", {})["laps"] = int(fit.laps)
+    drive = getattr(fit.truth, "drive_speeds", None)
+    data.get("experiment", {}).pop("drive_speed_mm_s", None)
+    if drive:   # the speeds its grid's laps really ran (the corners' forcing rate): compare-grid, pick-speed
+        data.setdefault("experiment", {})["drive_speed_mm_s"] = {
+            "commanded": list(drive[0]), **{f"{p:g}": list(v) for p, v in sorted(drive[1].items())}}
     # how far its errors are off on the grid it was fitted on: pick-speed --truth's s* uncertainty
     data.setdefault("experiment", {})["log_ratio_rms"] = round(float(fit.summary()["log_ratio_rms"]), 4)
     return data

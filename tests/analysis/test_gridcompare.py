@@ -249,3 +249,54 @@ def test_a_truth_that_names_its_laps_runs_them_continuously_unless_a_spec_is_giv
     lap_s = 0.4 / 0.08
     assert n["two"] - n["one"] == pytest.approx(lap_s, rel=0.02)
     assert n["spec"] == pytest.approx(n["one"], rel=1e-9)
+
+
+def test_a_truth_that_names_its_laps_speeds_drives_them_and_keeps_the_commanded_label(tmp_path):
+    """[experiment.drive_speed_mm_s] (the speeds the fitted grid's laps really ran): a condition commanded
+    at 80 mm/s at 90° runs at 96 mm/s, so its lap of 0.4 m takes 0.4/0.096 s instead of 0.4/0.08 s, and
+    its trial keeps speed_mm_s = 80 (the driven speed beside it); between tabulated pitches and speeds the
+    ratio driven/commanded is interpolated linearly, beyond them held."""
+    from longreach.analysis.gridcompare import simulate_conditions
+    from longreach.drivers.sim.truth import driven_speed, load_truth
+
+    f = tmp_path / "t.toml"
+    f.write_text('[experiment.drive_speed_mm_s]\ncommanded = [40.0, 80.0]\n"0" = [40.0, 80.0]\n'
+                 '"90" = [44.0, 96.0]\n')
+    tr = load_truth(f)
+    drive = tr.drive_speeds
+    assert driven_speed(drive, 90.0, 80.0) == pytest.approx(96.0)
+    assert driven_speed(drive, 90.0, 60.0) == pytest.approx(60.0 * 1.15)    # ratios 1.1 and 1.2, halfway
+    assert driven_speed(drive, 45.0, 80.0) == pytest.approx(80.0 * 1.1)     # halfway between 1.0 and 1.2
+    assert driven_speed(drive, 90.0, 17.0) == pytest.approx(17.0 * 1.1)     # below the table: held
+    assert driven_speed(None, 90.0, 80.0) == 80.0
+    cond = pd.DataFrame([(90.0, 0.9, 80.0), (0.0, 0.9, 80.0)], columns=["pitch_deg", "length_m", "speed_mm_s"])
+    d = simulate_conditions(tr, cond, repetitions=1, seed=3)
+    plain = simulate_conditions(None, cond, repetitions=1, seed=3)
+    assert sorted(d.trials["speed_mm_s"]) == [80.0, 80.0]
+    by = d.trials.set_index("pitch_deg")
+    assert by.loc[90.0, "drive_speed_mm_s"] == pytest.approx(96.0)
+    assert by.loc[0.0, "drive_speed_mm_s"] == pytest.approx(80.0)
+
+    def span(data, pitch):
+        tid = data.trials.set_index("pitch_deg").loc[pitch, "trial_id"]
+        t = data.samples.loc[data.samples["trial_id"] == tid, "t_s"]
+        return float(t.max() - t.min())
+    # the lap is shorter by 0.4/0.08 − 0.4/0.096 s; the hold before it is the same
+    assert span(plain, 90.0) - span(d, 90.0) == pytest.approx(0.4 / 0.08 - 0.4 / 0.096, rel=0.03)
+    assert span(plain, 0.0) == pytest.approx(span(d, 0.0), abs=0.02)
+
+
+@pytest.mark.parametrize("table", ['commanded = [40.0, 80.0]\n"90" = [44.0]\n',
+                                   'commanded = [40.0, 80.0]\n"90" = [96.0, 44.0]\n',
+                                   'commanded = [40.0, 80.0]\n"90" = [0.0, 44.0]\n',
+                                   '"90" = [40.0, 80.0]\n',
+                                   'commanded = [40.0, 80.0]\n"vertical" = [40.0, 80.0]\n'])
+def test_a_bad_drive_speed_table_is_a_one_line_config_error(tmp_path, table):
+    from longreach.drivers.sim.truth import load_truth
+    from longreach.errors import ConfigError
+
+    f = tmp_path / "t.toml"
+    f.write_text("[experiment.drive_speed_mm_s]\n" + table)
+    with pytest.raises(ConfigError, match="drive_speed_mm_s") as e:
+        load_truth(f)
+    assert "\n" not in str(e.value)

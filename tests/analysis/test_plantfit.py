@@ -127,3 +127,35 @@ def test_fit_plant_cli_holds_out_a_pitch(tmp_path):
     assert [c["pitch_deg"] for c in h["conditions"]] == [90.0]
     assert d["summary"]["n_cells"] == 1   # fitted on 0° alone
     assert np.isfinite(h["log_ratio_rms"])
+
+
+def test_the_target_drives_the_fit_at_the_speeds_its_laps_ran_and_the_twin_keeps_them(tmp_path):
+    """An import's laps carry the speed they really ran (lap_speed_mm_s): the target's table is their median
+    per pitch and commanded speed (partial laps, NaN, left out); the fit's truth takes it (a table the start
+    truth carried is replaced), a run without lap speeds (simulated: commanded speeds) drops it, and the
+    written twin names it in [experiment.drive_speed_mm_s]."""
+    from types import SimpleNamespace
+
+    from longreach.analysis.gridcompare import GridData
+    from longreach.analysis.plantfit import Target, truth_table
+    from longreach.drivers.sim.truth import load_truth
+
+    rows = [(0.0, 0.9, 40.0, v) for v in (41.0, 42.0, 46.0, np.nan)] + \
+           [(0.0, 0.9, 80.0, v) for v in (80.0, 81.0, 82.0)] + \
+           [(90.0, 0.9, 40.0, v) for v in (44.0, 44.0)] + [(90.0, 0.9, 80.0, v) for v in (91.0, 93.0)]
+    trials = pd.DataFrame(rows, columns=["pitch_deg", "length_m", "speed_mm_s", "lap_speed_mm_s"])
+    cells = trials[["pitch_deg", "length_m", "speed_mm_s"]].drop_duplicates().assign(point95_m=0.01)
+    target = Target(GridData(trials, pd.DataFrame(), {}), cells.reset_index(drop=True))
+    want = {"commanded": [40.0, 80.0], "pitch": {0.0: [42.0, 81.0], 90.0: [44.0, 92.0]}}
+    assert target.drive_speeds() == want
+    f = tmp_path / "start.toml"
+    f.write_text('[experiment.drive_speed_mm_s]\ncommanded = [40.0, 80.0]\n"0" = [50.0, 90.0]\n')
+    driven = target.driven(load_truth(f))
+    assert driven.drive_speeds == ([40.0, 80.0], {0.0: [42.0, 81.0], 90.0: [44.0, 92.0]})
+    simulated = Target(GridData(trials.drop(columns="lap_speed_mm_s"), pd.DataFrame(), {}), target.cells)
+    assert simulated.drive_speeds() is None and simulated.driven(load_truth(f)).drive_speeds is None
+    fit = SimpleNamespace(truth=driven, values={}, boards={}, laps=1, summary=lambda: {"log_ratio_rms": 0.1})
+    assert truth_table(fit, f)["experiment"]["drive_speed_mm_s"] == {"commanded": [40.0, 80.0], "0": [42.0, 81.0],
+                                                                     "90": [44.0, 92.0]}
+    fit.truth = simulated.driven(load_truth(f))
+    assert "drive_speed_mm_s" not in truth_table(fit, f)["experiment"]

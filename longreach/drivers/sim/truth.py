@@ -164,6 +164,13 @@ class Truth:
         return self.experiment.get("laps")
 
     @property
+    def drive_speeds(self) -> tuple | None:
+        """(commanded mm/s, {pitch_deg: the speeds the robot's laps really ran}) of the grid the truth was
+        fitted on (``[experiment.drive_speed_mm_s]``, measured from the laps), or None."""
+        t = self.experiment.get("drive_speed_mm_s")
+        return None if not t else (list(t["commanded"]), {p: list(v) for p, v in t["pitch"].items()})
+
+    @property
     def log_ratio_rms(self) -> float | None:
         """The fitted twin's log(predicted/measured) RMS on its grid: how far its errors are to be trusted."""
         return self.experiment.get("log_ratio_rms")
@@ -243,9 +250,11 @@ def _experiment(table, path) -> dict:
     """A truth's [experiment]: ``controller`` (a table of numbers, checked as ControlGains fields where
     the grid runner builds its gains) and ``boards`` (pitch in degrees → the wrist with which the
     simulator faces that pitch's board, three numbers: how the fitted grid's boards lay)."""
-    if not isinstance(table, dict) or set(table) - {"controller", "boards", "laps", "log_ratio_rms"}:
+    if not isinstance(table, dict) or set(table) - {"controller", "boards", "laps", "log_ratio_rms",
+                                                          "drive_speed_mm_s"}:
         raise ConfigError(f"{path}: [experiment] may only hold a controller table (the grid spec's "
-                          "[controller] settings the truth was fitted with), a boards table, laps and log_ratio_rms")
+                          "[controller] settings the truth was fitted with), a boards table, laps, log_ratio_rms and "
+                          "a drive_speed_mm_s table")
     ctl = table.get("controller", {})
     if not isinstance(ctl, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                             for v in ctl.values()):
@@ -261,6 +270,8 @@ def _experiment(table, path) -> dict:
         if isinstance(rms, bool) or not isinstance(rms, (int, float)) or not 0 <= rms < 10:
             raise ConfigError(f"{path}: [experiment] log_ratio_rms must be a number in [0, 10) (got {rms!r})")
         out["log_ratio_rms"] = float(rms)
+    if "drive_speed_mm_s" in table:
+        out["drive_speed_mm_s"] = _drive_speeds(table["drive_speed_mm_s"], path)
     if boards:
         try:
             out["boards"] = {float(k): [float(x) for x in v] for k, v in boards.items()}
@@ -271,3 +282,40 @@ def _experiment(table, path) -> dict:
             raise ConfigError(f"{path}: [experiment] boards must map a pitch in degrees to three wrist angles "
                               '(e.g. "0" = [0, -90, 0])')
     return out
+
+
+def _drive_speeds(t, path) -> dict:
+    """``[experiment.drive_speed_mm_s]``: ``commanded = [mm/s, …]`` (increasing) and, per pitch in degrees,
+    the speeds the robot's laps really ran at them (as many, positive, increasing)."""
+    msg = (f"{path}: [experiment] drive_speed_mm_s must hold commanded = [increasing mm/s …] and, per pitch in "
+           'degrees, the speeds the laps ran at them (e.g. "90" = [18.3, 36.2, …], as many, increasing, > 0)')
+    if not isinstance(t, dict) or "commanded" not in t or len(t) < 2:
+        raise ConfigError(msg)
+
+    def speeds(v):
+        if isinstance(v, (str, bytes, dict)) or not hasattr(v, "__len__"):
+            raise ValueError
+        v = [float(x) for x in v]
+        if not all(math.isfinite(x) and x > 0 for x in v) or any(b <= a for a, b in zip(v, v[1:])):
+            raise ValueError
+        return v
+    try:
+        commanded = speeds(t["commanded"])
+        pitch = {float(k): speeds(v) for k, v in t.items() if k != "commanded"}
+    except (TypeError, ValueError):
+        raise ConfigError(msg) from None
+    if not commanded or any(len(v) != len(commanded) for v in pitch.values()):
+        raise ConfigError(msg)
+    return {"commanded": commanded, "pitch": pitch}
+
+
+def driven_speed(drive: tuple | None, pitch_deg: float, speed_mm_s: float) -> float:
+    """The speed the robot's lap runs at when ``speed_mm_s`` is commanded at ``pitch_deg``, from a truth's
+    ``drive_speeds`` (None: the commanded speed): the measured ratio driven/commanded, linear in the
+    commanded speed and in pitch between the tabulated ones, held beyond them."""
+    if not drive:
+        return float(speed_mm_s)
+    commanded, table = drive
+    pitches = sorted(table)
+    ratios = [float(np.interp(speed_mm_s, commanded, np.asarray(table[p]) / np.asarray(commanded))) for p in pitches]
+    return float(speed_mm_s) * float(np.interp(pitch_deg, pitches, ratios))
