@@ -354,7 +354,8 @@ def truth_laps(truth, spec=None) -> int | None:
 
 
 def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, seed: int = 0, spec=None,
-                        robot_file=None, model_file=None, laps: int | None = None) -> GridData:
+                        robot_file=None, model_file=None, laps: int | None = None,
+                        drive: bool = False) -> GridData:
     """Simulate ``truth`` (file, ``Truth`` or None) on the (pitch, length, speed) rows of ``conditions``.
 
     In memory, serially, through the same runner chunks as ``run-grid`` (so the numbers are
@@ -362,10 +363,11 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
     a ``board_wrist_deg`` ("a,b,c", from an import mapping's case: how that experiment's board
     faced the camera) are simulated with that wrist instead of the spec's ``[path] wrist_deg``.
     ``laps`` (e.g. ``truth_laps(truth, spec)``): continuous laps per trial instead of the spec's.
-    A truth that names the speeds its grid's laps really ran (``[experiment.drive_speed_mm_s]``,
+    ``drive``: a truth that names the speeds its grid's laps really ran (``[experiment.drive_speed_mm_s]``,
     written by fit-plant from the measured laps) drives each condition at that speed (``driven_speed``)
     and labels its trials with the commanded one (the driven speed in ``drive_speed_mm_s``): the
-    corners then force the modes at the rate the robot's did.
+    corners then force the modes at the rate the robot's did (compare-grid, fit-plant, pick-speed --truth;
+    design-grid's rival truths share the spec's commanded speeds, as they share its laps).
     """
     import copy
 
@@ -380,7 +382,7 @@ def simulate_conditions(truth, conditions: pd.DataFrame, repetitions: int = 2, s
         pd.Series("", index=cond_all.index)
     from .simcluster import run_chunks  # here, or on the Dask cluster fit-plant --scheduler opened
 
-    drive = tr.drive_speeds
+    drive = tr.drive_speeds if drive else None
     # with driven speeds, one grid per (board, pitch): each pitch's commanded speeds run at its own driven ones
     group = boards + ("|" + cond_all["pitch_deg"].astype(float).map("{:g}".format) if drive else "")
     rows, samples = [], []

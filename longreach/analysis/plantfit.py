@@ -177,7 +177,7 @@ class Simulator:
         from ..drivers.sim.truth import load_truth
         truth = self.target.driven(load_truth(truth))
         sim = simulate_conditions(truth, self.target.cells, repetitions=self.repetitions, seed=self.seed,
-                                  spec=spec, laps=truth_laps(truth, spec))
+                                  spec=spec, laps=truth_laps(truth, spec), drive=True)
         bad = sim.trials["status"].astype(str) == "failed"
         if bad.any():
             log.info("fit-plant: %d simulated trial(s) failed (%s)", int(bad.sum()),

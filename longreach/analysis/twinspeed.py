@@ -65,7 +65,8 @@ def _twin_speeds(truth, hooks: pd.DataFrame, speeds, max_error_m: float, metric:
         return _twin_map_speeds(truth, hooks, speeds, max_error_m, metric, repetitions, seed, spec, grid)
     cond = pd.DataFrame([{"pitch_deg": h["pitch_deg"], "length_m": h["length_m"], "speed_mm_s": v}
                          for h in hooks.to_dict("records") for v in speeds])
-    data = simulate_conditions(truth, cond, repetitions=repetitions, seed=seed, spec=spec, laps=truth_laps(truth, spec))
+    data = simulate_conditions(truth, cond, repetitions=repetitions, seed=seed, spec=spec, laps=truth_laps(truth, spec),
+                                drive=True)
     errs, _ = condition_errors(data)
     rows = []
     for h in hooks.to_dict("records"):
@@ -90,7 +91,7 @@ def _twin_map_speeds(truth, hooks, speeds, max_error_m, metric, repetitions, see
                           "board_wrist_deg": next((b for q, b in boards.items() if np.isclose(q, p)), "")}
                          for p in pitches for L in lengths for v in speeds])
     errs, _ = condition_errors(simulate_conditions(truth, cond, repetitions=repetitions, seed=seed, spec=spec,
-                                                   laps=truth_laps(truth, spec)))
+                                                   laps=truth_laps(truth, spec), drive=True))
     if not np.isfinite(errs[f"{metric}_m"].to_numpy(float)).all():
         raise DataError("the twin's grid did not give a task error in every condition (failed or diverged trials)")
     emap = ErrorMap.from_table(errs[["pitch_deg", "length_m", "speed_mm_s"]].assign(e_m=errs[f"{metric}_m"]),

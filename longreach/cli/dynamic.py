@@ -44,7 +44,7 @@ def _model_grid(model: Optional[Path], measured, reps: int, seed: int, spec: Opt
         raise ConfigError(f"--reps must be >= 1, not {reps}")
     truth = _truth(model, effects_file)
     return simulate_conditions(truth, measured.trials, repetitions=reps, seed=seed, spec=spec,
-                               laps=truth_laps(truth, spec))
+                               laps=truth_laps(truth, spec), drive=True)
 
 
 def _truth(path: Optional[Path], effects_file):

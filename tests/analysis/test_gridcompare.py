@@ -252,7 +252,8 @@ def test_a_truth_that_names_its_laps_runs_them_continuously_unless_a_spec_is_giv
 
 
 def test_a_truth_that_names_its_laps_speeds_drives_them_and_keeps_the_commanded_label(tmp_path):
-    """[experiment.drive_speed_mm_s] (the speeds the fitted grid's laps really ran): a condition commanded
+    """[experiment.drive_speed_mm_s] (the speeds the fitted grid's laps really ran), with drive=True
+    (compare-grid, fit-plant, pick-speed --truth): a condition commanded
     at 80 mm/s at 90° runs at 96 mm/s, so its lap of 0.4 m takes 0.4/0.096 s instead of 0.4/0.08 s, and
     its trial keeps speed_mm_s = 80 (the driven speed beside it); between tabulated pitches and speeds the
     ratio driven/commanded is interpolated linearly, beyond them held."""
@@ -270,8 +271,11 @@ def test_a_truth_that_names_its_laps_speeds_drives_them_and_keeps_the_commanded_
     assert driven_speed(drive, 90.0, 17.0) == pytest.approx(17.0 * 1.1)     # below the table: held
     assert driven_speed(None, 90.0, 80.0) == 80.0
     cond = pd.DataFrame([(90.0, 0.9, 80.0), (0.0, 0.9, 80.0)], columns=["pitch_deg", "length_m", "speed_mm_s"])
-    d = simulate_conditions(tr, cond, repetitions=1, seed=3)
+    d = simulate_conditions(tr, cond, repetitions=1, seed=3, drive=True)
     plain = simulate_conditions(None, cond, repetitions=1, seed=3)
+    # without drive (design-grid's rival truths: the spec's commanded speeds) the table is not used
+    assert simulate_conditions(tr, cond, repetitions=1, seed=3).trials["speed_mm_s"].tolist() == \
+        plain.trials["speed_mm_s"].tolist() and "drive_speed_mm_s" not in plain.trials
     assert sorted(d.trials["speed_mm_s"]) == [80.0, 80.0]
     by = d.trials.set_index("pitch_deg")
     assert by.loc[90.0, "drive_speed_mm_s"] == pytest.approx(96.0)
