@@ -294,7 +294,8 @@ def test_a_truth_that_names_its_laps_speeds_drives_them_and_keeps_the_commanded_
                                    'commanded = [40.0, 80.0]\n"90" = [96.0, 44.0]\n',
                                    'commanded = [40.0, 80.0]\n"90" = [0.0, 44.0]\n',
                                    '"90" = [40.0, 80.0]\n',
-                                   'commanded = [40.0, 80.0]\n"vertical" = [40.0, 80.0]\n'])
+                                   'commanded = [40.0, 80.0]\n"vertical" = [40.0, 80.0]\n',
+                                   'commanded = [40.0, 80.0]\n"nan" = [40.0, 80.0]\n'])
 def test_a_bad_drive_speed_table_is_a_one_line_config_error(tmp_path, table):
     from longreach.drivers.sim.truth import load_truth
     from longreach.errors import ConfigError

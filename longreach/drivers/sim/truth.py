@@ -249,7 +249,8 @@ def _load_file(path: Path, default: Truth | None) -> Truth:
 def _experiment(table, path) -> dict:
     """A truth's [experiment]: ``controller`` (a table of numbers, checked as ControlGains fields where
     the grid runner builds its gains) and ``boards`` (pitch in degrees → the wrist with which the
-    simulator faces that pitch's board, three numbers: how the fitted grid's boards lay)."""
+    simulator faces that pitch's board, three numbers: how the fitted grid's boards lay), ``laps``,
+    ``log_ratio_rms`` and ``drive_speed_mm_s`` (the speeds its laps ran: ``_drive_speeds``)."""
     if not isinstance(table, dict) or set(table) - {"controller", "boards", "laps", "log_ratio_rms",
                                                           "drive_speed_mm_s"}:
         raise ConfigError(f"{path}: [experiment] may only hold a controller table (the grid spec's "
@@ -304,7 +305,8 @@ def _drive_speeds(t, path) -> dict:
         pitch = {float(k): speeds(v) for k, v in t.items() if k != "commanded"}
     except (TypeError, ValueError):
         raise ConfigError(msg) from None
-    if not commanded or any(len(v) != len(commanded) for v in pitch.values()):
+    if not commanded or any(len(v) != len(commanded) for v in pitch.values()) or \
+            not all(math.isfinite(k) for k in pitch):
         raise ConfigError(msg)
     return {"commanded": commanded, "pitch": pitch}
 
