@@ -17,7 +17,9 @@ three designs: the authors' cantilever file once ("authors×1"), measured twice
 
 (a) in-library effects planted alone: the planted effect selected AND judged adequate;
 (b) out-of-library effects: flagged (verdict ≠ explained), and confidently wrong (judged
-    explained with a library effect standing in);
+    explained with a library effect standing in and no rival named: "caveat" counts the
+    explained ones where diagnose says the design cannot tell the selection from a rival
+    outside the library, ``confounded_with``);
 (c) the missing form reported right (the family/exponents of the mechanism, or for a shape
     no term fits, the shape statement naming it);
 (d) the written effect (--write-effect) taking the error to the noise (verdict explained).
@@ -139,18 +141,19 @@ def run(seeds: int | None = None, only: list[str] | None = None) -> list[dict]:
     seeds = seeds or int(os.environ.get("OPEN_WORLD_SEEDS", "3"))  # make bench: the rates of docs/open_world.md are 10
     sig = noises(seeds)
     rows = []
-    print(f"{'effect':22s} {'design':10s} {'flagged':>8s} {'conf.wrong':>10s} {'form right':>10s} "
+    print(f"{'effect':22s} {'design':10s} {'flagged':>8s} {'conf.wrong':>10s} {'caveat':>8s} {'form right':>10s} "
           f"{'written→noise':>13s}", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="open_world_bench_"))
     for kind in [k for k in list(ow.GENERATORS) + owm.KINDS if not only or k in only]:
         for design, rep in DESIGNS:
-            flagged = wrong = right = fixed = found = 0
+            flagged = wrong = caveat = right = fixed = found = 0
             for s in range(seeds):
                 df, prior = out_of_library_dataset(kind, s, float(sig[s]), design, rep)
                 data = measurements_from_frame(df)
                 d = diagnose(data, base(EI=prior), cv="none")
                 flagged += d.verdict != "explained"
-                wrong += d.verdict == "explained" and bool(d.selected)
+                wrong += d.verdict == "explained" and bool(d.selected) and not d.confounded
+                caveat += d.verdict == "explained" and bool(d.selected) and bool(d.confounded)
                 right += form_right(kind, d, rep, design)
                 if d.form is not None and d.form.found and d.form.chosen[0].term.family != "drift":
                     found += 1
@@ -161,22 +164,30 @@ def run(seeds: int | None = None, only: list[str] | None = None) -> list[dict]:
                     d2 = diagnose(data, base(make_registry([str(path)]), EI=prior), cv="none")
                     fixed += d2.verdict == "explained"
             tag = f"{design}×{rep}"
-            print(f"{kind:22s} {tag:10s} {flagged:4d}/{seeds:<3d} {wrong:6d}/{seeds:<3d} {right:6d}/{seeds:<3d} "
-                  f"{fixed:6d}/{found:<6d}", flush=True)
+            print(f"{kind:22s} {tag:10s} {flagged:4d}/{seeds:<3d} {wrong:6d}/{seeds:<3d} {caveat:4d}/{seeds:<3d} "
+                  f"{right:6d}/{seeds:<3d} {fixed:6d}/{found:<6d}", flush=True)
             for name, v, n in (("flagged", flagged, seeds), ("confidently wrong", wrong, seeds),
+                               ("explained with a rival named", caveat, seeds),
                                ("form right", right, seeds), ("written effect → noise", fixed, max(found, 1))):
                 rows.append({"name": f"open world {kind} {tag}: {name}", "value": v / n, "unit": "share"})
     for effect in [e for e in IN_LIBRARY if not only or "library" in only or e in only]:
         for design, rep in DESIGNS:
-            ok = 0
+            ok = noted = 0
+            rivals: set = set()
             for s in range(seeds):
                 data = measurements_from_frame(in_library_dataset(effect, s, float(sig[s]), design, rep))
                 d = diagnose(data, base(), cv="none")
                 ok += set(d.selected) == {effect} and d.verdict == "explained"
+                if set(d.selected) == {effect} and d.verdict == "explained" and d.confounded:
+                    noted += 1
+                    rivals |= {c["rival"] for c in d.confounded}
             tag = f"{design}×{rep}"
-            print(f"{effect:22s} {tag:10s} selected and adequate {ok}/{seeds}", flush=True)
+            print(f"{effect:22s} {tag:10s} selected and adequate {ok}/{seeds}, of which with a rival named "
+                  f"{noted} ({'; '.join(sorted(rivals))})", flush=True)
             rows.append({"name": f"in library {effect} {tag}: selected and adequate", "value": ok / seeds,
                          "unit": "share"})
+            rows.append({"name": f"in library {effect} {tag}: selected, adequate, a rival named", "value":
+                         noted / seeds, "unit": "share"})
     return rows
 
 

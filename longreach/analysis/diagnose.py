@@ -439,6 +439,14 @@ def _assess(diag: Diagnosis, start_model: BoomModel, noise, candidates, threshol
         diag.form = _best_form(data, diag, noise)
     elif data.kind == "static" and diag.selected:
         _rival_form(data, diag, noise, threshold)
+    if data.kind == "static" and diag.selected:
+        from .screening import design_rivals, rival_text
+
+        try:
+            diag.confounded = design_rivals(data, diag.start, final, diag.selected, threshold)
+        except (FitError, ValueError, np.linalg.LinAlgError) as exc:
+            log.info("design rivals failed: %s", exc)
+        diag.warnings += [f"not the only answer on this design: {rival_text(d)}" for d in diag.confounded]
     if diag.robust:
         return
     # judged after the missing term when one was found: a structured residual is not an outlier

@@ -112,6 +112,9 @@ class Diagnosis:
     rival_delta_bic: float | None = None
     outliers: list[dict] = field(default_factory=list)  # {row, residual, studentised}
     robust: bool = False
+    # explanations outside the library this design cannot tell from the selection (screening.design_rivals):
+    # {effect, rival, what, corr, delta_bic, discriminating_design}
+    confounded: list[dict] = field(default_factory=list)
 
     @property
     def verdict(self) -> str:
@@ -126,7 +129,13 @@ class Diagnosis:
         """The verdict in one plain sentence."""
         chosen = ", ".join(self.selected) or "the start model"
         if self.verdict == "explained":
-            return f"explained: {chosen} {self.adequacy.summary() if self.adequacy else ''}".strip()
+            text = f"explained: {chosen} {self.adequacy.summary() if self.adequacy else ''}".strip()
+            if self.confounded:
+                from .screening import rival_text
+
+                text += ("; but not the only answer on this design: "
+                         + "; ".join(rival_text(d) for d in self.confounded))
+            return text
         if self.verdict == "implausible":
             why = "; ".join(self.implausible.values())
             return (f"implausible: {chosen} fits, but {why}: it stands in for something else, not the answer")
@@ -191,6 +200,8 @@ class Diagnosis:
             "implausible": dict(self.implausible), "outliers": list(self.outliers), "robust": self.robust,
             "missing_term": self.form.to_dict() if self.form is not None else None,
             "rival_delta_bic": self.rival_delta_bic,
+            "confounded_with": [dict(d) for d in self.confounded],
+            "discriminating_design": list(dict.fromkeys(d["discriminating_design"] for d in self.confounded)),
         }
         if self.adequacy is not None:
             a = self.adequacy.to_dict()

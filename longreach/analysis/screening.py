@@ -184,3 +184,120 @@ def confounded_text(data: Measurements, final: FitResult, swap: FitResult, x: st
     hints = [h for h in (final.model.effect(x).hint, final.model.effect(y).hint) if h]
     return text + (f"; to separate them: {'; '.join(dict.fromkeys(hints))}" if hints else "")
 
+
+
+# ---- rivals outside the library that this design cannot tell from the selection ---------------
+
+CONFOUND_CORR = 0.9  # the rival's fitted contribution against the selection's (cosine): the same prediction
+LOAD_FREE_R2 = 0.99  # an effect's contribution explained this well by one value per (length, pitch)
+
+
+def _cos(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    return float(a @ b) / (na * nb) if na > 0 and nb > 0 else 0.0
+
+
+def _bic(rss: float, n: int, k: int) -> float:
+    return n * math.log(max(rss, 1e-300) / n) + k * math.log(n)
+
+
+def _groups(data: Measurements, cols: list[str]) -> np.ndarray:
+    fr = data.frame
+    keys = np.column_stack([np.round(fr[c].to_numpy(float), 4) for c in cols if c in fr])
+    _, inv = np.unique(keys, axis=0, return_inverse=True)
+    return inv.ravel()
+
+
+def _rival_columns(data: Measurements) -> list[tuple[str, np.ndarray, str, str]]:
+    """(name, columns, what it is, the measurement that separates it) of the rivals tried: a drift
+    with the reading order (linear, quadratic) and an unloaded shape, one value per length."""
+    n = len(data)
+    order = np.arange(n, dtype=float) / max(n - 1, 1)
+    out = [(f"drift{'' if p == 1 else ' (quadratic)'}", np.column_stack([order**i for i in range(1, p + 1)]),
+            "a drift of the readings over the session (the rows' order is when they were read)",
+            "read the same conditions again in a shuffled order, or repeat a few of them later in the session: "
+            "a drift moves with the time of reading, the boom's physics does not") for p in (1, 2)]
+    g = _groups(data, ["length_m", "pitch_deg"])
+    levels = int(g.max()) + 1
+    if 3 <= levels <= n // 2:
+        L = np.unique(np.round(data.length_m, 4))
+        step = float(np.min(np.diff(L))) if L.size > 1 else math.nan
+        out.append(("unloaded shape per length", np.eye(levels)[g],
+                    "a shape of the unloaded boom that changes from one length to the next (a straightness "
+                    "error, seams, a local defect), any shape along the boom",
+                    f"measure at lengths between these, spaced closer than the {step:.3g} m here: a shape along "
+                    "the boom then shows from one length to the next, a smooth law does not"))
+    return out
+
+
+def design_rivals(data: Measurements, start: FitResult, final: FitResult, selected: list[str],
+                  threshold: float) -> list[dict]:
+    """Explanations outside the library that fit these data as well as the selection (the design cannot
+    tell them apart), each with how it was measured and the measurement that would separate them.
+
+    A rival column set X (a drift along the reading order, one unloaded offset per length) is fitted
+    linearly with the start model's sensitivities; it ties with the selection when it is itself a very
+    strong improvement on the start (ΔBIC ≥ ``threshold``), its BIC is within ``threshold`` of the
+    selection's, and its fitted contribution is the selection's (cosine ≥ CONFOUND_CORR). Separately,
+    a selected effect whose contribution does not change with the load at a single pitch (one value per
+    length explains it, R² ≥ LOAD_FREE_R2) is any load-independent action with that shape along the
+    boom: an unloaded shape, a pull on the tip that does not depend on the payload (a cable, a hose),
+    a camera effect; only another pitch (gravity turned relative to the boom) separates them."""
+    from .adequacy import parameter_columns
+
+    if data.kind != "static" or not selected:
+        return []
+    r0 = data.residuals(start.model)
+    n = r0.size
+    J = parameter_columns(data.predicted, start.model)
+    s = data.predicted(final.model) - data.predicted(start.model)
+    rf = data.residuals(final.model)
+    bic_sel = _bic(float(rf @ rf), n, final.k)
+    bic_start = _bic(float(r0 @ r0), n, start.k)
+    chosen = ", ".join(selected)
+    out = []
+    best: dict = {}
+    for name, X, what, how in _rival_columns(data):
+        M = np.column_stack([J, X]) if J.size else X
+        coef, *_ = np.linalg.lstsq(M, r0, rcond=None)
+        q = M @ coef
+        rss = float(np.sum((r0 - q) ** 2))
+        k = start.k + np.linalg.matrix_rank(M) - (np.linalg.matrix_rank(J) if J.size else 0)
+        bic = _bic(rss, n, k)
+        corr = _cos(s, q)
+        fam = name.split(" (")[0]
+        if (bic_start - bic >= threshold and bic - bic_sel < threshold and corr >= CONFOUND_CORR
+                and (fam not in best or bic < best[fam]["bic"])):
+            best[fam] = {"effect": chosen, "rival": name, "what": what, "corr": corr, "bic": bic,
+                         "delta_bic": float(bic - bic_sel), "discriminating_design": how}
+    out += list(best.values())
+    if np.unique(np.round(data.frame["pitch_deg"].to_numpy(float), 3)).size == 1 and \
+            np.unique(np.round(data.frame["load_n"].to_numpy(float), 6)).size >= 2:
+        g = _groups(data, ["length_m"])
+        for e in selected:
+            c = data.predicted(final.model) - data.predicted(final.model.without_effect(e))
+            if not np.all(np.isfinite(c)) or float(np.ptp(c)) <= 0:
+                continue
+            means = np.bincount(g, c) / np.bincount(g)
+            r2 = 1.0 - float(np.sum((c - means[g]) ** 2)) / max(float(np.sum((c - c.mean()) ** 2)), 1e-300)
+            if r2 >= LOAD_FREE_R2:
+                out.append({"effect": e, "rival": "a load-independent action with the same shape along the boom",
+                            "what": "an unloaded shape of the boom, a pull or moment on the tip that does not "
+                                    "depend on the payload (a cable, a hose, a spring to the base), or a camera "
+                                    "effect: at one pitch they give the same deflection at every load",
+                            "corr": math.sqrt(max(r2, 0.0)), "bic": None, "delta_bic": 0.0,
+                            "discriminating_design": "measure at another pitch: gravity turns relative to the boom, "
+                                                     "so a body-fixed shape, a pull from the base and a camera "
+                                                     "effect no longer agree"})
+    for d in out:
+        d.pop("bic", None)
+    return out
+
+
+def rival_text(d: dict) -> str:
+    """One sentence: 'A, or equally B (indistinguishable on this design: corr 0.99); measure at …'."""
+    db = d.get("delta_bic") or 0.0
+    how = ("or equally" if abs(db) < 2 else f"or, with BIC lower by {-db:.0f}," if db < 0 else
+           f"or, with BIC higher by only {db:.0f},")
+    return (f"{d['effect']}, {how} {d['rival']}: {d['what']} (indistinguishable on this design: corr "
+            f"{d['corr']:.2f}); to tell them apart: {d['discriminating_design']}")
