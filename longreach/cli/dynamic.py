@@ -101,6 +101,11 @@ def compare_grid_cmd(
     cmp = compare_grids(meas, sim)
     cmp.warnings.extend(feature_exclusions(cmp.cells.rename(columns=lambda c: c.removeprefix("meas_")), "compared"))
     payload = cmp.to_dict()
+    from ..analysis.plantform import residual_form
+
+    # where the misfit lives (plantform): one simulation, so a feature is named only when its difference
+    # also has one sign over the conditions (fit-plant runs its twin twice for the spread between runs)
+    payload["residual_form"] = residual_form(meas, sim)
     plots = [str(p) for p in plot_grid_comparison(cmp, plot)] if plot else []
     payload["plots"] = plots
     if out:
@@ -125,6 +130,8 @@ def compare_grid_cmd(
                   f"rises where the measurement rises: {mono['agree']}/{mono['pairs']} neighbouring pairs")
     for f in cmp.findings:
         console.print(f"- {f}")
+    if payload["residual_form"]["text"]:
+        console.print(f"where the misfit lives: {payload['residual_form']['text']}", markup=False, highlight=False)
     for p in plots:
         console.print(f"plot {p}")
     if out:
@@ -228,13 +235,31 @@ def fit_plant_cmd(
                       f"fitted [controller] settings of the experiment; use with --truth {out.name}")
     if held is not None:
         payload["held_out"] = _held_summary(held, hold_out)
+    payload["residual_form"] = _residual_form(fit, target, reps, seed, spec)
     _warn("fit-plant", fit.warnings)
     if json_out:
         emit_json(payload)
         return
     _print_fit(fit, payload.get("held_out"), out)
+    if payload["residual_form"]:
+        console.print(f"where the misfit lives: {payload['residual_form']['text']}", markup=False, highlight=False)
     if "spec_out" in payload:
         console.print(f"→ {payload['spec_out']} (the fitted [controller]: run-grid/compare-grid --spec)")
+
+
+def _residual_form(fit, target, reps: int, seed: int, spec) -> Optional[dict]:
+    """An inadequate fit: where its misfit lives (plantform), from the fitted twin simulated on the
+    measured conditions twice (the fit's seed and the next: the spread between two runs). None when
+    the fit is adequate."""
+    from ..analysis.gridcompare import simulate_conditions, truth_laps
+    from ..analysis.plantform import residual_form
+
+    if fit.summary()["adequacy"]["adequate"]:
+        return None
+    sp = fit.spec if fit.spec is not None else spec
+    twin, again = (simulate_conditions(fit.truth, target.cells, repetitions=reps, seed=s, spec=sp,
+                                       laps=truth_laps(fit.truth, sp)) for s in (seed, seed + 1))
+    return residual_form(target.data, twin, again)
 
 
 def _load_runs(runs):
