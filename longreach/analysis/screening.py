@@ -271,8 +271,10 @@ def design_rivals(data: Measurements, start: FitResult, final: FitResult, select
             best[fam] = {"effect": chosen, "rival": name, "what": what, "corr": corr, "bic": bic,
                          "delta_bic": float(bic - bic_sel), "discriminating_design": how}
     out += list(best.values())
-    if np.unique(np.round(data.frame["pitch_deg"].to_numpy(float), 3)).size == 1 and \
-            np.unique(np.round(data.frame["load_n"].to_numpy(float), 6)).size >= 2:
+    fr = data.frame
+    pitches = np.round(fr["pitch_deg"].to_numpy(float), 3) if "pitch_deg" in fr else np.zeros(n)
+    loads = np.round(fr["load_n"].to_numpy(float), 6) if "load_n" in fr else np.zeros(n)
+    if np.unique(pitches).size == 1 and np.unique(loads).size >= 2:
         g = _groups(data, ["length_m"])
         for e in selected:
             c = data.predicted(final.model) - data.predicted(final.model.without_effect(e))
