@@ -237,7 +237,8 @@ def design_rivals(data: Measurements, start: FitResult, final: FitResult, select
 
     A rival column set X (a drift along the reading order, one unloaded offset per length) is fitted
     linearly with the start model's sensitivities; it ties with the selection when it is itself a very
-    strong improvement on the start (ΔBIC ≥ ``threshold``), its BIC is within ``threshold`` of the
+    strong improvement on the start model with a constant offset (ΔBIC ≥ ``threshold``: a drift or a
+    shape, not the offset both hold), its BIC is within ``threshold`` of the
     selection's, and its fitted contribution is the selection's (cosine ≥ CONFOUND_CORR). Separately,
     a selected effect whose contribution does not change with the load at a single pitch (one value per
     length explains it, R² ≥ LOAD_FREE_R2) is any load-independent action with that shape along the
@@ -253,7 +254,11 @@ def design_rivals(data: Measurements, start: FitResult, final: FitResult, select
     s = data.predicted(final.model) - data.predicted(start.model)
     rf = data.residuals(final.model)
     bic_sel = _bic(float(rf @ rf), n, final.k)
-    bic_start = _bic(float(r0 @ r0), n, start.k)
+    # a rival must earn its place beyond a constant offset (both rivals hold one: a drift from the first
+    # reading, one offset per length), or it would "tie" with any zero offset
+    M0 = np.column_stack([J, np.ones(n)]) if J.size else np.ones((n, 1))
+    c0, *_ = np.linalg.lstsq(M0, r0, rcond=None)
+    bic_start = _bic(float(np.sum((r0 - M0 @ c0) ** 2)), n, start.k + 1)
     chosen = ", ".join(selected)
     out = []
     best: dict = {}
