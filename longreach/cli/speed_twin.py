@@ -94,6 +94,10 @@ def _unsafe_warnings(rows, sigma) -> list[str]:
                   "twin, or fitted before it was recorded)") if sigma is None else (
             f"its errors are off by a log-ratio RMS of {sigma:.2f} on the grid it was fitted on; with its error "
             f"×e^{sigma:.2f} its s* is {fmt(r['twin_speed_cautious_mm_s'])}")
+        cautious, measured = r.get("twin_speed_cautious_mm_s"), r["map_speed_mm_s"]
+        if (sigma is not None and cautious is not None and measured is not None and np.isfinite(cautious)
+                and np.isfinite(measured) and cautious > measured):
+            spread += ", still above the measured map's: take the map's s* here"
         out.append(f"hook {r['hook']}: the twin's s* ({fmt(r['twin_speed_mm_s'])}) is above the measured map's "
                    f"({fmt(r['map_speed_mm_s'])}), the unsafe side; {spread}")
     return out

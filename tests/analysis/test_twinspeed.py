@@ -124,3 +124,6 @@ def test_an_unsafe_side_s_star_is_never_shown_without_its_spread(tmp_path):
     (w,) = _unsafe_warnings([row], None)
     assert "unsafe side" in w and "unknown" in w
     assert _unsafe_warnings([{**row, "unsafe_side": False}], 0.27) == []
+    assert "take the map's s*" not in _unsafe_warnings([row], 0.27)[0]
+    (w,) = _unsafe_warnings([{**row, "twin_speed_cautious_mm_s": 48.0}], 0.27)   # even the cautious one is fast
+    assert "48.0 mm/s" in w and "still above the measured map's: take the map's s* here" in w
