@@ -60,9 +60,14 @@ def prepare(T: Path, pre: list[str], subst: dict) -> None:
             p.write_text(USER)
 
 
-def run_refused(argv, needle, pre, D, giraf, T) -> str:
-    """Run one bad command line in {T} and check it is refused cleanly; the error line."""
-    subst = {"D": str(D), "T": str(T), "G": str(giraf), "X": str(X)}
+def run_refused(argv, needle, pre, D, world, T) -> str:
+    """Run one bad command line in {T} and check it is refused cleanly; the error line.
+    ``world``: the data folder {G} and experiments folder {X} (the authors' or a synthetic
+    stand-in, ``synthetic_giraf``)."""
+    subst = {"D": str(D), "T": str(T), "G": str(world.G), "X": str(world.X)}
+    if world.synthetic and argv[0] == "route" and "--primitive" not in argv:
+        # route's default primitive is a file of the authors' folder: the stand-in's, named
+        argv = [*argv, "--primitive", "{G}/cable_routing/CLIVE_TRAJ_SMOOTH.csv"]
     prepare(T, pre, subst)
     before_t, before_d = snapshot(T), snapshot(D)
     with warnings.catch_warnings(record=True) as caught:  # a warning would be more lines on a real stderr

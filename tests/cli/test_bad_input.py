@@ -17,18 +17,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cli_cases import DEFL, IMG, MAP, PROC, REC, TRUTH, X, invoke, run_refused
+from cli_cases import DEFL, IMG, MAP, PROC, REC, TRUTH, invoke, run_refused
 
 
 
 
 
 @pytest.fixture(scope="module")
-def D(giraf, tmp_path_factory) -> Path:
+def D(world, tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("inputs")
-    proc = giraf / "grid" / "processed"
+    proc = world.G / "grid" / "processed"
     files = [proc / f"0722_length_{L}in_speed_{s}X_CONVERTED.csv" for L in (24, 36) for s in (2, 4)]
-    res = invoke(["import-trials", *files, "--mapping", X / "giraf_grid.toml", "--out", d / "RUN", "--json"])
+    res = invoke(["import-trials", *files, "--mapping", world.X / "giraf_grid.toml", "--out", d / "RUN", "--json"])
     assert res.exit_code == 0, res.output
     assert invoke(["tube-report", d / "RUN", "--json"]).exit_code == 0
     assert invoke(["build-map", d / "RUN" / "tubes.parquet", "--json"]).exit_code == 0
@@ -58,13 +58,13 @@ def D(giraf, tmp_path_factory) -> Path:
     (d / "text.csv").write_text("this is a letter, not a table\nDear colleague\n\x00\x01\n")
     (d / "text.png").write_text("not an image\n")
     (d / "truncated.parquet").write_bytes((d / "RUN" / "tubes.parquet").read_bytes()[:200])
-    defl = pd.read_csv(giraf / "cantilever_deflection" / "deflection_test_040425.csv")
+    defl = pd.read_csv(world.G / "cantilever_deflection" / "deflection_test_040425.csv")
     bad = defl.copy()
     bad.iloc[5, 3] = np.nan
     bad.to_csv(d / "nan_defl.csv", index=False)
     defl.rename(columns={"Boom Extension (mm)": "Boom Extension (furlong)"}).to_csv(d / "units_defl.csv", index=False)
     defl.drop(columns=["Deflection (mm)"]).to_csv(d / "missing_defl.csv", index=False)
-    grid = pd.read_csv(X / "giraf_published_errors.csv")
+    grid = pd.read_csv(world.X / "giraf_published_errors.csv")
     neg = grid.copy()
     neg.loc[7, "e_mm"] = -2.0
     neg.to_csv(d / "neg_tubes.csv", index=False)
@@ -75,12 +75,12 @@ def D(giraf, tmp_path_factory) -> Path:
     grid.drop(columns=["e_mm"]).to_csv(d / "noe_tubes.csv", index=False)
     grid.to_csv(d / "tubes.csv", index=False)
     (d / "hooks_bad.csv").write_text("hook,pitch_deg,length_m\n1,abc,1.2\n")
-    spec = (X / "grid_375.toml").read_text()
+    spec = (world.X / "grid_375.toml").read_text()
     (d / "fast_grid.toml").write_text(re.sub(r"(?m)^speed_mm_s = \[[^\]]*\]", "speed_mm_s = [17.0, 1e9]", spec))
     assert "1e9" in (d / "fast_grid.toml").read_text()
-    truth = (X / "hidden_shoulder.toml").read_text()
+    truth = (world.X / "hidden_shoulder.toml").read_text()
     (d / "negEI.toml").write_text(truth.replace("EI = 107.554", "EI = -107.554").replace("EI = 108.78", "EI = -108.78"))
-    assert invoke(["simulate", "poses", X / "hidden_shoulder.toml", "--out", d / "poses.csv"]).exit_code == 0
+    assert invoke(["simulate", "poses", world.X / "hidden_shoulder.toml", "--out", d / "poses.csv"]).exit_code == 0
     # plans (longreach design --out): deflection conditions and poses, each bad in one way
     (d / "plan_empty.csv").write_text("length_m,load_n,pitch_deg\n")
     (d / "plan_dup.csv").write_text("length_m,load_n,pitch_deg\n0.5,2,0\n1.0,2,0\n0.5,2,0\n")
@@ -451,11 +451,11 @@ CASES = [
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_is_one_line_exit_2_nothing_written(case, D, giraf, tmp_path):
+def test_bad_input_is_one_line_exit_2_nothing_written(case, D, world, tmp_path):
     _, argv, needle, pre = case
     T = tmp_path / "case"
     T.mkdir()
-    run_refused(argv, needle, pre, D, giraf, T)
+    run_refused(argv, needle, pre, D, world, T)
 
 
 def test_the_suite_reaches_every_command():

@@ -42,21 +42,22 @@ hold_s = 0.2
 
 
 @pytest.fixture(scope="module")
-def D(giraf, tmp_path_factory) -> Path:
+def D(world, tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("fuzz")
-    proc = giraf / "grid" / "processed"
+    proc = world.G / "grid" / "processed"
     files = [proc / f"0722_length_{L}in_speed_{s}X_CONVERTED.csv" for L in (24, 36) for s in (2, 4)]
-    assert invoke(["import-trials", *files, "--mapping", X / "giraf_grid.toml", "--out", d / "RUN"]).exit_code == 0
+    res = invoke(["import-trials", *files, "--mapping", world.X / "giraf_grid.toml", "--out", d / "RUN"])
+    assert res.exit_code == 0, res.output
     assert invoke(["tube-report", d / "RUN"]).exit_code == 0
     assert invoke(["build-map", d / "RUN" / "tubes.parquet"]).exit_code == 0
     (d / "afile.txt").write_text("a file, not a folder\n")
     (d / "adir").mkdir()
     (d / "adir.toml").mkdir()
-    png = giraf / "camera_calibration" / "20250709_142646_253409.png"
+    png = world.G / "camera_calibration" / "20250709_142646_253409.png"
     for name in ("png.csv", "png.parquet", "png.toml"):
         shutil.copy(png, d / name)
     # deflection tables: the authors' file in SI, then bad in one way each
-    raw = pd.read_csv(giraf / "cantilever_deflection" / "deflection_test_040425.csv")
+    raw = pd.read_csv(world.G / "cantilever_deflection" / "deflection_test_040425.csv")
     si = pd.DataFrame({"length_m": raw["Boom Extension (mm)"] / 1e3, "load_n": raw["Applied Force (N)"],
                        "deflection_m": raw["Deflection (mm)"] / 1e3})
     si.assign(pitch_rad=45.0).to_csv(d / "pitch_rad_in_deg.csv", index=False)
@@ -64,7 +65,7 @@ def D(giraf, tmp_path_factory) -> Path:
     si.assign(length_m=si["length_m"] * 1e3, deflection_m=si["deflection_m"] * 1e3).to_csv(d / "mm_as_m.csv",
                                                                                             index=False)
     (d / "dup_cols.csv").write_text("length_m,length_m,deflection_m\n0.5,0.5,0.001\n0.6,0.6,0.002\n0.7,0.7,0.003\n")
-    text = (giraf / "cantilever_deflection" / "deflection_test_040425.csv").read_text()
+    text = (world.G / "cantilever_deflection" / "deflection_test_040425.csv").read_text()
     (d / "latin1.csv").write_bytes(text.replace("Deflection (mm)", "Deflection (mm) \u00e9").encode("latin-1"))
     (d / "utf16.csv").write_bytes(si.to_csv(index=False).encode("utf-16"))
     # converted trajectory logs (the mapping parses conditions from the name), each bad in one way
@@ -203,19 +204,19 @@ def poses(D):
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_is_one_line_exit_2_nothing_written(case, D, poses, giraf, tmp_path):
+def test_bad_input_is_one_line_exit_2_nothing_written(case, D, poses, world, tmp_path):
     _, argv, needle, pre = case
     T = tmp_path / "case"
     T.mkdir()
-    run_refused(argv, needle, pre, D, giraf, T)
+    run_refused(argv, needle, pre, D, world, T)
 
 
-def test_overwrite_still_replaces_a_run_that_holds_only_its_own_files(D, giraf, tmp_path):
+def test_overwrite_still_replaces_a_run_that_holds_only_its_own_files(D, world, tmp_path):
     """The other side of the refusal: a RUN with nothing of the user's in it is replaced."""
     out = tmp_path / "R"
     shutil.copytree(D / "RUN", out)  # trials, samples, references, tubes, error map: all the RUN's own
-    res = invoke(["import-trials", giraf / "grid" / "processed" / "0722_length_24in_speed_2X_CONVERTED.csv",
-                  "--mapping", X / "giraf_grid.toml", "--out", out, "--overwrite", "--json"])
+    res = invoke(["import-trials", world.G / "grid" / "processed" / "0722_length_24in_speed_2X_CONVERTED.csv",
+                  "--mapping", world.X / "giraf_grid.toml", "--out", out, "--overwrite", "--json"])
     assert res.exit_code == 0, res.output
     assert not (out / "tubes.parquet").exists()  # the old RUN's derived tables went with it
     assert len(pd.read_parquet(out / "trials.parquet")) < len(pd.read_parquet(D / "RUN" / "trials.parquet"))
@@ -267,12 +268,12 @@ def locked(tmp_path):
 
 
 @pytest.mark.parametrize("case", WRITERS, ids=[c[0] for c in WRITERS])
-def test_a_folder_that_cannot_be_written_is_refused_before_the_work(case, locked, D, giraf, tmp_path):
+def test_a_folder_that_cannot_be_written_is_refused_before_the_work(case, locked, D, world, tmp_path):
     _, argv, option = case
     T = tmp_path / "case"
     T.mkdir()
     argv = [a.replace("{R}", str(locked)) for a in argv]
-    err = run_refused(argv, option, [], D, giraf, T)
+    err = run_refused(argv, option, [], D, world, T)
     assert "cannot write" in err and str(locked) in err, err
     assert not any(locked.iterdir())
 
