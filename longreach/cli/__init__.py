@@ -22,6 +22,9 @@ def main() -> None:
 
     # figures are files here, never windows: the headless backend unless the user chose one
     os.environ.setdefault("MPLBACKEND", "Agg")
+    from ..io.stops import take_sigterm
+
+    take_sigterm()  # a scheduler's SIGTERM stops a command as a Ctrl-C does: finished work kept, exit 143
     if "_LONGREACH_COMPLETE" in os.environ:  # shell completion (docs/architecture.md): typer's
         from typer._completion_classes import completion_init  # classes, without the --install options
 

@@ -2,7 +2,7 @@
 
 Commands live in the sibling modules (one per area) and only parse, call the
 library and print. ``command`` wraps each so that a ``LongreachError`` becomes one
-line on stderr and exit code 2, and Ctrl-C exits 130 without a traceback; the
+line on stderr and exit code 2, and Ctrl-C exits 130 (SIGTERM 143) without a traceback; the
 ``Group`` does the same for click's usage errors (a bad value type, an unknown or
 missing option). Values are checked before any work in :mod:`longreach.cli.checks`.
 """
@@ -149,9 +149,12 @@ def command(name: str, parent: typer.Typer | None = None, label: str | None = No
                 where = f"{exc.filename}: " if exc.filename else ""
                 _error_line(label, f"{where}{exc.strerror or exc}")
                 raise typer.Exit(2) from None
-            except KeyboardInterrupt:
-                err_console.print(f"longreach {label}: interrupted", markup=False)
-                raise typer.Exit(130) from None
+            except KeyboardInterrupt:  # a Ctrl-C, or a SIGTERM taken as one (io.stops)
+                from ..io.stops import outcome
+
+                word, code = outcome()
+                err_console.print(f"longreach {label}: {word}", markup=False)
+                raise typer.Exit(code) from None
             finally:
                 # the effects files one command was allowed to run are not the next one's (a
                 # command that never loaded the model has none to forget)

@@ -109,9 +109,11 @@ def run_grid_cmd(
         res = _run_with_bar(gs, out, json_out, seed=seed, backend=backend, robot_file=robot_file, model_file=model,
                             truth=truth, resume=resume, workers=workers, scheduler=scheduler, backend_options=opts,
                             limit=limit, on_fault=on_fault)
-    except GridInterrupted as exc:  # one line saying what was kept, exit 130 (as any Ctrl-C)
+    except GridInterrupted as exc:  # one line saying what was kept, exit 130 (as any Ctrl-C; 143 SIGTERM)
+        from ..io.stops import outcome
+
         err_console.print(f"longreach run-grid: {exc.message()}", markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(outcome()[1]) from None
     wall = time.perf_counter() - t0
     payload = {"run_dir": str(res.run_dir), "n_trials": res.n_trials, "n_run": res.n_run,
                "n_skipped": res.n_skipped, "n_ok": res.n_ok, "n_failed": res.n_failed,

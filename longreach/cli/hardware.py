@@ -171,10 +171,13 @@ def measure_poses_cmd(
         if n:
             with ctrl_c_held():
                 write(exc.result)
+        from ..io.stops import outcome
+
         said = f"the {n} of {exc.result.n_design} poses measured are kept in {out}" if n else "no pose was measured"
-        err_console.print(f"longreach measure-poses: interrupted: {said}", markup=False, highlight=False,
+        word, code = outcome()  # interrupted (Ctrl-C, 130) or terminated (SIGTERM, 143)
+        err_console.print(f"longreach measure-poses: {word}: {said}", markup=False, highlight=False,
                           soft_wrap=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(code) from None
     files = []
     if res.n_ok:
         write(res)

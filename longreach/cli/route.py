@@ -83,8 +83,11 @@ def _interrupted(exc, out, overwrite, primitive, backend, seed, hooks):
         said = f"the {n} hook trial(s) that ended are kept in {out} (the one running then: failed, interrupted)"
     else:
         said = "no hook trial had ended" if not n else f"{n} hook trial(s) had ended (no --out: not written)"
-    err_console.print(f"longreach route: interrupted: {said}", markup=False, highlight=False, soft_wrap=True)
-    raise typer.Exit(130)
+    from ..io.stops import outcome
+
+    word, code = outcome()  # interrupted (Ctrl-C, 130) or terminated (SIGTERM, 143)
+    err_console.print(f"longreach route: {word}: {said}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
 
 
 def _check_inputs(hooks, primitive, error_map, max_error_mm, truth, model, robot_file, out, overwrite, plot) -> None:

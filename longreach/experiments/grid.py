@@ -87,10 +87,13 @@ class GridInterrupted(KeyboardInterrupt):
         self.run_dir, self.n_run, self.n_skipped, self.kept = Path(run_dir), n_run, n_skipped, kept
 
     def message(self) -> str:
+        from ..io.stops import outcome
+
+        word = outcome()[0]  # interrupted (Ctrl-C) or terminated (SIGTERM)
         if not self.kept:
-            return f"interrupted before any trial finished; nothing was written to {self.run_dir}"
+            return f"{word} before any trial finished; nothing was written to {self.run_dir}"
         before = f" (beside {self.n_skipped} from before)" if self.n_skipped else ""
-        return (f"interrupted: the {self.n_run} trial(s) this run finished are kept in {self.run_dir}{before}; "
+        return (f"{word}: the {self.n_run} trial(s) this run finished are kept in {self.run_dir}{before}; "
                 "finish the grid with --resume")
 
 

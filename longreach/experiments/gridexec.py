@@ -31,33 +31,44 @@ def _serial(ctx, chunks, on_motion=None):
 
 
 def _quiet_worker() -> None:
-    """Worker start-up: Ctrl-C is the parent's to handle (it cancels, keeps what finished
-    and ends the workers), so a worker neither dies of it nor prints a traceback."""
-    import signal
+    """Worker start-up: Ctrl-C and SIGTERM are the parent's to handle (it cancels, keeps what
+    finished and ends the workers), so a worker never prints a traceback of them: it ignores
+    a Ctrl-C and ends at a SIGTERM as by default (``io.stops.worker_start``)."""
+    from ..io import stops
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    stops.worker_start()
 
 
 @contextlib.contextmanager
 def _ctrl_c_deferred():
-    """Hold a Ctrl-C back (yielded list: non-empty if one came) while worker processes start.
+    """Hold a Ctrl-C (and a SIGTERM the command line takes as one) back while worker processes
+    start (yielded list: non-empty if one came).
 
-    The main thread blocks SIGINT (its children inherit the block) and, because the
-    kernel then hands a Ctrl-C to another thread of the process (numpy's BLAS threads),
-    Python's handler is swapped for one that only notes it."""
+    The main thread blocks them (its children inherit the block: a worker unblocks them once
+    it has ignored a Ctrl-C and given SIGTERM its default, so a SIGTERM that came meanwhile
+    ends it, as the parent's ``terminate`` expects) and, because the kernel then hands the
+    signal to another thread of the process (numpy's BLAS threads), Python's handlers are
+    swapped for one that only notes it."""
     import signal
+
+    from ..io import stops
 
     interrupted: list = []
     main = threading.current_thread() is threading.main_thread()
-    old_handler = signal.signal(signal.SIGINT, lambda *_: interrupted.append(1)) if main else None
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    held = stops.signals()
+
+    def note(signum, frame):
+        stops.note(signum)
+        interrupted.append(signum)
+
+    old_handlers = {sig: signal.signal(sig, note) for sig in held} if main else {}
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(held))
     try:
         yield interrupted
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
-        if main:
-            signal.signal(signal.SIGINT, old_handler)
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler)
 
 
 @contextlib.contextmanager

@@ -100,19 +100,28 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 def ctrl_c_held() -> Iterator[None]:
     """Hold a Ctrl-C back until the block has ended, then raise it: outputs written together (a
     calibration and its history, a truth and its grid spec) are then both written or, if the
-    block failed, as far as it got — never one of them cut off by the user's interrupt. Outside
+    block failed, as far as it got — never one of them cut off by the user's interrupt. A
+    SIGTERM the command line takes as a Ctrl-C (``io.stops``) is held the same way. Outside
     the main thread (no signal handler to swap) the block runs as it is."""
     import signal
+
+    from . import stops
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     came: list = []
-    old = signal.signal(signal.SIGINT, lambda *_: came.append(1))
+
+    def hold(signum, frame):
+        stops.note(signum)
+        came.append(signum)
+
+    old = {sig: signal.signal(sig, hold) for sig in stops.signals()}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
     if came:
         raise KeyboardInterrupt
 
