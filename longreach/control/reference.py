@@ -162,8 +162,9 @@ def plan_square(arm, pitch_rad, d3_m, wrist_rad, standoff_m: float, size_m: floa
     R_te = T_bt[:, :3, :3].swapaxes(-1, -2) @ T[:, :3, :3]
     target = T.copy()
     target[:, :3, 3] = (T_bt[:, :3, :3] @ corners[0] + T_bt[:, :3, 3])
-    qs, res = solve_ik(arm, qc, target)
-    if np.any(res > 1e-5):
+    with np.errstate(over="ignore", invalid="ignore"):  # a corner metres away: the residual, not a warning
+        qs, res = solve_ik(arm, qc, target)
+    if np.any(~(res <= 1e-5)):
         raise ConfigError(f"cannot reach the square's start corner (IK residual {res.max() * 1e3:.2f} mm) "
                           f"at pitch {np.degrees(pitch[np.argmax(res)]):.1f} deg, d3 {d3[np.argmax(res)]:.3f} m")
     return qc, qs, T_bt, R_te, corners

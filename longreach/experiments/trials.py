@@ -331,16 +331,35 @@ def foreign_entries(run_dir: str | os.PathLike) -> list[Path]:
     for p in sorted(run_dir.iterdir()):
         if p.name.startswith(".") and p.name.endswith(".tmp"):
             continue
-        if p.name not in RUN_ENTRIES:
+        if p.name not in RUN_ENTRIES or p.is_symlink():  # a link is the user's (its target never ours)
             out.append(p)
-        elif p.is_dir():  # samples/, references/: parquet files (and the writer's temporary files) only
-            out += [q for q in sorted(p.iterdir()) if q.suffix != ".parquet" and not q.name.endswith(".tmp")]
+        elif p.is_dir():  # samples/, references/: the toolkit's parquet files (and its writers' temporary files)
+            out += [q for q in sorted(p.iterdir()) if not q.name.endswith(".tmp") and not _toolkit_parquet(q)]
+        elif p.suffix == ".parquet" and not _toolkit_parquet(p):  # a table of the user's under a RUN's name
+            out.append(p)
+        elif p.suffix == ".toml" and not is_own(p):
+            out.append(p)
     return out
+
+
+def _toolkit_parquet(path: Path) -> bool:
+    """A parquet file a longreach writer made: its metadata has a longreach key (a table's
+    ``longreach``, a trial's ``longreach_trial``, the compacted samples' ``longreach_runs``)."""
+    if path.is_symlink() or not path.is_file() or path.suffix != ".parquet":
+        return False
+    try:
+        keys = pq.read_schema(path).metadata or {}
+    except Exception:  # not parquet at all, unreadable: not something the toolkit wrote
+        return False
+    return any(k.startswith(b"longreach") for k in keys)
 
 
 def check_replaceable(run_dir: str | os.PathLike) -> None:
     """An existing RUN may be replaced (``--overwrite``) only when it holds nothing but its own
     entries: a file of the user's inside it is never deleted with it."""
+    if Path(run_dir).is_symlink():
+        raise DataError(f"{run_dir}: is a link (to {os.readlink(run_dir)}), not a RUN folder; --overwrite never "
+                        "replaces it: choose another --out")
     foreign = foreign_entries(run_dir)
     if foreign:
         more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
@@ -476,6 +495,10 @@ def read_trials(run_dir: str | os.PathLike) -> tuple[pd.DataFrame, samples_files
         if col not in trials.columns:
             trials[col] = default
     trials["trial_id"] = trials["trial_id"].astype(str)
+    for col in (*CONDITION, "rep", "seed", "n_samples"):  # a table of the right columns but of text, flags …
+        if len(trials) and trials[col].dtype.kind not in "iuf":
+            raise DataError(f"{run_dir / TRIALS_FILE}: column {col} holds {trials[col].dtype} values (e.g. "
+                            f"{trials[col].iloc[0]!r}), not numbers")
     status = dict(zip(trials["trial_id"], trials["status"].astype(str)))
     missing = [t for t in trials["trial_id"] if not lay.has(t) and status[t] != "failed"]
     if missing:
@@ -505,6 +528,13 @@ def read_samples(trials: pd.DataFrame, lay: samples_files.Layout, columns: list[
                                                       ("source",) if ids == "category" else ())
     if not len(order):
         return pd.DataFrame({c: pd.Series(dtype=float) for c in SAMPLE_COLUMNS})
+    for name in SAMPLE_COLUMNS[1:]:  # the right columns, but text or flags: never taken as coordinates
+        if table is not None and name in table.column_names:
+            kind = table.schema.field(name).type
+            if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
+                where = lay.compacted or next(iter(lay.files.values()), SAMPLES_DIR)
+                raise DataError(f"{Path(where).parent if lay.ids() else SAMPLES_DIR}: column {name} of the samples "
+                                f"holds {kind} values, not numbers")
     tid = samples_files.trial_id_column(order, counts, ids)
     if ids == "category":
         samples = table.to_pandas() if table is not None else pd.DataFrame(index=range(int(counts.sum())))
