@@ -287,15 +287,22 @@ class AKBus:
             if not expect_reply:
                 return None
             deadline = time.monotonic() + self.timeout_s
+            error_frames = []  # what the bus reported meanwhile: said with the timeout, not dropped
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
+                    said = (f"; the bus reported {len(error_frames)} error frame(s), the last "
+                            f"id 0x{error_frames[-1].arbitration_id:x} data {bytes(error_frames[-1].data).hex()} "
+                            f"(bus errors: termination, bitrate, a short)" if error_frames else "")
                     raise HardwareTimeout(
                         f"CAN motor {name} (id {motor_id}) did not answer within {self.timeout_s * 1e3:.0f} ms "
-                        f"(check power, wiring, termination and the motor ID)"
+                        f"(check power, wiring, termination and the motor ID){said}"
                     )
                 rx = self.bus.recv(timeout=left)
-                if rx is None or rx.is_error_frame or rx.dlc < 6:
+                if rx is not None and rx.is_error_frame:
+                    error_frames.append(rx)
+                    continue
+                if rx is None or rx.dlc < 6:
                     continue
                 if rx.data[0] == (motor_id & 0xFF):
                     return unpack_reply(rx.data, model)
