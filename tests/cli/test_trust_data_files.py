@@ -11,6 +11,7 @@ made, and that the command says what to do (name the file with --effects-file or
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -50,13 +51,26 @@ c1 = 0.001
 
 
 @pytest.fixture(scope="module")
-def world(giraf, tmp_path_factory):
+def data(tmp_path_factory):
+    """The authors' data folder and experiments/, or (a clone without them) the synthetic stand-in."""
+    from synthetic_giraf import make_world
+
+    real = Path(os.environ.get("LONGREACH_GIRAF", ROOT.parent / "shared" / "data" / "giraf"))
+    if real.is_dir():
+        return real, X
+    w = make_world(tmp_path_factory.mktemp("world"))
+    return w.G, w.X
+
+
+@pytest.fixture(scope="module")
+def world(data, tmp_path_factory):
+    giraf, x = data
     d = tmp_path_factory.mktemp("trust_files")
     (d / "evil.py").write_text(EVIL)
     (d / "truth.toml").write_text(TRUTH)
     proc = giraf / "grid" / "processed"
     res = runner.invoke(app, ["import-trials", str(proc / "0722_length_24in_speed_2X_CONVERTED.csv"),
-                              "--mapping", str(X / "giraf_grid.toml"), "--out", str(d / "RUN")])
+                              "--mapping", str(x / "giraf_grid.toml"), "--out", str(d / "RUN")])
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["simulate", "deflection", str(X / "hidden_shoulder.toml"), "--out", str(d / "data.csv")])
     assert res.exit_code == 0, res.output
@@ -93,9 +107,9 @@ def commands(d: Path, g: Path) -> dict[str, list[str]]:
 
 
 @pytest.mark.parametrize("name", list(commands(Path("x"), Path("g"))))
-def test_a_truth_that_names_a_python_file_never_runs_it(world, giraf, name):
+def test_a_truth_that_names_a_python_file_never_runs_it(world, data, name):
     before = sorted(p.name for p in world.iterdir())
-    res = runner.invoke(app, commands(world, giraf)[name])
+    res = runner.invoke(app, commands(world, data[0])[name])
     assert not (world / "SENTINEL").exists(), f"{name} ran the file a data file named"
     assert res.exit_code == 2, res.output
     lines = res.stderr.strip().splitlines()
