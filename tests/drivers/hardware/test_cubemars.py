@@ -188,14 +188,18 @@ def test_position_based_velocity_control_tracks_through_the_emulator(channel, pr
             p0 = r.p
             last = t0 = time.monotonic()
             t_end = last + 0.5
+            gap = 0.0
             while time.monotonic() < t_end:  # eq. 2: θ_{t+1} = θ_t + Δt·θ̇_ref
                 now = time.monotonic()
-                target += w * (now - last)  # the Δt that really passed (a loaded machine is late)
+                gap = now - last
+                target += w * gap  # the Δt that really passed (a loaded machine is late)
                 last = now
                 r = m.command(target, w, 60.0, 2.0)
                 time.sleep(dt)
             err = target - r.p
-            assert abs(err) < 0.05  # first-order lag only
+            # first-order lag only, plus the step the last command took after a late wake-up (the
+            # emulator answers it at once: a thread starved for 80 ms sends a target 80 ms ahead)
+            assert abs(err) < 0.05 + w * gap, (err, gap)
             # the joint turned at the commanded rate (the mean over the run: between two late
             # commands a real MIT motor settles on its last target, so the instant's v says little)
             assert (r.p - p0) / (last - t0) == pytest.approx(w, abs=0.15)
