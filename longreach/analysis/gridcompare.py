@@ -152,9 +152,9 @@ def trial_features(points: np.ndarray, t_s: np.ndarray | None, reference: np.nda
             "mean_offset_m": float(np.linalg.norm(err.mean(axis=0)))}
 
 
-def grid_features(data: GridData) -> tuple[pd.DataFrame, list[str]]:
-    """Per-condition mean of the trial features (full laps only), and warnings."""
-    warnings = []
+def trial_feature_table(data: GridData) -> tuple[pd.DataFrame, int]:
+    """One row per full-lap trial: the conditions and every trajectory feature; and how many
+    full-lap trials were too short to have features (left out)."""
     tr = data.trials
     ok = tr["status"].astype(str) != "failed"
     if "lap_fraction" in tr:
@@ -172,14 +172,21 @@ def grid_features(data: GridData) -> tuple[pd.DataFrame, list[str]]:
         if not np.isfinite(f["osc_amp_m"]):
             few += 1
             continue
-        rows.append({k: rec[k] for k in KEYS} | f)
+        rows.append({k: float(rec[k]) for k in KEYS} | f)
+    df = pd.DataFrame(rows, columns=KEYS + list(FEATURES))
+    df[KEYS] = df[KEYS].astype(float).round(9)
+    return df, few
+
+
+def grid_features(data: GridData) -> tuple[pd.DataFrame, list[str]]:
+    """Per-condition mean of the trial features (full laps only), and warnings."""
+    df, few = trial_feature_table(data)
+    warnings = []
     if few:
         warnings.append(f"{data.source or 'run'}: {few} trial(s) with fewer than {MIN_FEATURE_POINTS} samples have "
                         "no trajectory features (excluded)")
-    if not rows:
-        return pd.DataFrame(columns=KEYS + list(FEATURES)), warnings
-    df = pd.DataFrame(rows)
-    df[KEYS] = df[KEYS].astype(float).round(9)
+    if df.empty:
+        return df, warnings
     return df.groupby(KEYS, as_index=False)[list(FEATURES)].mean(), warnings
 
 

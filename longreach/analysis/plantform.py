@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .gridcompare import FEATURES, KEYS, GridData, condition_errors, trial_features
+from .gridcompare import FEATURES, KEYS, GridData, condition_errors, trial_feature_table
 
 T_TREND = 3.0  # |t| of a condition variable's slope to name it
 P_FEATURE = 0.01  # a feature's measured − twin difference over the conditions, against the trials' spread
@@ -52,25 +52,7 @@ FEATURE_WORDS = {"lag_s": "lag behind the path", "corner_overshoot_m": "overshoo
 
 def trial_table(data: GridData) -> pd.DataFrame:
     """One row per full-lap trial: the conditions and every trajectory feature (``gridcompare``)."""
-    tr = data.trials
-    ok = tr["status"].astype(str) != "failed"
-    if "lap_fraction" in tr:
-        ok &= tr["lap_fraction"].fillna(1.0).astype(float) >= 0.95
-    converted = set(tr.loc[tr["format"].astype(str) == "converted", "trial_id"]) if "format" in tr else set()
-    groups = {tid: g for tid, g in data.samples.groupby("trial_id", sort=False)}
-    rows = []
-    for rec in tr[ok].to_dict("records"):
-        g = groups.get(rec["trial_id"])
-        if g is None:
-            continue
-        t = None if rec["trial_id"] in converted else g["t_s"].to_numpy(float)
-        f = trial_features(g[["x_m", "y_m", "z_m"]].to_numpy(float), t, data.references[str(rec["reference_id"])],
-                           float(rec["speed_mm_s"]) / 1000.0)
-        if np.isfinite(f["osc_amp_m"]):
-            rows.append({k: float(rec[k]) for k in KEYS} | f)
-    df = pd.DataFrame(rows, columns=KEYS + list(FEATURES))
-    df[KEYS] = df[KEYS].astype(float).round(9)
-    return df
+    return trial_feature_table(data)[0]
 
 
 def _cells(measured: GridData, twin: GridData) -> pd.DataFrame:
