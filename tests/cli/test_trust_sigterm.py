@@ -21,7 +21,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from test_trust_interrupt import PRIMITIVE, POSES, ctrl_c_default, final, lr, temps
+from procs import children, group_alive
+from test_trust_interrupt import PRIMITIVE, POSES, ctrl_c_default, deflection, final, lr, temps  # noqa: F401,F811 (deflection: a fixture)
 
 from longreach.experiments import trials as trials_io
 from longreach.experiments.grid import GridSpec, run_grid
@@ -41,12 +42,6 @@ def terminated(res, cmd: str) -> None:
     assert "Traceback" not in res.stderr and "Exception ignored" not in res.stderr, res.stderr
 
 
-@pytest.fixture(scope="module")
-def deflection(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("defl")
-    res = lr(["simulate", "deflection", "hidden_shoulder", "--out", d / "defl.csv"], d)
-    assert res.returncode == 0, res.stderr
-    return d / "defl.csv"
 
 
 def test_sigterm_between_a_calibration_and_its_history_writes_both(tmp_path, deflection):
@@ -103,25 +98,8 @@ def _n_indexed(out: Path) -> int:
         return 0
 
 
-def _children(pid: int) -> list[int]:
-    kids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                status = (entry / "status").read_text()
-            except OSError:
-                continue
-            if f"\nPPid:\t{pid}\n" in status:
-                kids.append(int(entry.name))
-    return kids
 
 
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def _until(cond, proc, what: str, guard_s: float = 900.0) -> None:
@@ -180,7 +158,7 @@ def test_sigterm_to_run_grid_on_two_workers(tmp_path, grid, when, to_group):
                             stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True,
                             preexec_fn=ctrl_c_default)
     if when == "start":  # a worker needs seconds to import: the signal lands during start-up
-        _until(lambda: len(_children(proc.pid)) >= 2, proc, "two workers")
+        _until(lambda: len(children(proc.pid)) >= 2, proc, "two workers")
     else:
         _until(lambda: _n_indexed(out) >= 2, proc, "two trials indexed")
     if to_group:
@@ -193,9 +171,9 @@ def test_sigterm_to_run_grid_on_two_workers(tmp_path, grid, when, to_group):
         kept = _n_indexed(out)
         assert kept >= 2 and f"the {kept} trial(s) this run finished are kept" in err, err
     t_end = time.time() + 300  # the workers end with their parent
-    while _group_alive(proc.pid) and time.time() < t_end:
+    while group_alive(proc.pid) and time.time() < t_end:
         time.sleep(0.05)
-    assert not _group_alive(proc.pid)
+    assert not group_alive(proc.pid)
     _resume_to_the_end(args, out, clean)
 
 

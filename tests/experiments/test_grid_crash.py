@@ -16,11 +16,11 @@ import random
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
 import pandas as pd
+from procs import KILL_AT_INDEX, children, group_alive
 
 from longreach.experiments import trials as trials_io
 from longreach.experiments.grid import GridSpec, run_grid
@@ -33,22 +33,6 @@ ENV = dict(os.environ, PYTHONHASHSEED="0", PYTHONWARNINGS="ignore")
 
 # run-grid with the index write replaced by a SIGKILL of the whole process at its Nth call:
 # the samples files of that chunk are on disk, their rows never reach trials.parquet
-KILL_AT_INDEX = textwrap.dedent("""
-    import os, signal, sys
-    from pathlib import Path
-    from longreach.experiments import trials
-    real, calls, kill_at = trials.write_parquet, [0], int(os.environ["KILL_AT_INDEX"])
-    def write_parquet(df, path, *args, **kwargs):
-        if Path(path).name == trials.TRIALS_FILE:
-            calls[0] += 1
-            if calls[0] == kill_at:
-                os.kill(os.getpid(), signal.SIGKILL)
-        return real(df, path, *args, **kwargs)
-    trials.write_parquet = write_parquet
-    sys.argv = ["longreach", *sys.argv[1:]]
-    from longreach.cli import main
-    main()
-""")
 
 
 def _ctrl_c_default() -> None:
@@ -62,25 +46,8 @@ def _n_samples(out: Path) -> int:
     return len(list(d.glob("*.parquet"))) if d.is_dir() else 0
 
 
-def _children(pid: int) -> list[int]:
-    kids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                status = (entry / "status").read_text()
-            except OSError:
-                continue
-            if f"\nPPid:\t{pid}\n" in status:
-                kids.append(int(entry.name))
-    return kids
 
 
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def _dataset(run: Path):
@@ -129,7 +96,7 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
                             start_new_session=True, preexec_fn=_ctrl_c_default)
     t_end = time.time() + 120
-    while proc.poll() is None and time.time() < t_end and len(_children(proc.pid)) < 2:
+    while proc.poll() is None and time.time() < t_end and len(children(proc.pid)) < 2:
         time.sleep(0.005)
     assert proc.poll() is None  # a worker needs seconds to import: the signal lands during start-up
     os.killpg(proc.pid, signal.SIGINT)
@@ -140,9 +107,9 @@ def test_kills_and_ctrl_c_then_resume_give_the_uninterrupted_dataset(tmp_path, c
     assert len(lines) == 1 and lines[0].startswith("longreach run-grid: interrupted"), err  # the parent's only
     assert _n_samples(out) >= n_before  # nothing finished was lost
     t_end = time.time() + 300
-    while _group_alive(proc.pid) and time.time() < t_end:  # the workers end with their parent
+    while group_alive(proc.pid) and time.time() < t_end:  # the workers end with their parent
         time.sleep(0.05)
-    assert not _group_alive(proc.pid)
+    assert not group_alive(proc.pid)
 
     # 4. resume to the end
     done = subprocess.run([sys.executable, "-m", "longreach", *args, "--resume"], capture_output=True, text=True,

@@ -12,6 +12,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from procs import KILL_AT_INDEX
 
 from longreach.errors import DataError
 from longreach.experiments import samples_files
@@ -177,24 +178,6 @@ def test_samples_files_keep_dictionaries_for_text_only():
     assert pq.read_table(pa.BufferReader(samples_files.encode(table))).equals(table)
 
 
-# run-grid with the index write replaced by a SIGKILL of the client at its Nth call: that
-# batch's samples files (the workers' bytes) are on disk, their rows never reach the index
-KILL_AT_INDEX = """
-import os, signal, sys
-from pathlib import Path
-from longreach.experiments import trials
-real, calls, kill_at = trials.write_parquet, [0], int(os.environ["KILL_AT_INDEX"])
-def write_parquet(df, path, *args, **kwargs):
-    if Path(path).name == trials.TRIALS_FILE:
-        calls[0] += 1
-        if calls[0] == kill_at:
-            os.kill(os.getpid(), signal.SIGKILL)
-    return real(df, path, *args, **kwargs)
-trials.write_parquet = write_parquet
-sys.argv = ["longreach", *sys.argv[1:]]
-from longreach.cli import main
-main()
-"""
 
 
 def test_a_killed_dask_client_loses_no_written_trial_and_resumes(tmp_path, spec, cluster):
