@@ -44,6 +44,20 @@ def _parse_gains(items: list[str]) -> dict:
     return out
 
 
+def _note_drive_table(backend: str, truth: Optional[Path]) -> None:
+    """A twin that records the speeds its robot's laps really ran is driven at them by compare-grid and
+    pick-speed --truth; run-grid drives the spec's speeds, so it says so rather than differ silently."""
+    if backend != "sim" or truth is None:
+        return
+    from ..drivers.sim.truth import load_truth
+
+    if load_truth(truth).drive_speeds is not None:
+        err_console.print(f"longreach run-grid: note: {truth} records the speeds its robot's laps really ran "
+                          "([experiment.drive_speed_mm_s]); run-grid drives the spec's speeds as commanded "
+                          "(compare-grid and pick-speed --truth drive the recorded ones)",
+                          markup=False, highlight=False, soft_wrap=True)
+
+
 def _check_truth(backend: str, truth: Optional[Path]) -> Optional[Path]:
     """--truth must exist for a backend that reads it (the sim); another backend ignores it.
     Returns the file (a shipped truth named bare resolved to its path, so run.toml records it)."""
@@ -95,6 +109,7 @@ def run_grid_cmd(
     truth = _check_truth(backend, truth)
     checks.input_file("--robot", robot_file, "robot description")
     checks.output_dir("--out", out)
+    _note_drive_table(backend, truth)
     check_runner_options(workers, limit)  # before the progress bar is drawn
     gs = GridSpec.load(spec)
     from ..experiments.speed import check_grid_speeds
