@@ -141,6 +141,14 @@ def _clear_own(path: Path, kind: str) -> None:
     shutil.rmtree(path)
 
 
+def _again(s: "Story", path: Path) -> list[str]:
+    """``--overwrite`` for a file the previous demo wrote (its index.md names it as an ``--out``), so
+    make demo runs again; a file of anyone else's there is left for the command to refuse."""
+    index = s.out / "index.md"
+    named = index.is_file() and f"--out {_short(str(path))}" in index.read_text(errors="replace")
+    return ["--overwrite"] if path.is_file() and named else []
+
+
 def mm(x) -> str:
     return f"{1e3 * float(x):.2f} mm"
 
@@ -158,7 +166,7 @@ def calibration_story(s: Story) -> None:
         out.mkdir(parents=True, exist_ok=True)
         truth.write_text("[static]\nend_mass_kg = 0.025484\n[static.effects.gravity_bending]\nEI = 91.0\n"
                          "[static.effects.precurvature]\nkappa0 = 0.012\n")
-        s.run("simulate", "deflection", "--truth", truth, "--noise-mm", "0.5", "--seed", "1", "--out", data, "--overwrite")
+        s.run("simulate", "deflection", "--truth", truth, "--noise-mm", "0.5", "--seed", "1", "--out", data, *_again(s, data))
         extra = ["--tip-mass-kg", "0.025484"]
     base = s.run("calibrate-ei", data, *extra, "--plot", out, "--save", out / "base.toml", "--json")
     s.say(f"base model (Euler-Bernoulli): EI = {base['EI_Nm2']:.2f} N·m², RMS {mm(base['rms_m'])}")
@@ -179,8 +187,8 @@ def calibration_story(s: Story) -> None:
         s.section("1b. Vibration: frequency vs boom length on the authors' step records")
         recs = sorted((GIRAF / "resonance_step_velocity").glob("*_trial1.csv"))
         vib = s.run("fit-vibration", *recs, "--window", "full", "--length-offset-m", "0.265",
-                    "--effects", "joint_compliance", "--out", out / "frequencies.csv", "--overwrite", "--plot", out,
-                    "--json")  # the previous demo's table: make demo runs again
+                    "--effects", "joint_compliance", "--out", out / "frequencies.csv", *_again(s, out / "frequencies.csv"),
+                    "--plot", out, "--json")
         if vib:
             recs = sorted(vib["records"], key=lambda r: r["length_m"])
             s.say("natural frequencies: " + ", ".join(f"{r['length_m']:.2f} m → {r['f_hz']:.2f} Hz" for r in recs))
@@ -210,7 +218,8 @@ def grid_story(s: Story) -> None:
           "(the paper: about 3 to 50 mm)")
     for f in sorted(out.glob("fig5b_*.png"))[:2]:
         s.figure(f)
-    s.run("build-map", run / "tubes.parquet", "--out", out / "error_map.parquet", "--overwrite", "--plot", out, "--json")
+    s.run("build-map", run / "tubes.parquet", "--out", out / "error_map.parquet", *_again(s, out / "error_map.parquet"), "--plot", out,
+          "--json")
     for f in sorted(out.glob("fig5c_*.png"))[:1] + sorted(out.glob("fig5e*.png")):
         s.figure(f)
 
